@@ -1,0 +1,17 @@
+//! medirl-core: the grid MDP of MaxEnt deep IRL, the backend trait every backend
+//! implements, the CPU reference backend, and the evaluation metrics.
+//!
+//! Data flow inside this crate: [`problem`] (what to solve) → [`backend::Backend`]
+//! (soft value iteration → policy → expected visitation → MaxEnt gradient) → [`metrics`].
+
+pub mod backend;
+pub mod cpu;
+pub mod grid;
+pub mod mdp;
+pub mod metrics;
+pub mod problem;
+
+pub use backend::{solve, Backend, BackendError, BackendInfo, Solution};
+pub use cpu::CpuBackend;
+pub use grid::{Cell, GridShape, Move};
+pub use problem::{Demonstration, MapTask, ProblemSpec};
