@@ -1,1 +1,62 @@
-fn main() {}
+//! `medirl`: learn cost maps for path planning from driving demonstrations by Maximum
+//! Entropy deep inverse reinforcement learning.
+
+mod bench;
+mod input_error;
+mod npy;
+mod output;
+mod select;
+mod solve;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "medirl",
+    version,
+    about = "MaxEnt deep IRL cost maps for path planning"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Solve the MaxEnt MDP on one reward or cost map: values, policy, visitation, gradient.
+    Solve(solve::SolveArgs),
+    /// Benchmarks, printed as one JSON line each.
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            let _ = e.print();
+            // clap uses 2 for usage errors and 0 for --help/--version.
+            return ExitCode::from(e.exit_code() as u8);
+        }
+    };
+    let result = match cli.command {
+        Command::Solve(args) => solve::run(args),
+        Command::Bench(command) => bench::run(command),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let is_input = e.chain().any(|c| c.is::<input_error::InputError>())
+                || e.chain()
+                    .any(|c| c.is::<medirl_core::problem::ProblemError>());
+            if is_input {
+                eprintln!("error: {e}");
+                ExitCode::from(2)
+            } else {
+                eprintln!("error: {e:#}");
+                ExitCode::FAILURE
+            }
+        }
+    }
+}

@@ -71,7 +71,9 @@ pub enum DemonstrationError {
     WrongStart { got: Cell, expected: Cell },
     #[error("demonstration ends at {got}, but the goal is {expected}")]
     WrongEnd { got: Cell, expected: Cell },
-    #[error("demonstration reaches the goal at cell {index} before its end (the goal is absorbing)")]
+    #[error(
+        "demonstration reaches the goal at cell {index} before its end (the goal is absorbing)"
+    )]
     GoalBeforeEnd { index: usize },
     #[error("demonstration has {moves} moves but only {iterations} iterations: the goal would be unreachable along it")]
     LongerThanHorizon { moves: usize, iterations: usize },
@@ -337,11 +339,14 @@ mod tests {
 
     #[test]
     fn demonstration_must_be_adjacent() {
-        let err = Demonstration::from_cells(shape(), vec![Cell::new(0, 0), Cell::new(0, 2)])
-            .unwrap_err();
-        assert!(matches!(err, DemonstrationError::NotAdjacent { index: 0, .. }));
-        let err = Demonstration::from_cells(shape(), vec![Cell::new(0, 0), Cell::new(0, 0)])
-            .unwrap_err();
+        let err =
+            Demonstration::from_cells(shape(), vec![Cell::new(0, 0), Cell::new(0, 2)]).unwrap_err();
+        assert!(matches!(
+            err,
+            DemonstrationError::NotAdjacent { index: 0, .. }
+        ));
+        let err =
+            Demonstration::from_cells(shape(), vec![Cell::new(0, 0), Cell::new(0, 0)]).unwrap_err();
         assert!(matches!(err, DemonstrationError::NotAdjacent { .. }));
         let err =
             Demonstration::from_cells(shape(), vec![Cell::new(0, 3), Cell::new(0, 4)]).unwrap_err();
@@ -428,7 +433,11 @@ mod tests {
         r[7] = f32::NAN;
         assert!(matches!(
             spec.check_reward(&r),
-            Err(ProblemError::NonFiniteReward { map: 0, cell: Cell { row: 1, col: 3 }, .. })
+            Err(ProblemError::NonFiniteReward {
+                map: 0,
+                cell: Cell { row: 1, col: 3 },
+                ..
+            })
         ));
         r[7] = f32::NEG_INFINITY;
         assert!(spec.check_reward(&r).is_err());

@@ -19,7 +19,15 @@ fn lse(xs: &[f64]) -> f64 {
 fn values(shape: GridShape, reward: &[f64], goal: Cell, gamma: f64, k: usize) -> Vec<f64> {
     let mut v = vec![0.0; shape.cells()];
     let mut scratch = vec![0.0; shape.cells()];
-    mdp::soft_value_iteration(shape, reward, shape.state(goal), gamma, k, &mut v, &mut scratch);
+    mdp::soft_value_iteration(
+        shape,
+        reward,
+        shape.state(goal),
+        gamma,
+        k,
+        &mut v,
+        &mut scratch,
+    );
     v
 }
 
@@ -105,8 +113,18 @@ fn corridor_values_by_hand() {
     let pi = policy(shape, &r, goal, g, 3);
     let q_e = -1.0;
     let q_w = -1.0 + g * v3[1];
-    assert_close(pi[2 * 8 + Move::E.index()], (q_e - lse(&[q_e, q_w])).exp(), 1e-15, "π(E|2)");
-    assert_close(pi[2 * 8 + Move::W.index()], (q_w - lse(&[q_e, q_w])).exp(), 1e-15, "π(W|2)");
+    assert_close(
+        pi[2 * 8 + Move::E.index()],
+        (q_e - lse(&[q_e, q_w])).exp(),
+        1e-15,
+        "π(E|2)",
+    );
+    assert_close(
+        pi[2 * 8 + Move::W.index()],
+        (q_w - lse(&[q_e, q_w])).exp(),
+        1e-15,
+        "π(W|2)",
+    );
     // Cell 0 has a single existing move, E.
     assert_eq!(pi[Move::E.index()], 1.0);
     assert_eq!(pi[..8].iter().sum::<f64>(), 1.0);
@@ -160,8 +178,18 @@ fn two_by_two_by_hand() {
     let (ev, _) = visitation(shape, &pi, start, goal, g, 2);
     let len_pi = |s: usize| -> f64 { (0..8).map(|a| pi[s * 8 + a] * MOVE_LENGTHS[a]).sum() };
     assert_close(ev[0], len_pi(0), 1e-15, "E[μ](0,0)");
-    assert_close(ev[1], g * pi[Move::E.index()] * len_pi(1), 1e-15, "E[μ](0,1)");
-    assert_close(ev[2], g * pi[Move::S.index()] * len_pi(2), 1e-15, "E[μ](1,0)");
+    assert_close(
+        ev[1],
+        g * pi[Move::E.index()] * len_pi(1),
+        1e-15,
+        "E[μ](0,1)",
+    );
+    assert_close(
+        ev[2],
+        g * pi[Move::S.index()] * len_pi(2),
+        1e-15,
+        "E[μ](1,0)",
+    );
     assert_eq!(ev[3], 0.0);
 }
 
@@ -237,7 +265,9 @@ fn enumerate_visitation(
             continue;
         }
         out[s] += weight * p * m.length();
-        let next = shape.step(cell, m).expect("π is zero on moves off the grid");
+        let next = shape
+            .step(cell, m)
+            .expect("π is zero on moves off the grid");
         enumerate_visitation(shape, pi, next, goal, gamma, k - 1, weight * p * gamma, out);
     }
 }
@@ -291,7 +321,18 @@ fn maxent_gradient_matches_finite_differences() {
         let mut mu_d = vec![0.0; shape.cells()];
         mdp::demonstration_visitation(shape, &demo, gamma, &mut mu_d);
         // Demonstration cells, their neighbours, far cells, a border cell and the goal.
-        let probes = [(1, 1), (1, 2), (2, 3), (4, 4), (3, 6), (0, 0), (6, 10), (5, 2), (3, 8), (0, 9)];
+        let probes = [
+            (1, 1),
+            (1, 2),
+            (2, 3),
+            (4, 4),
+            (3, 6),
+            (0, 0),
+            (6, 10),
+            (5, 2),
+            (3, 8),
+            (0, 9),
+        ];
         let h = 1e-5;
         for (row, col) in probes {
             let s = shape.state(Cell::new(row, col));
@@ -328,7 +369,11 @@ fn nll_and_log_likelihood_by_definition() {
         .map(|(c, m)| pi[shape.state(*c) * 8 + m.index()].ln())
         .collect();
     let nll: f64 = -logs.iter().sum::<f64>();
-    let ll: f64 = logs.iter().enumerate().map(|(i, l)| gamma.powi(i as i32) * l).sum();
+    let ll: f64 = logs
+        .iter()
+        .enumerate()
+        .map(|(i, l)| gamma.powi(i as i32) * l)
+        .sum();
     assert_close(s.nll, nll, 1e-14, "NLL");
     assert_close(s.log_likelihood, ll, 1e-14, "L");
     assert!(s.nll > 0.0 && s.log_likelihood < 0.0);
@@ -338,7 +383,13 @@ fn nll_and_log_likelihood_by_definition() {
 #[test]
 fn demonstration_visitation_by_hand() {
     let shape = GridShape::new(2, 3);
-    let cells = vec![Cell::new(0, 0), Cell::new(1, 1), Cell::new(0, 1), Cell::new(1, 1), Cell::new(1, 2)];
+    let cells = vec![
+        Cell::new(0, 0),
+        Cell::new(1, 1),
+        Cell::new(0, 1),
+        Cell::new(1, 1),
+        Cell::new(1, 2),
+    ];
     let demo = Demonstration::from_cells(shape, cells).unwrap();
     let g = 0.5;
     let mut mu = vec![0.0; 6];
@@ -459,8 +510,25 @@ fn sampled_paths_are_valid_and_seeded() {
         }
         reached += usize::from(*path.last().unwrap() == goal);
     }
-    assert!(reached > 40, "only {reached}/50 sampled paths reached the goal");
-    let a = mdp::sample_path(shape, &pi, start, goal, 60, &mut ChaCha8Rng::seed_from_u64(9));
-    let b = mdp::sample_path(shape, &pi, start, goal, 60, &mut ChaCha8Rng::seed_from_u64(9));
+    assert!(
+        reached > 40,
+        "only {reached}/50 sampled paths reached the goal"
+    );
+    let a = mdp::sample_path(
+        shape,
+        &pi,
+        start,
+        goal,
+        60,
+        &mut ChaCha8Rng::seed_from_u64(9),
+    );
+    let b = mdp::sample_path(
+        shape,
+        &pi,
+        start,
+        goal,
+        60,
+        &mut ChaCha8Rng::seed_from_u64(9),
+    );
     assert_eq!(a, b);
 }

@@ -1,0 +1,370 @@
+//! `GpuBackend`: the MDP operations of `medirl_core::Backend` as WGSL compute kernels.
+//! Each operation records its whole loop into one submission; nothing is read back
+//! unless the caller downloads a tensor.
+
+use crate::context::{AdapterChoice, GpuContext};
+use crate::mdp::demonstration::{DemonstrationKernels, SCORE_FIELDS};
+use crate::mdp::expected_visitation::ExpectedVisitation;
+use crate::mdp::maxent_gradient::MaxentGradient;
+use crate::mdp::soft_value_iteration::SoftValueIteration;
+use crate::mdp::GpuProblem;
+use crate::pool::{BufferPool, TENSOR_USAGE};
+use crate::tensor::GpuTensor;
+use medirl_core::grid::MOVE_COUNT;
+use medirl_core::mdp::DemonstrationScore;
+use medirl_core::{Backend, BackendError, BackendInfo, ProblemSpec};
+
+pub struct GpuBackend {
+    ctx: GpuContext,
+    pool: BufferPool,
+    soft_value_iteration: SoftValueIteration,
+    expected_visitation: ExpectedVisitation,
+    demonstration: DemonstrationKernels,
+    maxent_gradient: MaxentGradient,
+}
+
+/// GPU time of the two long loops of one solve, from timestamp queries.
+#[derive(Clone, Copy, Debug, serde::Serialize)]
+pub struct MdpGpuTimes {
+    /// V_0 and all K sweeps.
+    pub soft_value_iteration_ms: f64,
+    /// D_0, all K forward steps and the length weighting.
+    pub expected_visitation_ms: f64,
+}
+
+impl GpuBackend {
+    /// Opens the adapter `choice` names (or the best one) and compiles every kernel.
+    pub fn new(choice: &AdapterChoice) -> Result<Self, BackendError> {
+        let ctx = GpuContext::new(choice)?;
+        let device = &ctx.device;
+        Ok(Self {
+            soft_value_iteration: SoftValueIteration::new(device)?,
+            expected_visitation: ExpectedVisitation::new(device)?,
+            demonstration: DemonstrationKernels::new(device)?,
+            maxent_gradient: MaxentGradient::new(device)?,
+            pool: BufferPool::default(),
+            ctx,
+        })
+    }
+
+    pub fn is_software(&self) -> bool {
+        self.ctx.is_software()
+    }
+
+    pub fn context(&self) -> &GpuContext {
+        &self.ctx
+    }
+
+    pub fn pool(&self) -> &BufferPool {
+        &self.pool
+    }
+
+    /// A pooled tensor of `len` floats with undefined contents.
+    pub fn tensor(&self, len: usize, label: &str) -> Result<GpuTensor, BackendError> {
+        let bytes = (len as u64) * 4;
+        if bytes > self.ctx.limits.max_buffer_size
+            || bytes > self.ctx.limits.max_storage_buffer_binding_size as u64
+        {
+            return Err(BackendError::OutOfMemory(format!(
+                "{label}: {bytes} bytes exceed the adapter's buffer limit"
+            )));
+        }
+        let scope = self
+            .ctx
+            .device
+            .push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let buffer = self.pool.get(&self.ctx.device, bytes, TENSOR_USAGE, label);
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(BackendError::OutOfMemory(format!("{label}: {e}")));
+        }
+        Ok(GpuTensor { buffer, len })
+    }
+
+    fn encoder(&self, label: &str) -> wgpu::CommandEncoder {
+        self.ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) })
+    }
+
+    fn submit(&self, encoder: wgpu::CommandEncoder) -> Result<(), BackendError> {
+        self.ctx.queue.submit([encoder.finish()]);
+        self.ctx.check()
+    }
+
+    /// Copies a device buffer's first `bytes` into host memory: the one place that waits.
+    fn read_back(&self, source: &wgpu::Buffer, bytes: u64) -> Result<Vec<u8>, BackendError> {
+        // MAP_READ buffers may only be COPY_DST, so results travel through a staging buffer.
+        let staging = self.pool.get(
+            &self.ctx.device,
+            bytes,
+            wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            "read-back staging",
+        );
+        let mut encoder = self.encoder("read back");
+        encoder.copy_buffer_to_buffer(source, 0, staging.buffer(), 0, bytes);
+        self.submit(encoder)?;
+        let slice = staging.buffer().slice(..bytes);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        self.ctx.wait()?;
+        rx.recv()
+            .map_err(|_| BackendError::Device("read-back was never answered".into()))?
+            .map_err(|e| BackendError::Device(format!("mapping the read-back buffer: {e}")))?;
+        let bytes = {
+            let view = slice
+                .get_mapped_range()
+                .map_err(|e| BackendError::Device(format!("reading the mapped range: {e}")))?;
+            view.to_vec()
+        };
+        staging.buffer().unmap();
+        Ok(bytes)
+    }
+
+    /// Runs the VI and forward-pass loops under timestamp queries and returns their GPU
+    /// times, or `None` when the adapter has no timestamp queries.
+    pub fn profile_mdp(
+        &self,
+        problem: &GpuProblem,
+        reward: &GpuTensor,
+    ) -> Result<Option<MdpGpuTimes>, BackendError> {
+        if !self.ctx.timestamps {
+            return Ok(None);
+        }
+        let queries = self.ctx.device.create_query_set(&wgpu::QuerySetDescriptor {
+            label: Some("mdp timestamps"),
+            ty: wgpu::QueryType::Timestamp,
+            count: 4,
+        });
+        let resolved = self.ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("mdp timestamps resolved"),
+            size: 32,
+            usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        let len = problem.spec.grid_len();
+        let (a, b) = (self.tensor(len, "values a")?, self.tensor(len, "values b")?);
+        let policy = self.tensor(len * MOVE_COUNT, "policy")?;
+        let visitation = self.tensor(len, "expected visitation")?;
+        let mut encoder = self.encoder("profile mdp");
+        let in_a = self.soft_value_iteration.record_values(
+            &self.ctx,
+            &mut encoder,
+            problem,
+            reward,
+            &a,
+            &b,
+            Some(wgpu::ComputePassTimestampWrites {
+                query_set: &queries,
+                beginning_of_pass_write_index: Some(0),
+                end_of_pass_write_index: Some(1),
+            }),
+        );
+        let values = if in_a { &a } else { &b };
+        self.soft_value_iteration.record_policy(
+            &self.ctx,
+            &mut encoder,
+            problem,
+            reward,
+            values,
+            &policy,
+        );
+        self.expected_visitation.record(
+            &self.ctx,
+            &mut encoder,
+            problem,
+            &policy,
+            &a,
+            &b,
+            &visitation,
+            Some(wgpu::ComputePassTimestampWrites {
+                query_set: &queries,
+                beginning_of_pass_write_index: Some(2),
+                end_of_pass_write_index: Some(3),
+            }),
+        );
+        encoder.resolve_query_set(&queries, 0..4, &resolved, 0);
+        self.submit(encoder)?;
+        let raw = self.read_back(&resolved, 32)?;
+        let ticks: &[u64] = bytemuck::cast_slice(&raw);
+        let ns_per_tick = self.ctx.queue.get_timestamp_period() as f64;
+        let ms = |begin: u64, end: u64| end.saturating_sub(begin) as f64 * ns_per_tick / 1e6;
+        Ok(Some(MdpGpuTimes {
+            soft_value_iteration_ms: ms(ticks[0], ticks[1]),
+            expected_visitation_ms: ms(ticks[2], ticks[3]),
+        }))
+    }
+}
+
+impl Backend for GpuBackend {
+    type Tensor = GpuTensor;
+    type Problem = GpuProblem;
+
+    fn info(&self) -> BackendInfo {
+        BackendInfo {
+            backend: "gpu".into(),
+            adapter: self.ctx.adapter_description(),
+        }
+    }
+
+    fn prepare(&self, spec: &ProblemSpec) -> Result<GpuProblem, BackendError> {
+        let problem = GpuProblem::new(&self.ctx.device, &self.ctx.limits, spec)?;
+        self.ctx.check()?;
+        Ok(problem)
+    }
+
+    fn upload(&self, data: &[f32]) -> Result<GpuTensor, BackendError> {
+        let tensor = self.tensor(data.len(), "upload")?;
+        if !data.is_empty() {
+            self.ctx
+                .queue
+                .write_buffer(tensor.buffer(), 0, bytemuck::cast_slice(data));
+        }
+        self.ctx.check()?;
+        Ok(tensor)
+    }
+
+    fn download(&self, tensor: &GpuTensor) -> Result<Vec<f32>, BackendError> {
+        if tensor.is_empty() {
+            return Ok(Vec::new());
+        }
+        let bytes = self.read_back(tensor.buffer(), tensor.len() as u64 * 4)?;
+        Ok(bytemuck::cast_slice(&bytes).to_vec())
+    }
+
+    fn soft_value_iteration(
+        &self,
+        problem: &GpuProblem,
+        reward: &GpuTensor,
+    ) -> Result<GpuTensor, BackendError> {
+        problem.check_grid("reward", reward)?;
+        let len = problem.spec.grid_len();
+        let (a, b) = (self.tensor(len, "values a")?, self.tensor(len, "values b")?);
+        let mut encoder = self.encoder("soft value iteration");
+        let in_a = self.soft_value_iteration.record_values(
+            &self.ctx,
+            &mut encoder,
+            problem,
+            reward,
+            &a,
+            &b,
+            None,
+        );
+        self.submit(encoder)?;
+        // The other buffer returns to the pool; later submissions are ordered after this one.
+        Ok(if in_a { a } else { b })
+    }
+
+    fn policy(
+        &self,
+        problem: &GpuProblem,
+        reward: &GpuTensor,
+        values: &GpuTensor,
+    ) -> Result<GpuTensor, BackendError> {
+        problem.check_grid("reward", reward)?;
+        problem.check_grid("values", values)?;
+        let policy = self.tensor(problem.spec.grid_len() * MOVE_COUNT, "policy")?;
+        let mut encoder = self.encoder("policy");
+        self.soft_value_iteration.record_policy(
+            &self.ctx,
+            &mut encoder,
+            problem,
+            reward,
+            values,
+            &policy,
+        );
+        self.submit(encoder)?;
+        Ok(policy)
+    }
+
+    fn expected_visitation(
+        &self,
+        problem: &GpuProblem,
+        policy: &GpuTensor,
+    ) -> Result<GpuTensor, BackendError> {
+        let len = problem.spec.grid_len();
+        policy.check_len("policy", len * MOVE_COUNT)?;
+        let (a, b) = (self.tensor(len, "mass a")?, self.tensor(len, "mass b")?);
+        let visitation = self.tensor(len, "expected visitation")?;
+        let mut encoder = self.encoder("expected visitation");
+        self.expected_visitation.record(
+            &self.ctx,
+            &mut encoder,
+            problem,
+            policy,
+            &a,
+            &b,
+            &visitation,
+            None,
+        );
+        self.submit(encoder)?;
+        Ok(visitation)
+    }
+
+    fn demonstration_visitation(&self, problem: &GpuProblem) -> Result<GpuTensor, BackendError> {
+        if !problem.spec.has_demonstrations() {
+            return Err(BackendError::NoDemonstration("demonstration visitation"));
+        }
+        let out = self.tensor(problem.spec.grid_len(), "demonstration visitation")?;
+        let mut encoder = self.encoder("demonstration visitation");
+        self.demonstration
+            .record_visitation(&self.ctx, &mut encoder, problem, &out);
+        self.submit(encoder)?;
+        Ok(out)
+    }
+
+    fn demonstration_scores(
+        &self,
+        problem: &GpuProblem,
+        policy: &GpuTensor,
+    ) -> Result<Vec<DemonstrationScore>, BackendError> {
+        if !problem.spec.has_demonstrations() {
+            return Err(BackendError::NoDemonstration("demonstration scores"));
+        }
+        policy.check_len("policy", problem.spec.grid_len() * MOVE_COUNT)?;
+        let scores = self.tensor(problem.spec.maps() * SCORE_FIELDS, "demonstration scores")?;
+        let mut encoder = self.encoder("demonstration scores");
+        self.demonstration
+            .record_scores(&self.ctx, &mut encoder, problem, policy, &scores);
+        self.submit(encoder)?;
+        let host = self.download(&scores)?;
+        Ok(host
+            .chunks(SCORE_FIELDS)
+            .map(|s| {
+                let impossible = s[2] > 0.0;
+                DemonstrationScore {
+                    log_likelihood: if impossible {
+                        f64::NEG_INFINITY
+                    } else {
+                        s[0] as f64
+                    },
+                    nll: if impossible {
+                        f64::INFINITY
+                    } else {
+                        s[1] as f64
+                    },
+                }
+            })
+            .collect())
+    }
+
+    fn maxent_gradient(
+        &self,
+        demonstration_visitation: &GpuTensor,
+        expected_visitation: &GpuTensor,
+    ) -> Result<GpuTensor, BackendError> {
+        expected_visitation.check_len("expected visitation", demonstration_visitation.len())?;
+        let gradient = self.tensor(demonstration_visitation.len(), "maxent gradient")?;
+        let mut encoder = self.encoder("maxent gradient");
+        self.maxent_gradient.record(
+            &self.ctx,
+            &mut encoder,
+            demonstration_visitation,
+            expected_visitation,
+            &gradient,
+        );
+        self.submit(encoder)?;
+        Ok(gradient)
+    }
+}

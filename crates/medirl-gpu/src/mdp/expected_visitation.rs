@@ -1,0 +1,96 @@
+//! Host side of `shaders/mdp/expected_visitation.wgsl`: D_0, K gather steps ping-ponging
+//! between two mass buffers inside one pass, then the length weighting.
+
+use super::GpuProblem;
+use crate::context::GpuContext;
+use crate::shaders;
+use crate::tensor::GpuTensor;
+use medirl_core::BackendError;
+
+pub struct ExpectedVisitation {
+    initialise: wgpu::ComputePipeline,
+    step: wgpu::ComputePipeline,
+    finalise: wgpu::ComputePipeline,
+}
+
+impl ExpectedVisitation {
+    pub fn new(device: &wgpu::Device) -> Result<Self, BackendError> {
+        let module = shaders::compile(
+            device,
+            "expected_visitation.wgsl",
+            shaders::expected_visitation(),
+        )?;
+        Ok(Self {
+            initialise: shaders::pipeline(device, &module, "visitation initialise", "initialise")?,
+            step: shaders::pipeline(device, &module, "visitation step", "step")?,
+            finalise: shaders::pipeline(device, &module, "visitation finalise", "finalise")?,
+        })
+    }
+
+    /// Records the whole forward pass into one compute pass; `visitation` receives E[μ].
+    /// `a` and `b` are scratch mass buffers of one grid each.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record(
+        &self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        problem: &GpuProblem,
+        policy: &GpuTensor,
+        a: &GpuTensor,
+        b: &GpuTensor,
+        visitation: &GpuTensor,
+        timestamp_writes: Option<wgpu::ComputePassTimestampWrites<'_>>,
+    ) {
+        let init = ctx.bind(
+            &self.initialise,
+            "visitation initialise",
+            &[
+                (0, problem.params.as_entire_binding()),
+                (1, problem.tasks.as_entire_binding()),
+                (4, a.binding()),
+                (5, visitation.binding()),
+            ],
+        );
+        let step = |from: &GpuTensor, to: &GpuTensor| {
+            ctx.bind(
+                &self.step,
+                "visitation step",
+                &[
+                    (0, problem.params.as_entire_binding()),
+                    (1, problem.tasks.as_entire_binding()),
+                    (2, policy.binding()),
+                    (3, from.binding()),
+                    (4, to.binding()),
+                    (5, visitation.binding()),
+                ],
+            )
+        };
+        let a_to_b = step(a, b);
+        let b_to_a = step(b, a);
+        let finalise = ctx.bind(
+            &self.finalise,
+            "visitation finalise",
+            &[
+                (0, problem.params.as_entire_binding()),
+                (2, policy.binding()),
+                (5, visitation.binding()),
+            ],
+        );
+        let (x, y, z) = problem.cell_workgroups();
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("expected visitation"),
+            timestamp_writes,
+        });
+        pass.set_pipeline(&self.initialise);
+        pass.set_bind_group(0, &init, &[]);
+        pass.dispatch_workgroups(x, y, z);
+        pass.set_pipeline(&self.step);
+        for t in 0..problem.spec.iterations() {
+            pass.set_bind_group(0, if t % 2 == 0 { &a_to_b } else { &b_to_a }, &[]);
+            pass.dispatch_workgroups(x, y, z);
+        }
+        pass.set_pipeline(&self.finalise);
+        pass.set_bind_group(0, &finalise, &[]);
+        pass.dispatch_workgroups(x, y, z);
+    }
+}

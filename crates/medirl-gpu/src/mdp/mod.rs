@@ -1,0 +1,153 @@
+//! The MDP kernels' host side: the `Params`/`Task` structs that mirror
+//! `shaders/mdp/grid.wgsl`, and a problem uploaded once per batch.
+
+pub mod demonstration;
+pub mod expected_visitation;
+pub mod maxent_gradient;
+pub mod soft_value_iteration;
+
+use crate::tensor::GpuTensor;
+use bytemuck::{Pod, Zeroable};
+use medirl_core::{BackendError, ProblemSpec};
+use wgpu::util::DeviceExt;
+
+/// Workgroup shape of the per-cell kernels (x = column, y = row); must match the WGSL.
+pub const TILE: u32 = 16;
+
+/// Mirrors `Params` in grid.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct Params {
+    pub height: u32,
+    pub width: u32,
+    pub maps: u32,
+    pub cells: u32,
+}
+
+/// Mirrors `Task` in grid.wgsl (32 bytes, so the storage array stride is the same on
+/// every backend).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct Task {
+    pub start: u32,
+    pub goal: u32,
+    pub discount: f32,
+    pub demo_offset: u32,
+    pub demo_moves: u32,
+    pub pad: [u32; 3],
+}
+
+/// A batch's shapes, tasks and demonstrations, resident on the device.
+pub struct GpuProblem {
+    pub spec: ProblemSpec,
+    pub params: wgpu::Buffer,
+    pub tasks: wgpu::Buffer,
+    /// s_i of every demonstration, concatenated (one zero when there are none).
+    pub demo_states: wgpu::Buffer,
+    /// a_i of every demonstration, concatenated.
+    pub demo_moves: wgpu::Buffer,
+}
+
+impl GpuProblem {
+    pub fn new(
+        device: &wgpu::Device,
+        limits: &wgpu::Limits,
+        spec: &ProblemSpec,
+    ) -> Result<Self, BackendError> {
+        let shape = spec.shape();
+        let maps = spec.maps() as u64;
+        let policy_bytes = spec.grid_len() as u64 * 8 * 4;
+        if policy_bytes > limits.max_storage_buffer_binding_size as u64
+            || policy_bytes > limits.max_buffer_size
+        {
+            return Err(BackendError::OutOfMemory(format!(
+                "a policy of {maps} maps of {}×{} needs {policy_bytes} bytes; this adapter binds at most {}",
+                shape.height, shape.width, limits.max_storage_buffer_binding_size
+            )));
+        }
+        if maps > limits.max_compute_workgroups_per_dimension as u64 {
+            return Err(BackendError::Device(format!(
+                "{maps} maps exceed the adapter's {} workgroups per dimension",
+                limits.max_compute_workgroups_per_dimension
+            )));
+        }
+        let params = Params {
+            height: shape.height as u32,
+            width: shape.width as u32,
+            maps: maps as u32,
+            cells: shape.cells() as u32,
+        };
+        let mut states = Vec::new();
+        let mut moves = Vec::new();
+        let tasks: Vec<Task> = spec
+            .tasks()
+            .iter()
+            .map(|t| {
+                let offset = states.len() as u32;
+                if let Some(demo) = &t.demonstration {
+                    for (cell, mv) in demo.cells().iter().zip(demo.moves()) {
+                        states.push(shape.state(*cell) as u32);
+                        moves.push(mv.index() as u32);
+                    }
+                }
+                Task {
+                    start: shape.state(t.start) as u32,
+                    goal: shape.state(t.goal) as u32,
+                    discount: t.discount as f32,
+                    demo_offset: offset,
+                    demo_moves: states.len() as u32 - offset,
+                    pad: [0; 3],
+                }
+            })
+            .collect();
+        if states.is_empty() {
+            // Storage bindings must not be empty.
+            states.push(0);
+            moves.push(0);
+        }
+        let init = |label, contents: &[u8], usage| {
+            device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents,
+                usage,
+            })
+        };
+        Ok(Self {
+            spec: spec.clone(),
+            params: init(
+                "mdp params",
+                bytemuck::bytes_of(&params),
+                wgpu::BufferUsages::UNIFORM,
+            ),
+            tasks: init(
+                "mdp tasks",
+                bytemuck::cast_slice(&tasks),
+                wgpu::BufferUsages::STORAGE,
+            ),
+            demo_states: init(
+                "demonstration states",
+                bytemuck::cast_slice(&states),
+                wgpu::BufferUsages::STORAGE,
+            ),
+            demo_moves: init(
+                "demonstration moves",
+                bytemuck::cast_slice(&moves),
+                wgpu::BufferUsages::STORAGE,
+            ),
+        })
+    }
+
+    /// Workgroups covering every cell of every map.
+    pub fn cell_workgroups(&self) -> (u32, u32, u32) {
+        let shape = self.spec.shape();
+        (
+            (shape.width as u32).div_ceil(TILE),
+            (shape.height as u32).div_ceil(TILE),
+            self.spec.maps() as u32,
+        )
+    }
+
+    pub fn check_grid(&self, what: &'static str, tensor: &GpuTensor) -> Result<(), BackendError> {
+        tensor.check_len(what, self.spec.grid_len())
+    }
+}

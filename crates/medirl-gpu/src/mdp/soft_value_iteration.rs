@@ -1,0 +1,114 @@
+//! Host side of `shaders/mdp/soft_value_iteration.wgsl`: V_0, K sweeps ping-ponging
+//! between two buffers inside one compute pass, and the policy from V_K.
+
+use super::GpuProblem;
+use crate::context::GpuContext;
+use crate::shaders;
+use crate::tensor::GpuTensor;
+use medirl_core::BackendError;
+
+pub struct SoftValueIteration {
+    initialise: wgpu::ComputePipeline,
+    sweep: wgpu::ComputePipeline,
+    policy: wgpu::ComputePipeline,
+}
+
+impl SoftValueIteration {
+    pub fn new(device: &wgpu::Device) -> Result<Self, BackendError> {
+        let module = shaders::compile(
+            device,
+            "soft_value_iteration.wgsl",
+            shaders::soft_value_iteration(),
+        )?;
+        Ok(Self {
+            initialise: shaders::pipeline(device, &module, "svi initialise", "initialise")?,
+            sweep: shaders::pipeline(device, &module, "svi sweep", "sweep")?,
+            policy: shaders::pipeline(device, &module, "svi policy", "policy")?,
+        })
+    }
+
+    /// Records V_0 into `a` and K sweeps alternating a→b, b→a, all in one pass with no
+    /// host round trip. Returns true when V_K ends in `a` (K even).
+    pub fn record_values(
+        &self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        problem: &GpuProblem,
+        reward: &GpuTensor,
+        a: &GpuTensor,
+        b: &GpuTensor,
+        timestamp_writes: Option<wgpu::ComputePassTimestampWrites<'_>>,
+    ) -> bool {
+        let init = ctx.bind(
+            &self.initialise,
+            "svi initialise",
+            &[
+                (0, problem.params.as_entire_binding()),
+                (1, problem.tasks.as_entire_binding()),
+                (4, a.binding()),
+            ],
+        );
+        let sweep = |from: &GpuTensor, to: &GpuTensor| {
+            ctx.bind(
+                &self.sweep,
+                "svi sweep",
+                &[
+                    (0, problem.params.as_entire_binding()),
+                    (1, problem.tasks.as_entire_binding()),
+                    (2, reward.binding()),
+                    (3, from.binding()),
+                    (4, to.binding()),
+                ],
+            )
+        };
+        let a_to_b = sweep(a, b);
+        let b_to_a = sweep(b, a);
+        let (x, y, z) = problem.cell_workgroups();
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("soft value iteration"),
+            timestamp_writes,
+        });
+        pass.set_pipeline(&self.initialise);
+        pass.set_bind_group(0, &init, &[]);
+        pass.dispatch_workgroups(x, y, z);
+        // wgpu orders the dispatches of one pass and inserts the storage barriers between them.
+        pass.set_pipeline(&self.sweep);
+        let iterations = problem.spec.iterations();
+        for k in 0..iterations {
+            pass.set_bind_group(0, if k % 2 == 0 { &a_to_b } else { &b_to_a }, &[]);
+            pass.dispatch_workgroups(x, y, z);
+        }
+        iterations % 2 == 0
+    }
+
+    /// Records π from V_K into `policy` (`[map][row][col][move]`).
+    pub fn record_policy(
+        &self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        problem: &GpuProblem,
+        reward: &GpuTensor,
+        values: &GpuTensor,
+        policy: &GpuTensor,
+    ) {
+        let group = ctx.bind(
+            &self.policy,
+            "svi policy",
+            &[
+                (0, problem.params.as_entire_binding()),
+                (1, problem.tasks.as_entire_binding()),
+                (2, reward.binding()),
+                (3, values.binding()),
+                (5, policy.binding()),
+            ],
+        );
+        let (x, y, z) = problem.cell_workgroups();
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("policy"),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(&self.policy);
+        pass.set_bind_group(0, &group, &[]);
+        pass.dispatch_workgroups(x, y, z);
+    }
+}

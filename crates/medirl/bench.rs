@@ -1,0 +1,129 @@
+//! `medirl bench`: benchmark figures as one JSON line, for docs/benchmarks.md.
+
+use crate::select::{self, BackendKind};
+use crate::with_backend;
+use anyhow::Result;
+use clap::{Args, Subcommand};
+use medirl_core::{Backend, GridShape, MapTask, ProblemSpec};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::time::Instant;
+
+#[derive(Subcommand, Debug)]
+pub enum BenchCommand {
+    /// Soft value iteration + policy + forward pass on a batch of random square maps.
+    Mdp(MdpBenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct MdpBenchArgs {
+    #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
+    backend: BackendKind,
+    #[arg(long)]
+    adapter: Option<String>,
+    /// Maps per batch.
+    #[arg(long, default_value_t = 8)]
+    batch: usize,
+    /// Side of each (square) map in cells.
+    #[arg(long, default_value_t = 100)]
+    size: usize,
+    /// K: sweeps and forward steps.
+    #[arg(long, default_value_t = 150)]
+    iterations: usize,
+    #[arg(long, default_value_t = 0.99)]
+    discount: f64,
+    /// Timed repetitions after one warm-up; the median is reported.
+    #[arg(long, default_value_t = 5)]
+    repeats: usize,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+#[derive(Serialize)]
+struct MdpBenchReport {
+    backend: String,
+    adapter: String,
+    batch: usize,
+    size: usize,
+    iterations: usize,
+    ms_per_batch: f64,
+    maps_per_s: f64,
+    repeats: usize,
+    ms_min: f64,
+    ms_max: f64,
+}
+
+pub fn run(command: BenchCommand) -> Result<()> {
+    match command {
+        BenchCommand::Mdp(args) => mdp(args),
+    }
+}
+
+/// A batch of random cost maps (costs in [0.2, 2)) with random distinct starts and goals.
+pub fn random_problem(
+    batch: usize,
+    shape: GridShape,
+    iterations: usize,
+    discount: f64,
+    seed: u64,
+) -> Result<(ProblemSpec, Vec<f32>)> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let reward = (0..batch * shape.cells())
+        .map(|_| -rng.random_range(0.2f32..2.0))
+        .collect();
+    let tasks = (0..batch)
+        .map(|_| {
+            let start = shape.cell(rng.random_range(0..shape.cells()));
+            let mut goal = shape.cell(rng.random_range(0..shape.cells()));
+            if goal == start {
+                goal = shape.cell((shape.state(start) + 1) % shape.cells());
+            }
+            MapTask::new(start, goal, discount)
+        })
+        .collect();
+    Ok((ProblemSpec::new(shape, tasks, iterations)?, reward))
+}
+
+fn mdp(args: MdpBenchArgs) -> Result<()> {
+    let shape = GridShape::new(args.size, args.size);
+    let (spec, reward) =
+        random_problem(args.batch, shape, args.iterations, args.discount, args.seed)?;
+    spec.check_reward(&reward)?;
+    let backend = select::open(args.backend, args.adapter.as_deref())?;
+    let (info, times) = with_backend!(&backend, |b| {
+        let problem = b.prepare(&spec)?;
+        let reward = b.upload(&reward)?;
+        let mut times = Vec::new();
+        for i in 0..=args.repeats.max(1) {
+            let t = Instant::now();
+            let values = b.soft_value_iteration(&problem, &reward)?;
+            let policy = b.policy(&problem, &reward, &values)?;
+            let visitation = b.expected_visitation(&problem, &policy)?;
+            // Reading the result back is what makes the device finish the work.
+            let host = b.download(&visitation)?;
+            std::hint::black_box(host);
+            if i > 0 {
+                times.push(t.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+        (b.info(), times)
+    });
+    let mut sorted = times.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted[sorted.len() / 2];
+    let report = MdpBenchReport {
+        backend: info.backend,
+        adapter: info.adapter,
+        batch: args.batch,
+        size: args.size,
+        iterations: args.iterations,
+        ms_per_batch: median,
+        maps_per_s: args.batch as f64 / (median / 1e3),
+        repeats: times.len(),
+        ms_min: sorted[0],
+        ms_max: sorted[sorted.len() - 1],
+    };
+    println!("{}", serde_json::to_string(&report)?);
+    Ok(())
+}
