@@ -52,6 +52,54 @@ struct MdpBenchReport {
     repeats: usize,
     ms_min: f64,
     ms_max: f64,
+    /// GPU timestamp figures (adapters with timestamp queries only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    gpu: Option<GpuFigures>,
+}
+
+/// What the timestamp queries say about one solve, and the bandwidth it implies.
+#[derive(Serialize)]
+struct GpuFigures {
+    soft_value_iteration_ms: f64,
+    expected_visitation_ms: f64,
+    sweep_us: f64,
+    forward_step_us: f64,
+    /// Bytes a sweep must touch (read V and r, write V: 12 B a cell) over the sweep time.
+    sweep_gb_per_s: f64,
+    /// Bytes a forward step must touch (read D and π, update the occupancy, write D: 48 B a cell).
+    forward_step_gb_per_s: f64,
+}
+
+/// Bytes one soft VI sweep must move per cell: read V and r, write V.
+pub const SWEEP_BYTES_PER_CELL: f64 = 12.0;
+/// Bytes one forward step must move per cell: read D and 8 π, read and write Σ_t D, write D.
+pub const FORWARD_BYTES_PER_CELL: f64 = 48.0;
+
+fn gpu_figures(
+    backend: &select::AnyBackend,
+    spec: &ProblemSpec,
+    reward: &[f32],
+) -> Result<Option<GpuFigures>> {
+    let select::AnyBackend::Gpu(gpu) = backend else {
+        return Ok(None);
+    };
+    let problem = gpu.prepare(spec)?;
+    let reward = gpu.upload(reward)?;
+    let Some(times) = gpu.profile_mdp(&problem, &reward)? else {
+        return Ok(None);
+    };
+    let k = spec.iterations() as f64;
+    let cells = spec.grid_len() as f64;
+    let sweep_s = times.soft_value_iteration_ms / 1e3 / k;
+    let step_s = times.expected_visitation_ms / 1e3 / k;
+    Ok(Some(GpuFigures {
+        soft_value_iteration_ms: times.soft_value_iteration_ms,
+        expected_visitation_ms: times.expected_visitation_ms,
+        sweep_us: sweep_s * 1e6,
+        forward_step_us: step_s * 1e6,
+        sweep_gb_per_s: cells * SWEEP_BYTES_PER_CELL / sweep_s / 1e9,
+        forward_step_gb_per_s: cells * FORWARD_BYTES_PER_CELL / step_s / 1e9,
+    }))
 }
 
 pub fn run(command: BenchCommand) -> Result<()> {
@@ -123,6 +171,7 @@ fn mdp(args: MdpBenchArgs) -> Result<()> {
         repeats: times.len(),
         ms_min: sorted[0],
         ms_max: sorted[sorted.len() - 1],
+        gpu: gpu_figures(&backend, &spec, &reward)?,
     };
     println!("{}", serde_json::to_string(&report)?);
     Ok(())

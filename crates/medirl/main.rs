@@ -34,10 +34,16 @@ enum Command {
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
+        Err(e) if e.use_stderr() => {
+            // One line naming the flag and value; clap's usage footer would make it four.
+            let rendered = e.render().to_string();
+            eprintln!("{}", rendered.lines().next().unwrap_or("error: invalid arguments"));
+            return ExitCode::from(2);
+        }
         Err(e) => {
+            // --help and --version.
             let _ = e.print();
-            // clap uses 2 for usage errors and 0 for --help/--version.
-            return ExitCode::from(e.exit_code() as u8);
+            return ExitCode::SUCCESS;
         }
     };
     let result = match cli.command {
