@@ -1,3 +1,5 @@
+#![allow(clippy::needless_range_loop)] // index loops mirror the formulas over states
+
 //! The reference MDP pinned against hand computation, brute-force path enumeration,
 //! finite differences and structural properties. Each test names the rule of `MDP.md`
 //! it pins; `docs/mdp.md` points back here.
@@ -102,7 +104,7 @@ fn corridor_values_by_hand() {
     let v3 = values(shape, &r, goal, g, 3);
     let want = [
         -1.0 + g * (-1.0 - g),
-        -1.0 + g * -1.0, // W leads to V_2(0) = −∞
+        -1.0 - g, // E to V_2(2) = −1; W leads to V_2(0) = −∞
         lse(&[-1.0, -1.0 + g * (-1.0 - g)]),
         0.0,
     ];

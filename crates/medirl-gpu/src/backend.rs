@@ -63,7 +63,7 @@ impl GpuBackend {
     pub fn tensor(&self, len: usize, label: &str) -> Result<GpuTensor, BackendError> {
         let bytes = (len as u64) * 4;
         if bytes > self.ctx.limits.max_buffer_size
-            || bytes > self.ctx.limits.max_storage_buffer_binding_size as u64
+            || bytes > self.ctx.limits.max_storage_buffer_binding_size
         {
             return Err(BackendError::OutOfMemory(format!(
                 "{label}: {bytes} bytes exceed the adapter's buffer limit"

@@ -57,7 +57,7 @@ impl GpuProblem {
         let shape = spec.shape();
         let maps = spec.maps() as u64;
         let policy_bytes = spec.grid_len() as u64 * 8 * 4;
-        if policy_bytes > limits.max_storage_buffer_binding_size as u64
+        if policy_bytes > limits.max_storage_buffer_binding_size
             || policy_bytes > limits.max_buffer_size
         {
             return Err(BackendError::OutOfMemory(format!(

@@ -29,6 +29,7 @@ impl SoftValueIteration {
 
     /// Records V_0 into `a` and K sweeps alternating a→b, b→a, all in one pass with no
     /// host round trip. Returns true when V_K ends in `a` (K even).
+    #[allow(clippy::too_many_arguments)]
     pub fn record_values(
         &self,
         ctx: &GpuContext,

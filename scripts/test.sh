@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# The test command of the README: checks (and where it may, installs) the software Vulkan
+# adapter the GPU tests run on, then runs every test of the workspace.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+# wgpu's Vulkan loader and Mesa warn without a runtime directory.
+export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
+
+have_vulkan_icd() {
+  ls /usr/share/vulkan/icd.d/*.json /etc/vulkan/icd.d/*.json 2>/dev/null | grep -q .
+}
+
+if ! have_vulkan_icd; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    echo "test.sh: no Vulkan driver found; installing mesa-vulkan-drivers (lavapipe)" >&2
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq mesa-vulkan-drivers >/dev/null
+  else
+    echo "test.sh: no Vulkan driver found. The GPU tests need one: install Mesa's software" >&2
+    echo "  Vulkan driver (Debian/Ubuntu: sudo apt-get install mesa-vulkan-drivers) or a GPU driver." >&2
+    exit 1
+  fi
+fi
+
+cargo test --workspace --all-targets "$@"
