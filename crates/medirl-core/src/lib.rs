@@ -9,6 +9,7 @@ pub mod cpu;
 pub mod grid;
 pub mod mdp;
 pub mod metrics;
+pub mod picture;
 pub mod problem;
 
 pub use backend::{solve, Backend, BackendError, BackendInfo, Solution};
