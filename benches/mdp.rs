@@ -62,10 +62,17 @@ fn bench_mdp(c: &mut Criterion) {
         let gr = gpu.upload(&reward).unwrap();
         group.bench_function(BenchmarkId::new("gpu", &label), |b| {
             b.iter_custom(|iters| {
-                gpu_time(gpu, iters, || {
-                    let v = gpu.soft_value_iteration(&gp, &gr).unwrap();
-                    gpu.download(&v).unwrap();
-                }, |t| t.soft_value_iteration_ms, &gp, &gr)
+                gpu_time(
+                    gpu,
+                    iters,
+                    || {
+                        let v = gpu.soft_value_iteration(&gp, &gr).unwrap();
+                        gpu.download(&v).unwrap();
+                    },
+                    |t| t.soft_value_iteration_ms,
+                    &gp,
+                    &gr,
+                )
             })
         });
     }
@@ -84,10 +91,17 @@ fn bench_mdp(c: &mut Criterion) {
         let gpi = gpu.policy(&gp, &gr, &gv).unwrap();
         group.bench_function(BenchmarkId::new("gpu", &label), |b| {
             b.iter_custom(|iters| {
-                gpu_time(gpu, iters, || {
-                    let e = gpu.expected_visitation(&gp, &gpi).unwrap();
-                    gpu.download(&e).unwrap();
-                }, |t| t.expected_visitation_ms, &gp, &gr)
+                gpu_time(
+                    gpu,
+                    iters,
+                    || {
+                        let e = gpu.expected_visitation(&gp, &gpi).unwrap();
+                        gpu.download(&e).unwrap();
+                    },
+                    |t| t.expected_visitation_ms,
+                    &gp,
+                    &gr,
+                )
             })
         });
     }

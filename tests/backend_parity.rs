@@ -40,7 +40,14 @@ fn cases(with_demos: bool) -> Vec<Case> {
         },
         Case {
             name: "unreachable regions (K shorter than the grid)",
-            spec: random_spec(2, odd, if with_demos { 40 } else { 9 }, &[0.95, 1.0], with_demos, 3),
+            spec: random_spec(
+                2,
+                odd,
+                if with_demos { 40 } else { 9 },
+                &[0.95, 1.0],
+                with_demos,
+                3,
+            ),
             reward: random_reward(2, odd, (0.5, 2.0), 13),
         },
     ]
@@ -88,8 +95,11 @@ fn check_solution<B: Backend>(backend: &B) {
         );
         if let Some(demo) = &got.demonstration {
             let mu_d = want.demo_visitation.as_ref().unwrap();
-            let want_gradient: Vec<f64> =
-                mu_d.iter().zip(&want.visitation).map(|(d, e)| d - e).collect();
+            let want_gradient: Vec<f64> = mu_d
+                .iter()
+                .zip(&want.visitation)
+                .map(|(d, e)| d - e)
+                .collect();
             let abs = demo
                 .gradient
                 .iter()
@@ -100,7 +110,12 @@ fn check_solution<B: Backend>(backend: &B) {
                 abs < 1e-4 * scale,
                 "{name}: gradient absolute error {abs:.2e}"
             );
-            for (m, (g, w)) in demo.scores.iter().zip(want.scores.as_ref().unwrap()).enumerate() {
+            for (m, (g, w)) in demo
+                .scores
+                .iter()
+                .zip(want.scores.as_ref().unwrap())
+                .enumerate()
+            {
                 for (what, a, b) in [
                     ("log-likelihood", g.log_likelihood, w.log_likelihood),
                     ("NLL", g.nll, w.nll),
@@ -167,5 +182,9 @@ fn gpu_buffers_are_pooled() {
     solve(backend, &spec, &reward).unwrap();
     let free = backend.pool().free_buffers();
     solve(backend, &spec, &reward).unwrap();
-    assert_eq!(backend.pool().free_buffers(), free, "a second solve must reuse, not grow");
+    assert_eq!(
+        backend.pool().free_buffers(),
+        free,
+        "a second solve must reuse, not grow"
+    );
 }

@@ -123,8 +123,17 @@ fn cost_maps_in_float64_are_accepted() {
     write_npy(&cost, &[5, 3], &[5.0f64; 15]);
     let out = dir.path().join("out");
     run_ok(&[
-        "solve", "--cost", cost.to_str().unwrap(), "--start", "0,0", "--goal", "4,2",
-        "--backend", "cpu", "--out", out.to_str().unwrap(),
+        "solve",
+        "--cost",
+        cost.to_str().unwrap(),
+        "--start",
+        "0,0",
+        "--goal",
+        "4,2",
+        "--backend",
+        "cpu",
+        "--out",
+        out.to_str().unwrap(),
     ]);
     let (shape, values) = read_npy(&out.join("value.npy"));
     assert_eq!(shape, [5, 3]);
@@ -189,7 +198,19 @@ fn bad_inputs_exit_with_code_2_and_say_why() {
     let long_demo = demo_file(d, DEMO);
     let long_demo = long_demo.to_str().unwrap();
     let base = |map: &'static str| {
-        vec!["solve", "--reward", map, "--start", "3,0", "--goal", "3,10", "--backend", "cpu", "--out", o]
+        vec![
+            "solve",
+            "--reward",
+            map,
+            "--start",
+            "3,0",
+            "--goal",
+            "3,10",
+            "--backend",
+            "cpu",
+            "--out",
+            o,
+        ]
     };
     let cases: Vec<(Vec<&str>, &str)> = vec![
         (base(leak(&nan)), "not finite"),
@@ -199,52 +220,140 @@ fn bad_inputs_exit_with_code_2_and_say_why() {
         (base(leak(&garbage)), "not a valid .npy"),
         (base(leak(&d.join("missing.npy"))), "cannot read"),
         (
-            vec!["solve", "--reward", g, "--start", "7,0", "--goal", "3,10", "--out", o],
+            vec![
+                "solve", "--reward", g, "--start", "7,0", "--goal", "3,10", "--out", o,
+            ],
             "start (7, 0) is off",
         ),
         (
-            vec!["solve", "--reward", g, "--start", "3,0", "--goal", "3,11", "--out", o],
+            vec![
+                "solve", "--reward", g, "--start", "3,0", "--goal", "3,11", "--out", o,
+            ],
             "goal (3, 11) is off",
         ),
         (
-            vec!["solve", "--reward", g, "--start", "3,0", "--goal", "3,0", "--out", o],
+            vec![
+                "solve", "--reward", g, "--start", "3,0", "--goal", "3,0", "--out", o,
+            ],
             "same cell",
         ),
         (
-            vec!["solve", "--reward", g, "--start", "3,x", "--goal", "3,0", "--out", o],
+            vec![
+                "solve", "--reward", g, "--start", "3,x", "--goal", "3,0", "--out", o,
+            ],
             "not a non-negative integer",
         ),
         (
-            vec!["solve", "--reward", g, "--start", "3,0", "--goal", "3,10", "--discount", "1.5", "--out", o],
+            vec![
+                "solve",
+                "--reward",
+                g,
+                "--start",
+                "3,0",
+                "--goal",
+                "3,10",
+                "--discount",
+                "1.5",
+                "--out",
+                o,
+            ],
             "discount",
         ),
         (
-            vec!["solve", "--reward", g, "--start", "3,0", "--goal", "3,10", "--demo", na.to_str().unwrap(), "--out", o],
+            vec![
+                "solve",
+                "--reward",
+                g,
+                "--start",
+                "3,0",
+                "--goal",
+                "3,10",
+                "--demo",
+                na.to_str().unwrap(),
+                "--out",
+                o,
+            ],
             "not 8-adjacent",
         ),
         (
-            vec!["solve", "--reward", g, "--start", "3,0", "--goal", "3,10", "--demo", wrong_start.to_str().unwrap(), "--out", o],
+            vec![
+                "solve",
+                "--reward",
+                g,
+                "--start",
+                "3,0",
+                "--goal",
+                "3,10",
+                "--demo",
+                wrong_start.to_str().unwrap(),
+                "--out",
+                o,
+            ],
             "is not the start",
         ),
         (
-            vec!["solve", "--reward", g, "--start", "3,0", "--goal", "3,10", "--demo", wrong_end.to_str().unwrap(), "--out", o],
+            vec![
+                "solve",
+                "--reward",
+                g,
+                "--start",
+                "3,0",
+                "--goal",
+                "3,10",
+                "--demo",
+                wrong_end.to_str().unwrap(),
+                "--out",
+                o,
+            ],
             "is not the goal",
         ),
         (
-            vec!["solve", "--reward", g, "--start", "3,0", "--goal", "3,10", "--iterations", "5", "--demo", long_demo, "--out", o],
+            vec![
+                "solve",
+                "--reward",
+                g,
+                "--start",
+                "3,0",
+                "--goal",
+                "3,10",
+                "--iterations",
+                "5",
+                "--demo",
+                long_demo,
+                "--out",
+                o,
+            ],
             "unreachable along it",
         ),
     ];
     for (args, expect) in cases {
         let stderr = run_bad(&args, &out);
-        assert!(stderr.contains(expect), "{args:?}: expected '{expect}' in: {stderr}");
+        assert!(
+            stderr.contains(expect),
+            "{args:?}: expected '{expect}' in: {stderr}"
+        );
         assert_eq!(stderr.trim().lines().count(), 1, "one line, got: {stderr}");
     }
     // The map's file name is in the message for map errors.
     let stderr = run_bad(&base(leak(&nan)), &out);
-    assert!(stderr.contains("nan.npy") && stderr.contains("(1, 1)"), "{stderr}");
+    assert!(
+        stderr.contains("nan.npy") && stderr.contains("(1, 1)"),
+        "{stderr}"
+    );
 
-    let bad_out = vec!["solve", "--reward", g, "--start", "3,0", "--goal", "3,10", "--backend", "cpu", "--out", unwritable.to_str().unwrap()];
+    let bad_out = vec![
+        "solve",
+        "--reward",
+        g,
+        "--start",
+        "3,0",
+        "--goal",
+        "3,10",
+        "--backend",
+        "cpu",
+        "--out",
+        unwritable.to_str().unwrap(),
+    ];
     let output = medirl().args(&bad_out).output().unwrap();
     assert_eq!(output.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&output.stderr).contains("cannot create output directory"));
@@ -258,7 +367,19 @@ fn an_existing_output_is_kept_unless_forced() {
     std::fs::create_dir(&out).unwrap();
     std::fs::write(out.join("keep.txt"), b"mine").unwrap();
     let args = |force: bool| {
-        let mut a = vec!["solve", "--reward", reward.to_str().unwrap(), "--start", "0,0", "--goal", "6,10", "--backend", "cpu", "--out", out.to_str().unwrap()];
+        let mut a = vec![
+            "solve",
+            "--reward",
+            reward.to_str().unwrap(),
+            "--start",
+            "0,0",
+            "--goal",
+            "6,10",
+            "--backend",
+            "cpu",
+            "--out",
+            out.to_str().unwrap(),
+        ];
         if force {
             a.push("--force");
         }

@@ -37,7 +37,13 @@ fn main() -> ExitCode {
         Err(e) if e.use_stderr() => {
             // One line naming the flag and value; clap's usage footer would make it four.
             let rendered = e.render().to_string();
-            eprintln!("{}", rendered.lines().next().unwrap_or("error: invalid arguments"));
+            eprintln!(
+                "{}",
+                rendered
+                    .lines()
+                    .next()
+                    .unwrap_or("error: invalid arguments")
+            );
             return ExitCode::from(2);
         }
         Err(e) => {

@@ -107,7 +107,9 @@ pub fn reference(spec: &ProblemSpec, reward: &[f32]) -> Reference {
         values: vec![0.0; spec.grid_len()],
         policy: vec![0.0; spec.grid_len() * MOVE_COUNT],
         visitation: vec![0.0; spec.grid_len()],
-        demo_visitation: spec.has_demonstrations().then(|| vec![0.0; spec.grid_len()]),
+        demo_visitation: spec
+            .has_demonstrations()
+            .then(|| vec![0.0; spec.grid_len()]),
         scores: spec.has_demonstrations().then(Vec::new),
     };
     for (m, task) in spec.tasks().iter().enumerate() {
@@ -129,7 +131,12 @@ pub fn reference(spec: &ProblemSpec, reward: &[f32]) -> Reference {
             out.scores.as_mut(),
             task.demonstration.as_ref(),
         ) {
-            mdp::demonstration_visitation(shape, demo, task.discount, &mut dv[m * cells..(m + 1) * cells]);
+            mdp::demonstration_visitation(
+                shape,
+                demo,
+                task.discount,
+                &mut dv[m * cells..(m + 1) * cells],
+            );
             scores.push(mdp::demonstration_score(shape, pi, demo, task.discount));
         }
     }
