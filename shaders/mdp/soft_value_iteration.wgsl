@@ -9,44 +9,57 @@
 @group(0) @binding(4) var<storage, read_write> values_out: array<f32>;
 @group(0) @binding(5) var<storage, read_write> policy_out: array<f32>;
 
-// Q(s, a) = len(a)·r(s) + γ·V(T(s, a)); UNREACHABLE for moves off the grid or into
-// unreachable states. Returns the maximum in `q_max`.
+// Q(s, a) = len(a)·r(s) + γ·V(T(s, a)) for one move, UNREACHABLE when the move leaves the
+// grid or enters an unreachable state. The load index is clamped so that every lane loads
+// in bounds and the select discards what it must: branch-free, which is what lets a SIMD
+// software adapter (lavapipe) keep all lanes busy.
+fn move_q(base: u32, row: i32, col: i32, dr: i32, dc: i32, earned: f32, discount: f32) -> f32 {
+    let r = row + dr;
+    let c = col + dc;
+    let inside = r >= 0 && c >= 0 && r < i32(params.height) && c < i32(params.width);
+    let t = u32(clamp(r, 0, i32(params.height) - 1)) * params.width
+        + u32(clamp(c, 0, i32(params.width) - 1));
+    let v = values_in[base + t];
+    return select(UNREACHABLE, earned + discount * v, inside && v > REACHABLE_ABOVE);
+}
+
+// The eight Q values of a cell, in the canonical move order.
 struct SoftQ {
-    q: array<f32, 8>,
+    q0: f32, q1: f32, q2: f32, q3: f32, q4: f32, q5: f32, q6: f32, q7: f32,
     q_max: f32,
 }
 
 fn soft_q(map: u32, row: u32, col: u32, discount: f32) -> SoftQ {
     let base = map * params.cells;
-    let r = reward[base + row * params.width + col];
-    var out: SoftQ;
-    out.q_max = UNREACHABLE;
-    for (var a = 0u; a < 8u; a++) {
-        out.q[a] = UNREACHABLE;
-        let t = neighbour(row, col, a);
-        if (t >= 0) {
-            let v = values_in[base + u32(t)];
-            if (v > REACHABLE_ABOVE) {
-                out.q[a] = MOVE_LENGTH[a] * r + discount * v;
-                out.q_max = max(out.q_max, out.q[a]);
-            }
-        }
-    }
-    return out;
+    let straight = reward[base + row * params.width + col];
+    let diagonal = straight * 1.41421356;
+    let r = i32(row);
+    let c = i32(col);
+    var o: SoftQ;
+    o.q0 = move_q(base, r, c, -1, 0, straight, discount);
+    o.q1 = move_q(base, r, c, -1, 1, diagonal, discount);
+    o.q2 = move_q(base, r, c, 0, 1, straight, discount);
+    o.q3 = move_q(base, r, c, 1, 1, diagonal, discount);
+    o.q4 = move_q(base, r, c, 1, 0, straight, discount);
+    o.q5 = move_q(base, r, c, 1, -1, diagonal, discount);
+    o.q6 = move_q(base, r, c, 0, -1, straight, discount);
+    o.q7 = move_q(base, r, c, -1, -1, diagonal, discount);
+    o.q_max = max(max(max(o.q0, o.q1), max(o.q2, o.q3)), max(max(o.q4, o.q5), max(o.q6, o.q7)));
+    return o;
 }
 
-// Stable max-shifted logsumexp over the reachable entries; UNREACHABLE if there are none.
+// Stable max-shifted logsumexp; UNREACHABLE when no move is reachable. Unreachable terms
+// are −1e30 below a finite maximum, so their exp is exactly 0.
 fn soft_max(sq: SoftQ) -> f32 {
-    if (sq.q_max <= REACHABLE_ABOVE) {
-        return UNREACHABLE;
-    }
-    var total = 0.0;
-    for (var a = 0u; a < 8u; a++) {
-        if (sq.q[a] > REACHABLE_ABOVE) {
-            total += exp(sq.q[a] - sq.q_max);
-        }
-    }
-    return sq.q_max + log(total);
+    let m = sq.q_max;
+    let total = exp(sq.q0 - m) + exp(sq.q1 - m) + exp(sq.q2 - m) + exp(sq.q3 - m)
+        + exp(sq.q4 - m) + exp(sq.q5 - m) + exp(sq.q6 - m) + exp(sq.q7 - m);
+    return select(UNREACHABLE, m + log(total), m > REACHABLE_ABOVE);
+}
+
+// The policy entry of one move: exp(Q − V) where the move is reachable.
+fn move_probability(q: f32, v: f32) -> f32 {
+    return select(0.0, exp(q - v), q > REACHABLE_ABOVE);
 }
 
 // V_0: 0 at the goal, unreachable elsewhere.
@@ -102,7 +115,12 @@ fn policy(@builtin(global_invocation_id) id: vec3<u32>) {
         }
         return;
     }
-    for (var a = 0u; a < 8u; a++) {
-        policy_out[out + a] = select(0.0, exp(sq.q[a] - v), sq.q[a] > REACHABLE_ABOVE);
-    }
+    policy_out[out] = move_probability(sq.q0, v);
+    policy_out[out + 1u] = move_probability(sq.q1, v);
+    policy_out[out + 2u] = move_probability(sq.q2, v);
+    policy_out[out + 3u] = move_probability(sq.q3, v);
+    policy_out[out + 4u] = move_probability(sq.q4, v);
+    policy_out[out + 5u] = move_probability(sq.q5, v);
+    policy_out[out + 6u] = move_probability(sq.q6, v);
+    policy_out[out + 7u] = move_probability(sq.q7, v);
 }
