@@ -22,7 +22,22 @@ fn initialise(@builtin(global_invocation_id) id: vec3<u32>) {
     visitation[i] = 0.0;
 }
 
-// Adds D_t to the occupancy (zero at the goal: absorbed) and computes D_{t+1}.
+// What predecessor `(row − dr, col − dc)` sends into `(row, col)` by move `a`: D_t·π(a|p),
+// zero when the predecessor lies off the grid or is the (absorbing) goal. The load index is
+// clamped into the grid and a select discards it, so the code is branch-free and the SIMD
+// lanes of a software adapter stay busy.
+fn inflow(base: u32, row: i32, col: i32, dr: i32, dc: i32, a: u32, goal: u32) -> f32 {
+    let r = row - dr;
+    let c = col - dc;
+    let inside = r >= 0 && c >= 0 && r < i32(params.height) && c < i32(params.width);
+    let p = u32(clamp(r, 0, i32(params.height) - 1)) * params.width
+        + u32(clamp(c, 0, i32(params.width) - 1));
+    let sent = mass_in[base + p] * policy[(base + p) * 8u + a];
+    return select(0.0, sent, inside && p != goal);
+}
+
+// Adds D_t to the occupancy (zero at the goal: absorbed) and computes D_{t+1}. The eight
+// predecessors in the canonical move order (N NE E SE S SW W NW).
 @compute @workgroup_size(16, 16, 1)
 fn step(@builtin(global_invocation_id) id: vec3<u32>) {
     if (id.x >= params.width || id.y >= params.height || id.z >= params.maps) {
@@ -31,18 +46,16 @@ fn step(@builtin(global_invocation_id) id: vec3<u32>) {
     let task = tasks[id.z];
     let base = id.z * params.cells;
     let s = id.y * params.width + id.x;
-    if (s != task.goal) {
-        visitation[base + s] += mass_in[base + s];
-    }
-    var inflow = 0.0;
-    for (var a = 0u; a < 8u; a++) {
-        let p = predecessor(id.y, id.x, a);
-        if (p >= 0 && u32(p) != task.goal) {
-            let source = base + u32(p);
-            inflow += mass_in[source] * policy[source * 8u + a];
-        }
-    }
-    mass_out[base + s] = task.discount * inflow;
+    let here = mass_in[base + s];
+    visitation[base + s] += select(here, 0.0, s == task.goal);
+    let r = i32(id.y);
+    let c = i32(id.x);
+    let g = task.goal;
+    let total = inflow(base, r, c, -1, 0, 0u, g) + inflow(base, r, c, -1, 1, 1u, g)
+        + inflow(base, r, c, 0, 1, 2u, g) + inflow(base, r, c, 1, 1, 3u, g)
+        + inflow(base, r, c, 1, 0, 4u, g) + inflow(base, r, c, 1, -1, 5u, g)
+        + inflow(base, r, c, 0, -1, 6u, g) + inflow(base, r, c, -1, -1, 7u, g);
+    mass_out[base + s] = task.discount * total;
 }
 
 // E[μ](s) = (Σ_t D_t(s))·Σ_a π(a|s)·len(a).
