@@ -112,6 +112,18 @@ fn solve_writes_every_output_with_the_right_shape() {
         assert!(nll > 0.0 && nll < 40.0, "NLL {nll}");
         assert!(summary["log_likelihood"].as_f64().unwrap() < 0.0);
         assert!(summary["adapter"].as_str().unwrap().len() > 2);
+        // 7×11 cells, each drawn 400 / 11 = 36 → clamped to 8 pixels wide.
+        for picture in ["cost.png", "value.png", "svf.png"] {
+            let file = std::fs::File::open(out.join(picture)).unwrap();
+            let info = png::Decoder::new(std::io::BufReader::new(file))
+                .read_info()
+                .unwrap();
+            assert_eq!(
+                (info.info().width, info.info().height),
+                (88, 56),
+                "{picture}"
+            );
+        }
     }
 }
 
@@ -392,4 +404,59 @@ fn an_existing_output_is_kept_unless_forced() {
     assert!(o.status.success());
     assert!(!out.join("keep.txt").exists());
     assert!(out.join("value.npy").exists());
+}
+
+/// A demonstration through a move whose probability underflows to 0 in f32 (into a cell
+/// costing 1000 beside a cheap corridor) has NLL = +inf: summary.json records null and
+/// stderr says why.
+#[test]
+fn an_impossible_demonstration_move_is_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    let reward = dir.path().join("reward.npy");
+    let data: Vec<f32> = (0..77)
+        .map(|i| match (i / 11, i % 11) {
+            (2, 0) => -1000.0,
+            (3, _) => -0.2,
+            _ => -1.5,
+        })
+        .collect();
+    write_npy(&reward, &[7, 11], &data);
+    let demo = demo_file(
+        dir.path(),
+        "[[3,0],[2,0],[3,1],[3,2],[3,3],[3,4],[3,5],[3,6],[3,7],[3,8],[3,9],[3,10]]",
+    );
+    let out_dir = dir.path().join("out");
+    let out = medirl()
+        .args([
+            "solve",
+            "--backend",
+            "cpu",
+            "--iterations",
+            "40",
+            "--start",
+            "3,0",
+        ])
+        .args(["--goal", "3,10", "--reward", reward.to_str().unwrap()])
+        .args([
+            "--demo",
+            demo.to_str().unwrap(),
+            "--out",
+            out_dir.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("is 0 in float32") && stderr.contains("NLL = +inf"),
+        "{stderr}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap())
+            .unwrap();
+    assert!(summary["nll"].is_null(), "{summary}");
 }

@@ -8,8 +8,10 @@ use crate::select::{self, BackendKind};
 use crate::with_backend;
 use anyhow::Result;
 use clap::Args;
+use medirl_core::backend::is_unreachable;
 use medirl_core::grid::MOVE_COUNT;
-use medirl_core::{solve, Backend, Cell, Demonstration, GridShape, MapTask, ProblemSpec};
+use medirl_core::picture::Image;
+use medirl_core::{solve, Backend, Cell, Demonstration, GridShape, MapTask, ProblemSpec, Solution};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -188,9 +190,53 @@ pub fn run(args: SolveArgs) -> Result<()> {
             .as_ref()
             .map(|d| d.moves().len());
     }
+    write_pictures(&out, &spec, &reward, &solution)?;
     out.write_json("summary.json", &summary)?;
+    if summary.nll.is_some_and(f64::is_infinite) {
+        // JSON has no infinity: serde writes null, so say what the null means.
+        eprintln!(
+            "warning: the demonstration takes a move whose probability under π is 0 in float32 \
+             (NLL = +inf, written as null in summary.json): the reward map makes that move \
+             more than ~100 nats worse than the best one"
+        );
+    }
     let dir = out.commit()?;
     println!("{}", serde_json::to_string(&summary)?);
     eprintln!("wrote {}", dir.display());
+    Ok(())
+}
+
+/// `cost.png`, `value.png` and `svf.png` (E[μ] on a log scale, which shows the spread of the
+/// visitation rather than its peak at the start), each with the start, the goal and the
+/// demonstration drawn on top.
+fn write_pictures(
+    out: &StagedDir,
+    spec: &ProblemSpec,
+    reward: &[f32],
+    solution: &Solution,
+) -> Result<()> {
+    let shape = spec.shape();
+    let task = &spec.tasks()[0];
+    let cost: Vec<f32> = reward.iter().map(|r| -r).collect();
+    let value: Vec<f32> = solution
+        .values
+        .iter()
+        .map(|&v| if is_unreachable(v) { f32::NAN } else { v })
+        .collect();
+    let svf: Vec<f32> = solution
+        .expected_visitation
+        .iter()
+        .map(|&x| (x + 1e-6).log10())
+        .collect();
+    for (file, field) in [("cost.png", cost), ("value.png", value), ("svf.png", svf)] {
+        let mut image = Image::from_field(&field, shape.height, shape.width);
+        if let Some(demo) = &task.demonstration {
+            image.draw_cells(demo.cells().iter().map(|c| (c.row, c.col)), [255, 255, 255]);
+        }
+        image.set(task.start.row, task.start.col, [0, 200, 255]);
+        image.set(task.goal.row, task.goal.col, [255, 40, 40]);
+        let factor = (400 / shape.height.max(shape.width)).clamp(1, 8);
+        image.upscale(factor).write_png(&out.path(file))?;
+    }
     Ok(())
 }
