@@ -22,40 +22,64 @@ fn initialise(@builtin(global_invocation_id) id: vec3<u32>) {
     visitation[i] = 0.0;
 }
 
-// What predecessor `(row − dr, col − dc)` sends into `(row, col)` by move `a`: D_t·π(a|p),
-// zero when the predecessor lies off the grid or is the (absorbing) goal. The load index is
-// clamped into the grid and a select discards it, so the code is branch-free and the SIMD
-// lanes of a software adapter stay busy.
-fn inflow(base: u32, row: i32, col: i32, dr: i32, dc: i32, a: u32, goal: u32) -> f32 {
-    let r = row - dr;
-    let c = col - dc;
-    let inside = r >= 0 && c >= 0 && r < i32(params.height) && c < i32(params.width);
-    let p = u32(clamp(r, 0, i32(params.height) - 1)) * params.width
-        + u32(clamp(c, 0, i32(params.width) - 1));
-    let sent = mass_in[base + p] * policy[(base + p) * 8u + a];
-    return select(0.0, sent, inside && p != goal);
+// The window of one strip: the cell indices (clamped into the grid, so every lane loads
+// in bounds) and D_t of columns col0 − 1 … col0 + STRIP of one row, zero off the grid and
+// at the (absorbing) goal.
+struct WindowRow {
+    index: array<u32, STRIP_WINDOW>,
+    mass: array<f32, STRIP_WINDOW>,
 }
 
-// Adds D_t to the occupancy (zero at the goal: absorbed) and computes D_{t+1}. The eight
-// predecessors in the canonical move order (N NE E SE S SW W NW).
-@compute @workgroup_size(16, 16, 1)
+fn window_row(base: u32, r: i32, col0: u32, goal: u32) -> WindowRow {
+    var w: WindowRow;
+    let row_inside = r >= 0 && r < i32(params.height);
+    let row_start = u32(clamp(r, 0, i32(params.height) - 1)) * params.width;
+    for (var k = 0u; k < STRIP_WINDOW; k++) {
+        let c = i32(col0 + k) - 1;
+        let inside = row_inside && c >= 0 && c < i32(params.width);
+        let s = row_start + u32(clamp(c, 0, i32(params.width) - 1));
+        w.index[k] = base + s;
+        w.mass[k] = select(0.0, mass_in[base + s], inside && s != goal);
+    }
+    return w;
+}
+
+// What the window cell `k` sends by move `a`: D_t·π(a|·).
+fn sent(w: WindowRow, k: u32, a: u32) -> f32 {
+    return w.mass[k] * policy[w.index[k] * 8u + a];
+}
+
+// Adds D_t to the occupancy (zero at the goal: absorbed) and computes D_{t+1}, for one strip
+// of a row (x: flattened [row][strip], y: map). Each cell gathers from its 8 predecessors
+// (the cell that reaches it by move a lies at −a): move a = N NE E SE S SW W NW comes
+// from below, below-left, left, above-left, above, above-right, right, below-right.
+@compute @workgroup_size(64, 1, 1)
 fn step(@builtin(global_invocation_id) id: vec3<u32>) {
-    if (id.x >= params.width || id.y >= params.height || id.z >= params.maps) {
+    let strips = (params.width + STRIP - 1u) / STRIP;
+    if (id.x >= params.height * strips || id.y >= params.maps) {
         return;
     }
-    let task = tasks[id.z];
-    let base = id.z * params.cells;
-    let s = id.y * params.width + id.x;
-    let here = mass_in[base + s];
-    visitation[base + s] += select(here, 0.0, s == task.goal);
-    let r = i32(id.y);
-    let c = i32(id.x);
-    let g = task.goal;
-    let total = inflow(base, r, c, -1, 0, 0u, g) + inflow(base, r, c, -1, 1, 1u, g)
-        + inflow(base, r, c, 0, 1, 2u, g) + inflow(base, r, c, 1, 1, 3u, g)
-        + inflow(base, r, c, 1, 0, 4u, g) + inflow(base, r, c, 1, -1, 5u, g)
-        + inflow(base, r, c, 0, -1, 6u, g) + inflow(base, r, c, -1, -1, 7u, g);
-    mass_out[base + s] = task.discount * total;
+    let map = id.y;
+    let row = id.x / strips;
+    let col0 = (id.x - row * strips) * STRIP;
+    let task = tasks[map];
+    let base = map * params.cells;
+    let r = i32(row);
+    let up = window_row(base, r - 1, col0, task.goal);
+    let mid = window_row(base, r, col0, task.goal);
+    let down = window_row(base, r + 1, col0, task.goal);
+    for (var k = 0u; k < STRIP; k++) {
+        let col = col0 + k;
+        if (col < params.width) {
+            let s = row * params.width + col;
+            // mid.mass is 0 at the goal: the absorbed mass is not occupancy.
+            visitation[base + s] += mid.mass[k + 1u];
+            let inflow = sent(down, k + 1u, 0u) + sent(down, k, 1u) + sent(mid, k, 2u)
+                + sent(up, k, 3u) + sent(up, k + 1u, 4u) + sent(up, k + 2u, 5u)
+                + sent(mid, k + 2u, 6u) + sent(down, k + 2u, 7u);
+            mass_out[base + s] = task.discount * inflow;
+        }
+    }
 }
 
 // E[μ](s) = (Σ_t D_t(s))·Σ_a π(a|s)·len(a).

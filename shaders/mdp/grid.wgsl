@@ -51,3 +51,12 @@ fn predecessor(row: u32, col: u32, a: u32) -> i32 {
     }
     return r * i32(params.width) + c;
 }
+
+// Cells of a row one sweep or forward-step invocation updates: a strip of STRIP consecutive
+// cells. Neighbouring cells share neighbours, so a strip loads 3·(STRIP + 2) values instead
+// of 8·STRIP. On software adapters every load is a per-lane loop with a bounds check, and
+// loads, not exp, are what a sweep spends its time on (docs/benchmarks.md). Mirrors
+// `STRIP` in crates/medirl-gpu/src/mdp/mod.rs.
+const STRIP: u32 = 4u;
+// The columns a strip reads: one more on each side.
+const STRIP_WINDOW: u32 = 6u;

@@ -1,6 +1,6 @@
 // Soft value iteration (K sweeps of V ← logsumexp_a Q) and the policy π from V_K.
-// Host: crates/medirl-gpu/src/mdp/soft_value_iteration.rs. One invocation per cell;
-// x = column, y = row, z = map.
+// Host: crates/medirl-gpu/src/mdp/soft_value_iteration.rs. `initialise` and `policy`: one
+// invocation per cell, x = column, y = row, z = map; `sweep`: one per strip of a row.
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<storage, read> tasks: array<Task>;
@@ -72,19 +72,66 @@ fn initialise(@builtin(global_invocation_id) id: vec3<u32>) {
     values_out[id.z * params.cells + s] = select(UNREACHABLE, 0.0, s == tasks[id.z].goal);
 }
 
-// One sweep V_k → V_{k+1}; the goal stays 0.
-@compute @workgroup_size(16, 16, 1)
+// V(row, c) as a Q term needs it: UNREACHABLE when the cell lies off the grid. The load
+// index is clamped so that every lane loads in bounds.
+fn neighbour_value(row_base: u32, row_inside: bool, c: i32) -> f32 {
+    let inside = row_inside && c >= 0 && c < i32(params.width);
+    let v = values_in[row_base + u32(clamp(c, 0, i32(params.width) - 1))];
+    return select(UNREACHABLE, v, inside);
+}
+
+// Q of one move from the value of its target.
+fn q_from(earned: f32, discount: f32, v: f32) -> f32 {
+    return select(UNREACHABLE, earned + discount * v, v > REACHABLE_ABOVE);
+}
+
+// One sweep V_k → V_{k+1}; the goal stays 0. x = strip index over [row][strip], y = map.
+@compute @workgroup_size(64, 1, 1)
 fn sweep(@builtin(global_invocation_id) id: vec3<u32>) {
-    if (id.x >= params.width || id.y >= params.height || id.z >= params.maps) {
+    let strips = (params.width + STRIP - 1u) / STRIP;
+    if (id.x >= params.height * strips || id.y >= params.maps) {
         return;
     }
-    let task = tasks[id.z];
-    let s = id.y * params.width + id.x;
-    var v = 0.0;
-    if (s != task.goal) {
-        v = soft_max(soft_q(id.z, id.y, id.x, task.discount));
+    let map = id.y;
+    let row = id.x / strips;
+    let col0 = (id.x - row * strips) * STRIP;
+    let task = tasks[map];
+    let base = map * params.cells;
+    let r = i32(row);
+    let last_row = i32(params.height) - 1;
+    let up_base = base + u32(max(r - 1, 0)) * params.width;
+    let mid_base = base + row * params.width;
+    let down_base = base + u32(min(r + 1, last_row)) * params.width;
+    // Columns col0 − 1 … col0 + STRIP of the rows above, at and below the strip.
+    var up: array<f32, STRIP_WINDOW>;
+    var mid: array<f32, STRIP_WINDOW>;
+    var down: array<f32, STRIP_WINDOW>;
+    for (var k = 0; k < i32(STRIP_WINDOW); k++) {
+        let c = i32(col0) - 1 + k;
+        up[k] = neighbour_value(up_base, r > 0, c);
+        mid[k] = neighbour_value(mid_base, true, c);
+        down[k] = neighbour_value(down_base, r < last_row, c);
     }
-    values_out[id.z * params.cells + s] = v;
+    let discount = task.discount;
+    for (var k = 0u; k < STRIP; k++) {
+        let col = col0 + k;
+        if (col < params.width) {
+            let s = row * params.width + col;
+            let straight = reward[base + s];
+            let diagonal = straight * 1.41421356;
+            var o: SoftQ;
+            o.q0 = q_from(straight, discount, up[k + 1u]);
+            o.q1 = q_from(diagonal, discount, up[k + 2u]);
+            o.q2 = q_from(straight, discount, mid[k + 2u]);
+            o.q3 = q_from(diagonal, discount, down[k + 2u]);
+            o.q4 = q_from(straight, discount, down[k + 1u]);
+            o.q5 = q_from(diagonal, discount, down[k]);
+            o.q6 = q_from(straight, discount, mid[k]);
+            o.q7 = q_from(diagonal, discount, up[k]);
+            o.q_max = max(max(max(o.q0, o.q1), max(o.q2, o.q3)), max(max(o.q4, o.q5), max(o.q6, o.q7)));
+            values_out[base + s] = select(soft_max(o), 0.0, s == task.goal);
+        }
+    }
 }
 
 // π(a|s) = exp(Q_K(s,a) − logsumexp Q_K(s,·)); uniform over existing moves where no Q is

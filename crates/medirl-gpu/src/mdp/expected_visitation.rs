@@ -85,9 +85,10 @@ impl ExpectedVisitation {
         pass.set_bind_group(0, &init, &[]);
         pass.dispatch_workgroups(x, y, z);
         pass.set_pipeline(&self.step);
+        let (strip_x, strip_y) = problem.strip_workgroups();
         for t in 0..problem.spec.iterations() {
             pass.set_bind_group(0, if t % 2 == 0 { &a_to_b } else { &b_to_a }, &[]);
-            pass.dispatch_workgroups(x, y, z);
+            pass.dispatch_workgroups(strip_x, strip_y, 1);
         }
         pass.set_pipeline(&self.finalise);
         pass.set_bind_group(0, &finalise, &[]);

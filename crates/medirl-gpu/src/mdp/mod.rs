@@ -13,6 +13,11 @@ use wgpu::util::DeviceExt;
 
 /// Workgroup shape of the per-cell kernels (x = column, y = row); must match the WGSL.
 pub const TILE: u32 = 16;
+/// Cells of a row one sweep or forward-step invocation updates (`STRIP` in grid.wgsl):
+/// neighbouring cells share loads.
+pub const STRIP: u32 = 4;
+/// Invocations per workgroup of the strip kernels (their `@workgroup_size`).
+pub const STRIP_WORKGROUP: u32 = 64;
 
 /// Mirrors `Params` in grid.wgsl.
 #[repr(C)]
@@ -145,6 +150,14 @@ impl GpuProblem {
             (shape.height as u32).div_ceil(TILE),
             self.spec.maps() as u32,
         )
+    }
+
+    /// Workgroups covering every strip of [`STRIP`] cells of every row (x, flattened
+    /// `[row][strip]`) of every map (y): the dispatch of the sweep and forward step.
+    pub fn strip_workgroups(&self) -> (u32, u32) {
+        let shape = self.spec.shape();
+        let strips = (shape.width as u32).div_ceil(STRIP) * shape.height as u32;
+        (strips.div_ceil(STRIP_WORKGROUP), self.spec.maps() as u32)
     }
 
     pub fn check_grid(&self, what: &'static str, tensor: &GpuTensor) -> Result<(), BackendError> {

@@ -74,10 +74,11 @@ impl SoftValueIteration {
         pass.dispatch_workgroups(x, y, z);
         // wgpu orders the dispatches of one pass and inserts the storage barriers between them.
         pass.set_pipeline(&self.sweep);
+        let (strip_x, strip_y) = problem.strip_workgroups();
         let iterations = problem.spec.iterations();
         for k in 0..iterations {
             pass.set_bind_group(0, if k % 2 == 0 { &a_to_b } else { &b_to_a }, &[]);
-            pass.dispatch_workgroups(x, y, z);
+            pass.dispatch_workgroups(strip_x, strip_y, 1);
         }
         iterations % 2 == 0
     }
