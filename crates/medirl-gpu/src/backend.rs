@@ -147,6 +147,7 @@ impl GpuBackend {
         let (a, b) = (self.tensor(len, "values a")?, self.tensor(len, "values b")?);
         let policy = self.tensor(len * MOVE_COUNT, "policy")?;
         let visitation = self.tensor(len, "expected visitation")?;
+        let inflow = self.tensor(len * MOVE_COUNT, "inflow policy")?;
         let mut encoder = self.encoder("profile mdp");
         let in_a = self.soft_value_iteration.record_values(
             &self.ctx,
@@ -178,6 +179,7 @@ impl GpuBackend {
             &a,
             &b,
             &visitation,
+            &inflow,
             Some(wgpu::ComputePassTimestampWrites {
                 query_set: &queries,
                 beginning_of_pass_write_index: Some(2),
@@ -287,6 +289,7 @@ impl Backend for GpuBackend {
         policy.check_len("policy", len * MOVE_COUNT)?;
         let (a, b) = (self.tensor(len, "mass a")?, self.tensor(len, "mass b")?);
         let visitation = self.tensor(len, "expected visitation")?;
+        let inflow = self.tensor(len * MOVE_COUNT, "inflow policy")?;
         let mut encoder = self.encoder("expected visitation");
         self.expected_visitation.record(
             &self.ctx,
@@ -296,6 +299,7 @@ impl Backend for GpuBackend {
             &a,
             &b,
             &visitation,
+            &inflow,
             None,
         );
         self.submit(encoder)?;

@@ -8,6 +8,7 @@ use crate::tensor::GpuTensor;
 use medirl_core::BackendError;
 
 pub struct ExpectedVisitation {
+    gather_policy: wgpu::ComputePipeline,
     initialise: wgpu::ComputePipeline,
     step: wgpu::ComputePipeline,
     finalise: wgpu::ComputePipeline,
@@ -21,6 +22,12 @@ impl ExpectedVisitation {
             shaders::expected_visitation(),
         )?;
         Ok(Self {
+            gather_policy: shaders::pipeline(
+                device,
+                &module,
+                "visitation gather policy",
+                "gather_policy",
+            )?,
             initialise: shaders::pipeline(device, &module, "visitation initialise", "initialise")?,
             step: shaders::pipeline(device, &module, "visitation step", "step")?,
             finalise: shaders::pipeline(device, &module, "visitation finalise", "finalise")?,
@@ -28,7 +35,8 @@ impl ExpectedVisitation {
     }
 
     /// Records the whole forward pass into one compute pass; `visitation` receives E[μ].
-    /// `a` and `b` are scratch mass buffers of one grid each.
+    /// `a` and `b` are scratch mass buffers of one grid each, `inflow` one of 8 entries a
+    /// cell (π rearranged by receiving cell).
     #[allow(clippy::too_many_arguments)]
     pub fn record(
         &self,
@@ -39,8 +47,19 @@ impl ExpectedVisitation {
         a: &GpuTensor,
         b: &GpuTensor,
         visitation: &GpuTensor,
+        inflow: &GpuTensor,
         timestamp_writes: Option<wgpu::ComputePassTimestampWrites<'_>>,
     ) {
+        let gather = ctx.bind(
+            &self.gather_policy,
+            "visitation gather policy",
+            &[
+                (0, problem.params.as_entire_binding()),
+                (1, problem.tasks.as_entire_binding()),
+                (2, policy.binding()),
+                (6, inflow.binding()),
+            ],
+        );
         let init = ctx.bind(
             &self.initialise,
             "visitation initialise",
@@ -58,10 +77,10 @@ impl ExpectedVisitation {
                 &[
                     (0, problem.params.as_entire_binding()),
                     (1, problem.tasks.as_entire_binding()),
-                    (2, policy.binding()),
                     (3, from.binding()),
                     (4, to.binding()),
                     (5, visitation.binding()),
+                    (6, inflow.binding()),
                 ],
             )
         };
@@ -81,6 +100,9 @@ impl ExpectedVisitation {
             label: Some("expected visitation"),
             timestamp_writes,
         });
+        pass.set_pipeline(&self.gather_policy);
+        pass.set_bind_group(0, &gather, &[]);
+        pass.dispatch_workgroups(x, y, z);
         pass.set_pipeline(&self.initialise);
         pass.set_bind_group(0, &init, &[]);
         pass.dispatch_workgroups(x, y, z);
