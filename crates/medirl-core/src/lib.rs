@@ -9,8 +9,10 @@ pub mod cpu;
 pub mod grid;
 pub mod mdp;
 pub mod metrics;
+pub mod nn;
 pub mod picture;
 pub mod problem;
+pub mod train;
 
 pub use backend::{solve, Backend, BackendError, BackendInfo, Solution};
 pub use cpu::CpuBackend;

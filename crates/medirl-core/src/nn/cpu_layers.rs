@@ -1,0 +1,237 @@
+//! The CPU reference implementation of [`LayerBackend`]: [`CpuBackend`] in f32, and
+//! [`CpuF64Backend`], the same kernels in f64 for gradient checks.
+
+use super::kernels::{batch_norm, conv, pointwise, resample};
+use super::layer_backend::{GradientTriple, LayerBackend};
+use super::tensor::{HostTensor, Shape4};
+use super::NnError;
+use crate::cpu::CpuBackend;
+
+/// The CPU layers in f64: no MDP, used where finite differences need the precision.
+#[derive(Clone, Debug, Default)]
+pub struct CpuF64Backend;
+
+macro_rules! host_layer_backend {
+    ($backend:ty, $scalar:ty) => {
+        impl LayerBackend for $backend {
+            type Scalar = $scalar;
+            type Tensor = HostTensor<$scalar>;
+            type BatchStats = batch_norm::BatchStatistics<$scalar>;
+
+            fn tensor(&self, shape: Shape4, data: &[$scalar]) -> Result<Self::Tensor, NnError> {
+                if data.len() != shape.len() {
+                    return Err(NnError::TensorLength {
+                        shape,
+                        got: data.len(),
+                    });
+                }
+                Ok(HostTensor {
+                    shape,
+                    data: data.to_vec(),
+                })
+            }
+
+            fn to_host(&self, tensor: &Self::Tensor) -> Result<Vec<$scalar>, NnError> {
+                Ok(tensor.data.clone())
+            }
+
+            fn shape(&self, tensor: &Self::Tensor) -> Shape4 {
+                tensor.shape
+            }
+
+            fn zeros(&self, shape: Shape4) -> Result<Self::Tensor, NnError> {
+                Ok(HostTensor::zeros(shape))
+            }
+
+            fn conv2d(
+                &self,
+                input: &Self::Tensor,
+                weight: &Self::Tensor,
+                bias: &Self::Tensor,
+            ) -> Result<Self::Tensor, NnError> {
+                Ok(conv::conv2d(input, weight, bias))
+            }
+
+            fn conv2d_backward(
+                &self,
+                input: &Self::Tensor,
+                weight: &Self::Tensor,
+                grad_out: &Self::Tensor,
+            ) -> Result<GradientTriple<Self::Tensor>, NnError> {
+                let g = conv::conv2d_backward(input, weight, grad_out);
+                Ok((g.input, g.weight, g.bias))
+            }
+
+            fn relu(&self, input: &Self::Tensor) -> Result<Self::Tensor, NnError> {
+                Ok(pointwise::relu(input))
+            }
+
+            fn relu_backward(
+                &self,
+                output: &Self::Tensor,
+                grad: &Self::Tensor,
+            ) -> Result<Self::Tensor, NnError> {
+                Ok(pointwise::relu_backward(output, grad))
+            }
+
+            fn batch_norm_train(
+                &self,
+                input: &Self::Tensor,
+                gamma: &Self::Tensor,
+                beta: &Self::Tensor,
+                running_mean: &mut Self::Tensor,
+                running_variance: &mut Self::Tensor,
+                momentum: f64,
+                epsilon: f64,
+            ) -> Result<(Self::Tensor, Self::BatchStats), NnError> {
+                let (out, stats) =
+                    batch_norm::batch_norm_train(input, &gamma.data, &beta.data, epsilon);
+                batch_norm::update_running(
+                    &mut running_mean.data,
+                    &mut running_variance.data,
+                    &stats,
+                    momentum,
+                );
+                Ok((out, stats))
+            }
+
+            fn batch_norm_inference(
+                &self,
+                input: &Self::Tensor,
+                gamma: &Self::Tensor,
+                beta: &Self::Tensor,
+                running_mean: &Self::Tensor,
+                running_variance: &Self::Tensor,
+                epsilon: f64,
+            ) -> Result<Self::Tensor, NnError> {
+                Ok(batch_norm::batch_norm_inference(
+                    input,
+                    &gamma.data,
+                    &beta.data,
+                    &running_mean.data,
+                    &running_variance.data,
+                    epsilon,
+                ))
+            }
+
+            fn batch_norm_backward(
+                &self,
+                input: &Self::Tensor,
+                gamma: &Self::Tensor,
+                stats: &Self::BatchStats,
+                grad_out: &Self::Tensor,
+            ) -> Result<GradientTriple<Self::Tensor>, NnError> {
+                let g = batch_norm::batch_norm_backward(input, &gamma.data, stats, grad_out);
+                let vector = Shape4::vector(g.gamma.len());
+                Ok((
+                    g.input,
+                    HostTensor {
+                        shape: vector,
+                        data: g.gamma,
+                    },
+                    HostTensor {
+                        shape: vector,
+                        data: g.beta,
+                    },
+                ))
+            }
+
+            fn max_pool2(&self, input: &Self::Tensor) -> Result<Self::Tensor, NnError> {
+                Ok(resample::max_pool2(input))
+            }
+
+            fn max_pool2_backward(
+                &self,
+                input: &Self::Tensor,
+                grad: &Self::Tensor,
+            ) -> Result<Self::Tensor, NnError> {
+                Ok(resample::max_pool2_backward(input, grad))
+            }
+
+            fn upsample2(
+                &self,
+                input: &Self::Tensor,
+                height: usize,
+                width: usize,
+            ) -> Result<Self::Tensor, NnError> {
+                Ok(resample::upsample2(input, height, width))
+            }
+
+            fn upsample2_backward(
+                &self,
+                grad: &Self::Tensor,
+                height: usize,
+                width: usize,
+            ) -> Result<Self::Tensor, NnError> {
+                Ok(resample::upsample2_backward(grad, height, width))
+            }
+
+            fn concat(&self, parts: &[&Self::Tensor]) -> Result<Self::Tensor, NnError> {
+                Ok(resample::concat(parts))
+            }
+
+            fn split(
+                &self,
+                grad: &Self::Tensor,
+                channels: &[usize],
+            ) -> Result<Vec<Self::Tensor>, NnError> {
+                Ok(resample::split(grad, channels))
+            }
+
+            fn softplus(&self, input: &Self::Tensor) -> Result<Self::Tensor, NnError> {
+                Ok(pointwise::softplus(input))
+            }
+
+            fn softplus_backward(
+                &self,
+                input: &Self::Tensor,
+                grad: &Self::Tensor,
+            ) -> Result<Self::Tensor, NnError> {
+                Ok(pointwise::softplus_backward(input, grad))
+            }
+
+            fn add_assign(&self, a: &mut Self::Tensor, b: &Self::Tensor) -> Result<(), NnError> {
+                pointwise::add_assign(a, b);
+                Ok(())
+            }
+
+            fn elastic_net(
+                &self,
+                grad: &mut Self::Tensor,
+                param: &Self::Tensor,
+                l1: f64,
+                l2: f64,
+            ) -> Result<(), NnError> {
+                pointwise::elastic_net(grad, param, l1, l2);
+                Ok(())
+            }
+
+            fn sgd_momentum(
+                &self,
+                param: &mut Self::Tensor,
+                grad: &Self::Tensor,
+                velocity: &mut Self::Tensor,
+                learning_rate: f64,
+                momentum: f64,
+            ) -> Result<(), NnError> {
+                pointwise::sgd_momentum(param, grad, velocity, learning_rate, momentum);
+                Ok(())
+            }
+
+            fn adam(
+                &self,
+                param: &mut Self::Tensor,
+                grad: &Self::Tensor,
+                first_moment: &mut Self::Tensor,
+                second_moment: &mut Self::Tensor,
+                step: pointwise::AdamStep,
+            ) -> Result<(), NnError> {
+                pointwise::adam(param, grad, first_moment, second_moment, step);
+                Ok(())
+            }
+        }
+    };
+}
+
+host_layer_backend!(CpuBackend, f32);
+host_layer_backend!(CpuF64Backend, f64);

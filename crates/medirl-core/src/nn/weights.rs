@@ -1,0 +1,283 @@
+//! Weights as safetensors, in PyTorch's layout: for conv layer `L`, `L.weight`
+//! `[out, in, k, k]` and `L.bias` `[out]` (`Conv2d`); for its batch norm `L_bn.weight`,
+//! `L_bn.bias`, `L_bn.running_mean`, `L_bn.running_var` `[out]` and
+//! `L_bn.num_batches_tracked` (i64 scalar, optional on load) (`BatchNorm2d`). The
+//! architecture travels as JSON in the metadata under [`ARCHITECTURE_KEY`].
+//! `docs/formats.md` shows how to load such a file in PyTorch.
+
+use super::architecture::Architecture;
+use super::layer_backend::LayerBackend;
+use super::network::{BatchNorm, ConvParameters, Network};
+use super::tensor::Shape4;
+use super::NnError;
+use crate::mdp::Real;
+use num_traits::ToPrimitive;
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use std::collections::HashMap;
+
+/// Metadata key holding the architecture as JSON.
+pub const ARCHITECTURE_KEY: &str = "medirl.architecture";
+/// Metadata key holding batch norm's ε.
+pub const EPSILON_KEY: &str = "medirl.batch_norm_epsilon";
+
+fn bad(message: String) -> NnError {
+    NnError::Weights(message)
+}
+
+/// Serialises a network's parameters and running statistics to safetensors bytes.
+pub fn to_safetensors<B: LayerBackend>(
+    backend: &B,
+    network: &Network<B>,
+) -> Result<Vec<u8>, NnError> {
+    // (name, shape, little-endian bytes, dtype), kept alive for the views below.
+    let mut tensors: Vec<(String, Vec<usize>, Vec<u8>, Dtype)> = Vec::new();
+    let mut counts: Vec<(String, Vec<u8>)> = Vec::new();
+    let mut push = |name: String, tensor: &B::Tensor, shape: Vec<usize>| -> Result<(), NnError> {
+        let bytes = backend
+            .to_host(tensor)?
+            .iter()
+            .flat_map(|v| v.to_f32().unwrap_or(f32::NAN).to_le_bytes())
+            .collect();
+        tensors.push((name, shape, bytes, Dtype::F32));
+        Ok(())
+    };
+    for (name, p) in network.conv_layers() {
+        let w = backend.shape(&p.weight);
+        push(
+            format!("{name}.weight"),
+            &p.weight,
+            vec![w.batch, w.channels, w.height, w.width],
+        )?;
+        push(format!("{name}.bias"), &p.bias, vec![w.batch])?;
+        if let Some(bn) = &p.batch_norm {
+            push(format!("{name}_bn.weight"), &bn.gamma, vec![w.batch])?;
+            push(format!("{name}_bn.bias"), &bn.beta, vec![w.batch])?;
+            push(
+                format!("{name}_bn.running_mean"),
+                &bn.running_mean,
+                vec![w.batch],
+            )?;
+            push(
+                format!("{name}_bn.running_var"),
+                &bn.running_variance,
+                vec![w.batch],
+            )?;
+            counts.push((
+                format!("{name}_bn.num_batches_tracked"),
+                (bn.batches_tracked as i64).to_le_bytes().to_vec(),
+            ));
+        }
+    }
+    tensors.extend(
+        counts
+            .into_iter()
+            .map(|(name, bytes)| (name, vec![], bytes, Dtype::I64)),
+    );
+    let views = tensors
+        .iter()
+        .map(|(name, shape, bytes, dtype)| {
+            TensorView::new(*dtype, shape.clone(), bytes)
+                .map(|v| (name.clone(), v))
+                .map_err(|e| bad(format!("{name}: {e}")))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let architecture = serde_json::to_string(network.architecture())
+        .map_err(|e| bad(format!("architecture: {e}")))?;
+    let metadata = HashMap::from([
+        ("format".to_string(), "pt".to_string()),
+        (ARCHITECTURE_KEY.to_string(), architecture),
+        (
+            EPSILON_KEY.to_string(),
+            network.batch_norm.epsilon.to_string(),
+        ),
+    ]);
+    safetensors::serialize(views, Some(metadata)).map_err(|e| bad(e.to_string()))
+}
+
+/// Reads a network from safetensors bytes: the architecture from the metadata, every
+/// tensor checked for name, dtype and shape against it.
+pub fn from_safetensors<B: LayerBackend>(backend: &B, bytes: &[u8]) -> Result<Network<B>, NnError> {
+    let (_, metadata) =
+        SafeTensors::read_metadata(bytes).map_err(|e| bad(format!("not safetensors: {e}")))?;
+    let meta = metadata.metadata().clone().unwrap_or_default();
+    let json = meta
+        .get(ARCHITECTURE_KEY)
+        .ok_or_else(|| bad(format!("metadata has no {ARCHITECTURE_KEY:?} entry")))?;
+    let architecture: Architecture = serde_json::from_str(json)
+        .map_err(|e| bad(format!("metadata {ARCHITECTURE_KEY:?}: {e}")))?;
+    let graph = architecture.graph()?;
+    let file = SafeTensors::deserialize(bytes).map_err(|e| bad(format!("not safetensors: {e}")))?;
+    let mut used = 0usize;
+    let mut read = |name: String, shape: Shape4, dims: Vec<usize>| -> Result<B::Tensor, NnError> {
+        let view = file
+            .tensor(&name)
+            .map_err(|_| bad(format!("tensor {name:?} is missing")))?;
+        if view.dtype() != Dtype::F32 {
+            return Err(bad(format!("{name} is {:?}, expected F32", view.dtype())));
+        }
+        if view.shape() != dims.as_slice() {
+            return Err(bad(format!(
+                "{name} has shape {:?}, the architecture needs {dims:?}",
+                view.shape()
+            )));
+        }
+        used += 1;
+        let values: Vec<B::Scalar> = view
+            .data()
+            .chunks_exact(4)
+            .map(|b| B::Scalar::of(f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64))
+            .collect();
+        backend.tensor(shape, &values)
+    };
+    let mut layers = Vec::with_capacity(graph.nodes.len());
+    let mut tracked = Vec::new();
+    for (layer, node) in architecture.layers.iter().zip(&graph.nodes) {
+        let super::Op::Conv {
+            out_channels: o,
+            kernel_size: k,
+            relu_bn,
+        } = node.op
+        else {
+            layers.push(None);
+            continue;
+        };
+        let name = &layer.name;
+        let (w, v) = (Shape4::new(o, node.in_channels, k, k), Shape4::vector(o));
+        let weight = read(format!("{name}.weight"), w, vec![o, node.in_channels, k, k])?;
+        let bias = read(format!("{name}.bias"), v, vec![o])?;
+        let batch_norm = if relu_bn {
+            tracked.push(format!("{name}_bn.num_batches_tracked"));
+            Some(BatchNorm {
+                gamma: read(format!("{name}_bn.weight"), v, vec![o])?,
+                beta: read(format!("{name}_bn.bias"), v, vec![o])?,
+                running_mean: read(format!("{name}_bn.running_mean"), v, vec![o])?,
+                running_variance: read(format!("{name}_bn.running_var"), v, vec![o])?,
+                batches_tracked: 0,
+            })
+        } else {
+            None
+        };
+        layers.push(Some(ConvParameters {
+            weight,
+            bias,
+            batch_norm,
+        }));
+    }
+    // num_batches_tracked is optional; when present it must be an i64 scalar.
+    let mut counts = Vec::new();
+    for name in &tracked {
+        counts.push(match file.tensor(name) {
+            Err(_) => 0,
+            Ok(view) if view.dtype() == Dtype::I64 && view.data().len() == 8 => {
+                used += 1;
+                let b = view.data();
+                i64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]).max(0) as u64
+            }
+            Ok(view) => {
+                return Err(bad(format!(
+                    "{name} is {:?} of shape {:?}, expected an I64 scalar",
+                    view.dtype(),
+                    view.shape()
+                )))
+            }
+        });
+    }
+    if used != file.len() {
+        let mut extra: Vec<&str> = file
+            .names()
+            .into_iter()
+            .filter(|n| !architecture_names(&architecture).contains(&n.to_string()))
+            .collect();
+        extra.sort();
+        return Err(bad(format!(
+            "tensors {extra:?} are not part of architecture {:?}",
+            architecture.name
+        )));
+    }
+    let mut network = Network::from_parts(architecture, graph, layers);
+    let mut counts = counts.into_iter();
+    for p in network.layers.iter_mut().flatten() {
+        if let Some(bn) = &mut p.batch_norm {
+            bn.batches_tracked = counts.next().unwrap_or(0);
+        }
+    }
+    if let Some(eps) = meta.get(EPSILON_KEY).and_then(|e| e.parse::<f64>().ok()) {
+        network.batch_norm.epsilon = eps;
+    }
+    Ok(network)
+}
+
+/// Every tensor name an architecture's file may hold.
+fn architecture_names(architecture: &Architecture) -> Vec<String> {
+    let mut names = Vec::new();
+    for layer in &architecture.layers {
+        if let super::Op::Conv { relu_bn, .. } = layer.op {
+            let n = &layer.name;
+            names.extend([format!("{n}.weight"), format!("{n}.bias")]);
+            if relu_bn {
+                for t in [
+                    "weight",
+                    "bias",
+                    "running_mean",
+                    "running_var",
+                    "num_batches_tracked",
+                ] {
+                    names.push(format!("{n}_bn.{t}"));
+                }
+            }
+        }
+    }
+    names
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cpu::CpuBackend;
+    use crate::nn::{Architecture, Mode};
+
+    #[test]
+    fn round_trip_keeps_every_value_and_shape_mismatch_is_named() {
+        let b = CpuBackend::new();
+        let arch = Architecture::preset("ms-fcn", 3).unwrap();
+        let mut net = Network::initialise(&b, arch, 7).unwrap();
+        // One training pass so the running statistics differ from their initial values.
+        let x = b
+            .tensor(
+                Shape4::new(2, 3, 5, 7),
+                &(0..210)
+                    .map(|i| (i as f32 * 0.37).sin())
+                    .collect::<Vec<_>>(),
+            )
+            .unwrap();
+        net.forward(&b, x.clone(), Mode::Train).unwrap();
+        let bytes = to_safetensors(&b, &net).unwrap();
+        let mut back: Network<CpuBackend> = from_safetensors(&b, &bytes).unwrap();
+        assert_eq!(back.architecture(), net.architecture());
+        let a = net.cost(&b, x.clone()).unwrap();
+        let c = back.cost(&b, x).unwrap();
+        assert_eq!(a, c);
+        let first = back.conv_layers().next().unwrap().1;
+        assert_eq!(first.batch_norm.as_ref().unwrap().batches_tracked, 1);
+
+        // The same file claiming 4 input channels no longer fits its tensors.
+        let mut wrong = net.architecture().clone();
+        wrong.input_channels = 4;
+        let other: Network<CpuBackend> = Network::initialise(&b, wrong, 1).unwrap();
+        let mut bytes4 = to_safetensors(&b, &other).unwrap();
+        // Splice in the 3-channel trunk: rebuild from the 3-channel tensors + 4-channel metadata.
+        let three = SafeTensors::deserialize(&bytes).unwrap();
+        let views: Vec<(String, TensorView)> = three.tensors().into_iter().collect();
+        let (_, meta4) = SafeTensors::read_metadata(&bytes4).unwrap();
+        bytes4 = safetensors::serialize(views, meta4.metadata().clone()).unwrap();
+        let err = from_safetensors::<CpuBackend>(&b, &bytes4)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            err.contains("trunk.weight has shape [32, 3, 5, 5]"),
+            "{err}"
+        );
+        assert!(err.contains("[32, 4, 5, 5]"), "{err}");
+    }
+}
