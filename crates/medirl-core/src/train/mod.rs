@@ -1,1 +1,42 @@
-//! Training (filled in below).
+//! Training the network by MaxEnt deep IRL: configuration, data and mini-batches, the
+//! gradient step, the optimiser, the loop, and a synthetic world with a known reward.
+
+pub mod config;
+pub mod dataset;
+pub mod optimizer;
+pub mod step;
+pub mod synthetic;
+pub mod trainer;
+
+#[cfg(test)]
+mod tests;
+
+pub use config::{ConfigError, NetworkConfig, OptimizerConfig, OptimizerKind, TrainConfig};
+pub use dataset::{Dataset, Sample};
+pub use step::{maxent_step, StepOutcome};
+pub use trainer::{evaluate, mean_nll_under_reward, StepReport, Trainer};
+
+use crate::backend::BackendError;
+use crate::nn::NnError;
+use crate::problem::ProblemError;
+
+/// Why training failed.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error(transparent)]
+    Network(#[from] NnError),
+    #[error(transparent)]
+    Problem(#[from] ProblemError),
+    #[error(transparent)]
+    Backend(#[from] BackendError),
+    #[error("data: {0}")]
+    Data(String),
+}
+
+impl From<crate::nn::ArchitectureError> for TrainError {
+    fn from(e: crate::nn::ArchitectureError) -> Self {
+        TrainError::Network(e.into())
+    }
+}

@@ -1,0 +1,224 @@
+//! The training configuration: every hyper-parameter named and defaulted, read from TOML
+//! with unknown fields rejected.
+
+use crate::nn::{Architecture, ArchitectureError, Layer};
+use serde::{Deserialize, Serialize};
+
+/// Which optimiser updates the parameters.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OptimizerKind {
+    Adam,
+    /// SGD with momentum (PyTorch's form: `v ← μv + g`, `w ← w − lr·v`).
+    Sgd,
+}
+
+/// Optimiser hyper-parameters; Adam uses `beta1`, `beta2`, `epsilon`, SGD uses `momentum`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OptimizerConfig {
+    pub kind: OptimizerKind,
+    pub learning_rate: f64,
+    pub beta1: f64,
+    pub beta2: f64,
+    pub epsilon: f64,
+    pub momentum: f64,
+}
+
+impl Default for OptimizerConfig {
+    fn default() -> Self {
+        Self {
+            kind: OptimizerKind::Adam,
+            learning_rate: 1e-3,
+            beta1: 0.9,
+            beta2: 0.999,
+            epsilon: 1e-8,
+            momentum: 0.9,
+        }
+    }
+}
+
+/// The network: a preset by name, or `layers` given in full (which then wins).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NetworkConfig {
+    pub preset: String,
+    pub layers: Option<Vec<Layer>>,
+    /// BN's running-average momentum (PyTorch's convention).
+    pub batch_norm_momentum: f64,
+    pub batch_norm_epsilon: f64,
+}
+
+impl Default for NetworkConfig {
+    fn default() -> Self {
+        Self {
+            preset: "fcn".into(),
+            layers: None,
+            batch_norm_momentum: 0.1,
+            batch_norm_epsilon: 1e-5,
+        }
+    }
+}
+
+impl NetworkConfig {
+    /// The architecture for `input_channels` feature channels, checked.
+    pub fn architecture(&self, input_channels: usize) -> Result<Architecture, ArchitectureError> {
+        let architecture = match &self.layers {
+            Some(layers) => Architecture {
+                name: self.preset.clone(),
+                input_channels,
+                layers: layers.clone(),
+            },
+            None => Architecture::preset(&self.preset, input_channels)?,
+        };
+        architecture.graph()?;
+        Ok(architecture)
+    }
+}
+
+/// Everything a training run needs besides the data.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Seeds the weights and the batch order: equal seeds give equal runs.
+    pub seed: u64,
+    /// Passes over the training samples.
+    pub epochs: usize,
+    /// Maps (each with its own start, goal and demonstration) per optimiser step.
+    pub batch_size: usize,
+    /// γ of the MDP.
+    pub discount: f64,
+    /// K: soft value iteration sweeps and forward steps.
+    pub iterations: usize,
+    /// Elastic Net: `λ1·Σ|w| + λ2·Σw²` over conv weights (not biases or BN).
+    pub l1: f64,
+    pub l2: f64,
+    pub optimizer: OptimizerConfig,
+    pub network: NetworkConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            epochs: 10,
+            batch_size: 8,
+            discount: 0.99,
+            iterations: 150,
+            l1: 0.0,
+            l2: 1e-5,
+            optimizer: OptimizerConfig::default(),
+            network: NetworkConfig::default(),
+        }
+    }
+}
+
+/// Why a training configuration was rejected.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{0}")]
+    Toml(#[from] toml::de::Error),
+    #[error("{field} = {value}: {why}")]
+    Value {
+        field: &'static str,
+        value: String,
+        why: &'static str,
+    },
+    #[error(transparent)]
+    Architecture(#[from] ArchitectureError),
+}
+
+impl TrainConfig {
+    /// Parses TOML and checks every value's range.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        let config: Self = toml::from_str(text)?;
+        config.check()?;
+        Ok(config)
+    }
+
+    /// Checks ranges (written as negated comparisons so NaN fails too).
+    pub fn check(&self) -> Result<(), ConfigError> {
+        let fail = |field, value: String, why| Err(ConfigError::Value { field, value, why });
+        let o = &self.optimizer;
+        if self.batch_size == 0 {
+            return fail("batch_size", "0".into(), "must be at least 1");
+        }
+        if !(self.discount > 0.0 && self.discount <= 1.0) {
+            return fail("discount", self.discount.to_string(), "must be in (0, 1]");
+        }
+        if self.iterations == 0 {
+            return fail("iterations", "0".into(), "must be at least 1");
+        }
+        for (field, v) in [("l1", self.l1), ("l2", self.l2)] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return fail(field, v.to_string(), "must be finite and ≥ 0");
+            }
+        }
+        if !(o.learning_rate > 0.0 && o.learning_rate.is_finite()) {
+            return fail(
+                "optimizer.learning_rate",
+                o.learning_rate.to_string(),
+                "must be finite and > 0",
+            );
+        }
+        for (field, v) in [
+            ("optimizer.beta1", o.beta1),
+            ("optimizer.beta2", o.beta2),
+            ("optimizer.momentum", o.momentum),
+            (
+                "network.batch_norm_momentum",
+                self.network.batch_norm_momentum,
+            ),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return fail(field, v.to_string(), "must be in [0, 1]");
+            }
+        }
+        if !(o.epsilon > 0.0 && self.network.batch_norm_epsilon > 0.0) {
+            return fail(
+                "optimizer.epsilon / network.batch_norm_epsilon",
+                format!("{} / {}", o.epsilon, self.network.batch_norm_epsilon),
+                "must be > 0",
+            );
+        }
+        // The architecture is checked with a placeholder channel count; the data sets it.
+        self.network.architecture(1)?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_fill_what_is_missing() {
+        let c = TrainConfig::from_toml("epochs = 3\n[optimizer]\nkind = \"sgd\"\n").unwrap();
+        assert_eq!(c.epochs, 3);
+        assert_eq!(c.optimizer.kind, OptimizerKind::Sgd);
+        assert_eq!(c.optimizer.momentum, 0.9);
+        assert_eq!(c.network.preset, "fcn");
+        let round = TrainConfig::from_toml(&toml::to_string(&c).unwrap()).unwrap();
+        assert_eq!(round, c);
+    }
+
+    #[test]
+    fn bad_configs_name_the_field() {
+        let unknown = TrainConfig::from_toml("epoch = 3\n")
+            .unwrap_err()
+            .to_string();
+        assert!(unknown.contains("epoch"), "{unknown}");
+        let typed = TrainConfig::from_toml("epochs = \"many\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(typed.contains("epochs"), "{typed}");
+        let range = TrainConfig::from_toml("discount = 1.5\n")
+            .unwrap_err()
+            .to_string();
+        assert!(range.contains("discount = 1.5"), "{range}");
+        let arch = TrainConfig::from_toml("[network]\npreset = \"unet\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(arch.contains("unet"), "{arch}");
+    }
+}

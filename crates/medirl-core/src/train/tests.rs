@@ -1,0 +1,223 @@
+//! The training step against a finite difference of the discounted log-likelihood through
+//! the network, and the loop's determinism.
+
+use super::config::{NetworkConfig, OptimizerKind, TrainConfig};
+use super::dataset::{Dataset, Sample};
+use super::step::maxent_step;
+use super::trainer::Trainer;
+use crate::cpu::CpuBackend;
+use crate::grid::{Cell, GridShape, MOVE_COUNT};
+use crate::mdp;
+use crate::nn::{Architecture, CpuF64Backend, HostTensor, Layer, Mode, Network, Op, Shape4};
+use crate::problem::Demonstration;
+
+/// conv3 → pool → conv3 → upsample → conv1: every layer kind, BN included, on a 5×6 grid.
+fn tiny_layers() -> Vec<Layer> {
+    let layer = |name: &str, op| Layer {
+        name: name.into(),
+        inputs: vec![],
+        op,
+    };
+    let conv = |out_channels, kernel_size, relu_bn| Op::Conv {
+        out_channels,
+        kernel_size,
+        relu_bn,
+    };
+    vec![
+        layer("a", conv(4, 3, true)),
+        layer("pool", Op::MaxPool2),
+        layer("b", conv(4, 3, true)),
+        layer("up", Op::Upsample2 { size_of: None }),
+        Layer {
+            name: "cat".into(),
+            inputs: vec!["up".into(), "a".into()],
+            op: Op::Concat,
+        },
+        layer("out", conv(1, 1, false)),
+    ]
+}
+
+fn tiny_dataset() -> Dataset {
+    let shape = GridShape::new(5, 6);
+    let maps = (0..2)
+        .map(|m| {
+            (0..2 * 30)
+                .map(|i| ((i * 7 + m * 13) as f32 * 0.61).sin())
+                .collect()
+        })
+        .collect();
+    let path = |cells: &[(usize, usize)]| {
+        Demonstration::from_cells(shape, cells.iter().map(|&(r, c)| Cell::new(r, c)).collect())
+            .unwrap()
+    };
+    Dataset {
+        shape,
+        channels: 2,
+        maps,
+        samples: vec![
+            Sample {
+                map: 0,
+                demonstration: path(&[(0, 0), (1, 1), (1, 2), (2, 3), (3, 4), (4, 5)]),
+            },
+            Sample {
+                map: 1,
+                demonstration: path(&[(4, 0), (3, 0), (2, 1), (1, 2), (1, 3), (0, 4)]),
+            },
+        ],
+    }
+}
+
+/// `−mean L` computed entirely in f64 through the network in training mode.
+fn loss_f64(
+    net: &mut Network<CpuF64Backend>,
+    data: &Dataset,
+    discount: f64,
+    iterations: usize,
+) -> f64 {
+    let b = CpuF64Backend;
+    let shape = data.shape;
+    let features: Vec<f64> = data
+        .samples
+        .iter()
+        .flat_map(|s| data.maps[s.map].iter().map(|&v| v as f64))
+        .collect();
+    let x = HostTensor {
+        shape: Shape4::new(data.samples.len(), 2, shape.height, shape.width),
+        data: features,
+    };
+    let tape = net.forward(&b, x, Mode::Train).unwrap();
+    let z = tape.output();
+    let mut total = 0.0;
+    for (n, sample) in data.samples.iter().enumerate() {
+        let cells = shape.cells();
+        let reward: Vec<f64> = z.data[n * cells..(n + 1) * cells]
+            .iter()
+            .map(|&v| -(v.max(0.0) + (-v.abs()).exp().ln_1p()))
+            .collect();
+        let demo = &sample.demonstration;
+        let goal = shape.state(demo.end());
+        let (mut values, mut scratch) = (vec![0.0; cells], vec![0.0; cells]);
+        mdp::soft_value_iteration(
+            shape,
+            &reward,
+            goal,
+            discount,
+            iterations,
+            &mut values,
+            &mut scratch,
+        );
+        let mut policy = vec![0.0; cells * MOVE_COUNT];
+        mdp::policy(shape, &reward, &values, goal, discount, &mut policy);
+        total += mdp::demonstration_score(shape, &policy, demo, discount).log_likelihood;
+    }
+    -total / data.samples.len() as f64
+}
+
+#[test]
+fn maxent_step_matches_finite_differences_of_the_log_likelihood() {
+    let data = tiny_dataset();
+    let (discount, iterations) = (0.9, 200);
+    let arch = Architecture {
+        name: "tiny".into(),
+        input_channels: 2,
+        layers: tiny_layers(),
+    };
+    let cpu = CpuBackend::new();
+    let mut net = Network::initialise(&cpu, arch.clone(), 3).unwrap();
+    let (features, spec) = data.batch(&cpu, &[0, 1], discount, iterations).unwrap();
+    let outcome = maxent_step(&cpu, &mut net, features, &spec).unwrap();
+
+    let f64b = CpuF64Backend;
+    let mut reference = Network::initialise(&f64b, arch, 0).unwrap();
+    for ((_, dst), (_, src)) in reference.parameters_mut().into_iter().zip(net.parameters()) {
+        dst.data = src.data.iter().map(|&v| v as f64).collect();
+    }
+    let base = loss_f64(&mut reference, &data, discount, iterations);
+    assert!(
+        (base - outcome.loss).abs() < 1e-4 * base.abs(),
+        "{base} vs {}",
+        outcome.loss
+    );
+    let h = 1e-5;
+    let count = reference.parameters().len();
+    for p in 0..count {
+        let analytic = &outcome.gradients[p].data;
+        let scale = analytic.iter().fold(0.0f32, |m, g| m.max(g.abs())) as f64;
+        for i in (0..analytic.len()).step_by((analytic.len() / 8).max(1)) {
+            let at = |delta: f64| {
+                let mut copy =
+                    Network::initialise(&f64b, reference.architecture().clone(), 0).unwrap();
+                for ((_, dst), (_, src)) in copy
+                    .parameters_mut()
+                    .into_iter()
+                    .zip(reference.parameters())
+                {
+                    *dst = src.clone();
+                }
+                copy.parameters_mut()[p].1.data[i] += delta;
+                loss_f64(&mut copy, &data, discount, iterations)
+            };
+            let numeric = (at(h) - at(-h)) / (2.0 * h);
+            let a = analytic[i] as f64;
+            assert!(
+                (a - numeric).abs() <= 1e-3 * scale.max(numeric.abs()) + 1e-7,
+                "parameter {p}[{i}]: step gives {a}, finite difference {numeric}"
+            );
+        }
+    }
+}
+
+fn tiny_config(seed: u64, kind: OptimizerKind) -> TrainConfig {
+    let mut config = TrainConfig {
+        seed,
+        epochs: 2,
+        batch_size: 1,
+        iterations: 30,
+        network: NetworkConfig {
+            preset: "tiny".into(),
+            layers: Some(tiny_layers()),
+            ..NetworkConfig::default()
+        },
+        ..TrainConfig::default()
+    };
+    config.optimizer.kind = kind;
+    config.optimizer.learning_rate = 0.05;
+    config
+}
+
+fn trained_weights(config: TrainConfig) -> (Vec<Vec<f32>>, Vec<f64>) {
+    let cpu = CpuBackend::new();
+    let data = tiny_dataset();
+    let mut trainer = Trainer::new(&cpu, config, 2).unwrap();
+    let mut losses = Vec::new();
+    trainer.train(&cpu, &data, |r| losses.push(r.loss)).unwrap();
+    let weights = trainer
+        .network
+        .parameters()
+        .iter()
+        .map(|(_, t)| t.data.clone())
+        .collect();
+    (weights, losses)
+}
+
+#[test]
+fn training_is_deterministic_given_the_seed() {
+    for kind in [OptimizerKind::Adam, OptimizerKind::Sgd] {
+        let (a, la) = trained_weights(tiny_config(5, kind));
+        let (b, lb) = trained_weights(tiny_config(5, kind));
+        let (c, _) = trained_weights(tiny_config(6, kind));
+        assert_eq!(la.len(), 4);
+        assert_eq!(a, b);
+        assert_eq!(la, lb);
+        assert_ne!(a, c);
+    }
+}
+
+#[test]
+fn a_dataset_of_the_wrong_width_is_refused() {
+    let cpu = CpuBackend::new();
+    let mut data = tiny_dataset();
+    data.channels = 3;
+    let mut trainer = Trainer::new(&cpu, tiny_config(1, OptimizerKind::Adam), 2).unwrap();
+    assert!(trainer.train(&cpu, &data, |_| {}).is_err());
+}
