@@ -44,7 +44,7 @@ where
         network.batch_norm.epsilon = config.network.batch_norm_epsilon;
         let optimizer = Optimizer::new(backend, &network, config.optimizer.clone())?;
         // A stream apart from the weights' so that changing the architecture keeps the order.
-        let rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x5EED_0F_BA7C4);
+        let rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x05EE_D0FB_A7C4);
         Ok(Self {
             network,
             optimizer,
