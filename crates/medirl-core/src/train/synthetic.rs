@@ -45,8 +45,10 @@ impl Default for SyntheticConfig {
             height: 16,
             width: 20,
             demonstrations_per_map: 2,
-            base_cost: 0.2,
-            kind_costs: vec![2.0, 0.8, 0.0],
+            // Below about ln 8 per cell the MaxEnt paths wander (eight moves' worth of
+            // entropy outweighs a cell's cost), so the base cost keeps demonstrations purposeful.
+            base_cost: 2.5,
+            kind_costs: vec![4.0, 1.5, 0.0],
             objects_per_map: 8,
             max_object_side: 5,
             min_distance: 8,
@@ -117,8 +119,16 @@ pub fn generate(config: &SyntheticConfig) -> Result<SyntheticWorld, TrainError> 
                 (config.base_cost + extra) as f32
             })
             .collect();
-        let mut made = 0;
+        let (mut made, mut attempts) = (0, 0);
         while made < config.demonstrations_per_map {
+            attempts += 1;
+            if attempts > 100 * config.demonstrations_per_map {
+                return Err(TrainError::Data(format!(
+                    "map {map}: sampled paths keep missing the goal within {} moves; \
+                     raise iterations or the costs",
+                    config.iterations
+                )));
+            }
             let start = shape.cell(rng.random_range(0..cells));
             let goal = shape.cell(rng.random_range(0..cells));
             let distance = start
