@@ -14,6 +14,8 @@ use std::time::Instant;
 pub enum BenchCommand {
     /// Soft value iteration + policy + forward pass on a batch of random square maps.
     Mdp(MdpBenchArgs),
+    /// One full training step of a network preset (see bench_train.rs).
+    TrainStep(crate::bench_train::TrainStepArgs),
 }
 
 #[derive(Args, Debug)]
@@ -105,6 +107,7 @@ fn gpu_figures(
 pub fn run(command: BenchCommand) -> Result<()> {
     match command {
         BenchCommand::Mdp(args) => mdp(args),
+        BenchCommand::TrainStep(args) => crate::bench_train::run(args),
     }
 }
 

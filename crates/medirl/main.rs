@@ -2,11 +2,14 @@
 //! Entropy deep inverse reinforcement learning.
 
 mod bench;
+mod bench_train;
+mod infer;
 mod input_error;
 mod npy;
 mod output;
 mod select;
 mod solve;
+mod train;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -26,6 +29,10 @@ struct Cli {
 enum Command {
     /// Solve the MaxEnt MDP on one reward or cost map: values, policy, visitation, gradient.
     Solve(solve::SolveArgs),
+    /// Run trained weights on feature maps: reward.npy, cost.npy and a cost picture per map.
+    Infer(infer::InferArgs),
+    /// Train a network by MaxEnt deep IRL from a TOML file.
+    Train(train::TrainArgs),
     /// Benchmarks, printed as one JSON line each.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -54,6 +61,8 @@ fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Solve(args) => solve::run(args),
+        Command::Infer(args) => infer::run(args),
+        Command::Train(args) => train::run(args),
         Command::Bench(command) => bench::run(command),
     };
     match result {

@@ -116,8 +116,9 @@ impl Default for TrainConfig {
 /// Why a training configuration was rejected.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
+    /// A TOML syntax, type or unknown-field error, on one line (see [`describe_toml_error`]).
     #[error("{0}")]
-    Toml(#[from] toml::de::Error),
+    Toml(String),
     #[error("{field} = {value}: {why}")]
     Value {
         field: &'static str,
@@ -128,10 +129,25 @@ pub enum ConfigError {
     Architecture(#[from] ArchitectureError),
 }
 
+/// One line for a TOML error: where it is, the offending line's text, and what is wrong
+/// (toml's own message spans several lines with a drawing of the spot).
+pub fn describe_toml_error(text: &str, error: &toml::de::Error) -> String {
+    let message = error.message().trim();
+    match error.span() {
+        Some(span) => {
+            let line = text[..span.start.min(text.len())].matches('\n').count();
+            let source = text.lines().nth(line).unwrap_or("").trim();
+            format!("line {} ({source}): {message}", line + 1)
+        }
+        None => message.to_string(),
+    }
+}
+
 impl TrainConfig {
     /// Parses TOML and checks every value's range.
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
-        let config: Self = toml::from_str(text)?;
+        let config: Self =
+            toml::from_str(text).map_err(|e| ConfigError::Toml(describe_toml_error(text, &e)))?;
         config.check()?;
         Ok(config)
     }

@@ -1,0 +1,171 @@
+//! `medirl bench train-step`: the time of one full training step (network forward and
+//! backward, soft VI, forward pass, optimiser update) as one JSON line.
+
+use crate::input_bail;
+use crate::select::BackendKind;
+use anyhow::Result;
+use clap::Args;
+use medirl_core::nn::{Architecture, PRESETS};
+use medirl_core::train::{Dataset, NetworkConfig, Sample, TrainConfig, Trainer};
+use medirl_core::{Backend, Cell, CpuBackend, Demonstration, GridShape};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::time::Instant;
+
+#[derive(Args, Debug)]
+pub struct TrainStepArgs {
+    /// Architecture preset: fcn, pool-fcn or ms-fcn.
+    #[arg(long, default_value = "fcn")]
+    arch: String,
+    /// Maps per mini-batch.
+    #[arg(long, default_value_t = 8)]
+    batch: usize,
+    /// Side of each (square) map in cells.
+    #[arg(long, default_value_t = 100)]
+    size: usize,
+    /// K: soft value iteration sweeps and forward steps.
+    #[arg(long, default_value_t = 150)]
+    iterations: usize,
+    /// Feature channels.
+    #[arg(long, default_value_t = 4)]
+    channels: usize,
+    /// Timed steps after one warm-up; the median is reported.
+    #[arg(long, default_value_t = 3)]
+    repeats: usize,
+    /// The network layers exist on the CPU reference only so far.
+    #[arg(long, value_enum, default_value_t = BackendKind::Cpu)]
+    backend: BackendKind,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+#[derive(Serialize)]
+struct TrainStepReport {
+    arch: String,
+    backend: String,
+    adapter: String,
+    batch: usize,
+    size: usize,
+    iterations: usize,
+    ms_per_step: f64,
+    samples_per_s: f64,
+    peak_mem_mb: Option<f64>,
+    repeats: usize,
+}
+
+/// Peak resident memory of this process (Linux `VmHWM`), in MiB.
+fn peak_mem_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+/// Random binary features and, per map, a demonstration from a random cell to another:
+/// diagonal moves until aligned, then straight (at most `size − 1` moves).
+fn random_dataset(args: &TrainStepArgs) -> Dataset {
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    let shape = GridShape::new(args.size, args.size);
+    let maps = (0..args.batch)
+        .map(|_| {
+            (0..args.channels * shape.cells())
+                .map(|_| f32::from(rng.random_bool(0.3)))
+                .collect()
+        })
+        .collect();
+    let samples = (0..args.batch)
+        .map(|map| {
+            let start = shape.cell(rng.random_range(0..shape.cells()));
+            let mut goal = shape.cell(rng.random_range(0..shape.cells()));
+            if goal == start {
+                goal = shape.cell((shape.state(start) + 1) % shape.cells());
+            }
+            let mut cells = vec![start];
+            let mut c = start;
+            while c != goal {
+                let step = |a: usize, b: usize| match a.cmp(&b) {
+                    std::cmp::Ordering::Less => a + 1,
+                    std::cmp::Ordering::Greater => a - 1,
+                    std::cmp::Ordering::Equal => a,
+                };
+                c = Cell::new(step(c.row, goal.row), step(c.col, goal.col));
+                cells.push(c);
+            }
+            Sample {
+                map,
+                demonstration: Demonstration::from_cells(shape, cells)
+                    .expect("adjacent cells by construction"),
+            }
+        })
+        .collect();
+    Dataset {
+        shape,
+        channels: args.channels,
+        maps,
+        samples,
+    }
+}
+
+pub fn run(args: TrainStepArgs) -> Result<()> {
+    if Architecture::preset(&args.arch, 1).is_err() {
+        input_bail!(
+            "--arch {:?} is not an architecture; the presets are {}",
+            args.arch,
+            PRESETS.join(", ")
+        );
+    }
+    if args.batch == 0 || args.size < 2 || args.channels == 0 {
+        input_bail!("--batch and --channels must be at least 1 and --size at least 2");
+    }
+    if args.iterations < args.size - 1 {
+        input_bail!(
+            "--iterations {} is below size − 1 = {}: the benchmark's demonstrations would not fit",
+            args.iterations,
+            args.size - 1
+        );
+    }
+    if args.backend != BackendKind::Cpu {
+        eprintln!("note: the network's layers run on the CPU reference backend only so far");
+    }
+    let data = random_dataset(&args);
+    let config = TrainConfig {
+        seed: args.seed,
+        epochs: 1,
+        batch_size: args.batch,
+        iterations: args.iterations,
+        network: NetworkConfig {
+            preset: args.arch.clone(),
+            ..NetworkConfig::default()
+        },
+        ..TrainConfig::default()
+    };
+    let cpu = CpuBackend::new();
+    let mut trainer = Trainer::new(&cpu, config, args.channels)?;
+    let mut times = Vec::new();
+    for i in 0..=args.repeats.max(1) {
+        let t = Instant::now();
+        // One epoch over exactly one batch is one training step.
+        trainer.epoch(&cpu, &data, |_| {})?;
+        if i > 0 {
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    times.sort_by(f64::total_cmp);
+    let median = times[times.len() / 2];
+    let info = cpu.info();
+    let report = TrainStepReport {
+        arch: args.arch,
+        backend: info.backend,
+        adapter: info.adapter,
+        batch: args.batch,
+        size: args.size,
+        iterations: args.iterations,
+        ms_per_step: median,
+        samples_per_s: args.batch as f64 / (median / 1e3),
+        peak_mem_mb: peak_mem_mb(),
+        repeats: times.len(),
+    };
+    println!("{}", serde_json::to_string(&report)?);
+    Ok(())
+}

@@ -1,0 +1,322 @@
+//! `medirl infer`, `medirl train` and `medirl bench train-step` end to end: outputs of the
+//! right shapes that agree with the library (and with an independent Python reading of the
+//! weights), and every bad input answered with exit code 2, one clear line, and no output.
+
+use medirl_core::nn::{weights, Architecture, LayerBackend, Mode, Network, Shape4};
+use medirl_core::CpuBackend;
+use npyz::{NpyFile, WriterBuilder};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn medirl() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_medirl"));
+    c.env("XDG_RUNTIME_DIR", std::env::temp_dir());
+    c
+}
+
+fn write_npy(path: &Path, shape: &[u64], data: &[f32]) {
+    let mut f = std::fs::File::create(path).unwrap();
+    let mut w = npyz::WriteOptions::new()
+        .default_dtype()
+        .shape(shape)
+        .writer(&mut f)
+        .begin_nd()
+        .unwrap();
+    w.extend(data.iter().copied()).unwrap();
+    w.finish().unwrap();
+}
+
+fn read_npy(path: &Path) -> (Vec<u64>, Vec<f32>) {
+    let bytes = std::fs::read(path).unwrap();
+    let npy = NpyFile::new(&bytes[..]).unwrap();
+    let shape = npy.shape().to_vec();
+    (shape, npy.into_vec::<f32>().unwrap())
+}
+
+fn features(n: usize, c: usize, h: usize, w: usize) -> Vec<f32> {
+    (0..n * c * h * w)
+        .map(|i| ((i * 37 % 101) as f32 / 50.0 - 1.0).abs())
+        .collect()
+}
+
+/// A preset network whose BN running statistics have moved off their initial values.
+fn weights_file(dir: &Path, preset: &str, channels: usize) -> (PathBuf, Network<CpuBackend>) {
+    let cpu = CpuBackend::new();
+    let arch = Architecture::preset(preset, channels).unwrap();
+    let mut net = Network::initialise(&cpu, arch, 11).unwrap();
+    let shape = Shape4::new(2, channels, 6, 9);
+    for _ in 0..3 {
+        let x = cpu.tensor(shape, &features(2, channels, 6, 9)).unwrap();
+        net.forward(&cpu, x, Mode::Train).unwrap();
+    }
+    let path = dir.join(format!("{preset}.safetensors"));
+    std::fs::write(&path, weights::to_safetensors(&cpu, &net).unwrap()).unwrap();
+    (path, net)
+}
+
+fn run_ok(cmd: &mut Command) -> String {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// Runs a command that must fail as an input error; returns its one-line message.
+fn run_input_error(cmd: &mut Command) -> String {
+    let out = cmd.output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(2), "stderr: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    stderr
+}
+
+#[test]
+fn infer_writes_maps_that_match_the_library() {
+    let dir = tempfile::tempdir().unwrap();
+    let (weights, mut net) = weights_file(dir.path(), "pool-fcn", 3);
+    let (h, w) = (9, 13);
+    let f = features(1, 3, h, w);
+    let single = dir.path().join("single.npy");
+    write_npy(&single, &[3, h as u64, w as u64], &f);
+    let out = dir.path().join("out");
+    run_ok(
+        medirl()
+            .args(["infer", "--backend", "cpu", "--weights"])
+            .arg(&weights)
+            .arg("--features")
+            .arg(&single)
+            .arg("--out")
+            .arg(&out),
+    );
+    let (shape, cost) = read_npy(&out.join("cost.npy"));
+    let (rshape, reward) = read_npy(&out.join("reward.npy"));
+    assert_eq!(shape, vec![h as u64, w as u64]);
+    assert_eq!(rshape, shape);
+    assert!(out.join("cost.png").is_file());
+    let cpu = CpuBackend::new();
+    let x = cpu.tensor(Shape4::new(1, 3, h, w), &f).unwrap();
+    let expected = cpu.to_host(&net.cost(&cpu, x).unwrap()).unwrap();
+    assert_eq!(cost, expected);
+    assert!(cost
+        .iter()
+        .zip(&reward)
+        .all(|(c, r)| *c >= 0.0 && *r == -*c));
+
+    // A batch of two: [N][H][W] outputs and one picture per map.
+    let batch = dir.path().join("batch.npy");
+    write_npy(&batch, &[2, 3, h as u64, w as u64], &features(2, 3, h, w));
+    let out2 = dir.path().join("out2");
+    let stderr = medirl()
+        .args(["infer", "--backend", "gpu", "--weights"])
+        .arg(&weights)
+        .arg("--features")
+        .arg(&batch)
+        .arg("--out")
+        .arg(&out2)
+        .output()
+        .unwrap();
+    assert!(stderr.status.success());
+    assert!(String::from_utf8_lossy(&stderr.stderr).contains("CPU reference"));
+    assert_eq!(
+        read_npy(&out2.join("cost.npy")).0,
+        vec![2, h as u64, w as u64]
+    );
+    assert!(out2.join("cost_000.png").is_file() && out2.join("cost_001.png").is_file());
+}
+
+#[test]
+fn an_independent_reading_of_the_weights_gives_the_same_cost() {
+    if Command::new("python3").arg("--version").output().is_err() {
+        eprintln!("python3 not found: skipping the independent check");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // ms-fcn exercises pooling, upsampling with a crop and concatenation on odd sizes.
+    let (weights, _) = weights_file(dir.path(), "ms-fcn", 2);
+    let f = dir.path().join("f.npy");
+    write_npy(&f, &[2, 5, 7], &features(1, 2, 5, 7));
+    let out = dir.path().join("out");
+    run_ok(
+        medirl()
+            .args(["infer", "--backend", "cpu", "--weights"])
+            .arg(&weights)
+            .arg("--features")
+            .arg(&f)
+            .arg("--out")
+            .arg(&out),
+    );
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/verify_weights.py");
+    let report = run_ok(
+        Command::new("python3")
+            .arg(script)
+            .arg(&weights)
+            .arg(&f)
+            .arg(out.join("cost.npy")),
+    );
+    println!("{report}");
+}
+
+#[test]
+fn bad_inference_inputs_exit_with_code_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let (weights, _) = weights_file(dir.path(), "fcn", 3);
+    let infer = |features: &Path, weights: &Path, out: &Path| {
+        let mut c = medirl();
+        c.args(["infer", "--backend", "cpu", "--weights"])
+            .arg(weights)
+            .arg("--features")
+            .arg(features)
+            .arg("--out")
+            .arg(out);
+        c
+    };
+    let out = dir.path().join("never");
+    let wrong = dir.path().join("four.npy");
+    write_npy(&wrong, &[4, 5, 6], &features(1, 4, 5, 6));
+    let msg = run_input_error(&mut infer(&wrong, &weights, &out));
+    assert!(
+        msg.contains("4 channels") && msg.contains("expects 3"),
+        "{msg}"
+    );
+    let mut nan = features(1, 3, 5, 6);
+    nan[3 * 30 - 1] = f32::NAN;
+    let nan_file = dir.path().join("nan.npy");
+    write_npy(&nan_file, &[3, 5, 6], &nan);
+    let msg = run_input_error(&mut infer(&nan_file, &weights, &out));
+    assert!(
+        msg.contains("channel 2, cell (4, 5)") && msg.contains("not finite"),
+        "{msg}"
+    );
+    let flat = dir.path().join("flat.npy");
+    write_npy(&flat, &[30], &features(1, 1, 5, 6));
+    let msg = run_input_error(&mut infer(&flat, &weights, &out));
+    assert!(msg.contains("[C][H][W]"), "{msg}");
+    let garbage = dir.path().join("garbage.safetensors");
+    std::fs::write(&garbage, b"not a weights file").unwrap();
+    let good = dir.path().join("good.npy");
+    write_npy(&good, &[3, 5, 6], &features(1, 3, 5, 6));
+    let msg = run_input_error(&mut infer(&good, &garbage, &out));
+    assert!(msg.contains("garbage.safetensors"), "{msg}");
+    assert!(!out.exists(), "nothing may be written on bad input");
+}
+
+#[test]
+fn bench_train_step_prints_its_figures_and_refuses_unknown_architectures() {
+    let stdout = run_ok(medirl().args([
+        "bench",
+        "train-step",
+        "--arch",
+        "pool-fcn",
+        "--batch",
+        "2",
+        "--size",
+        "11",
+        "--iterations",
+        "20",
+        "--repeats",
+        "1",
+        "--backend",
+        "cpu",
+    ]));
+    let report: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    for key in [
+        "arch",
+        "backend",
+        "adapter",
+        "batch",
+        "size",
+        "iterations",
+        "ms_per_step",
+        "samples_per_s",
+        "peak_mem_mb",
+    ] {
+        assert!(report.get(key).is_some(), "{key} missing from {stdout}");
+    }
+    assert_eq!(report["arch"], "pool-fcn");
+    assert!(report["ms_per_step"].as_f64().unwrap() > 0.0);
+    let msg = run_input_error(medirl().args(["bench", "train-step", "--arch", "resnet"]));
+    assert!(msg.contains("resnet") && msg.contains("ms-fcn"), "{msg}");
+}
+
+const SMALL_TRAINING: &str = r#"
+held_out_maps = 4
+[training]
+epochs = 1
+batch_size = 4
+iterations = 40
+[training.network]
+preset = "small"
+[[training.network.layers]]
+name = "conv1"
+op = { conv = { out_channels = 4, kernel_size = 3 } }
+[[training.network.layers]]
+name = "out"
+op = { conv = { out_channels = 1, kernel_size = 1, relu_bn = false } }
+[synthetic]
+maps = 6
+height = 10
+width = 12
+min_distance = 5
+iterations = 40
+"#;
+
+#[test]
+fn train_writes_weights_that_infer_reads() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("t.toml");
+    std::fs::write(&config, SMALL_TRAINING).unwrap();
+    let out = dir.path().join("run");
+    let summary = run_ok(
+        medirl()
+            .arg("train")
+            .arg("--config")
+            .arg(&config)
+            .arg("--out")
+            .arg(&out),
+    );
+    assert!(summary.contains("held_out_nll"), "{summary}");
+    assert!(out.join("history.json").is_file());
+    let f = dir.path().join("f.npy");
+    write_npy(&f, &[3, 10, 12], &features(1, 3, 10, 12));
+    run_ok(
+        medirl()
+            .args(["infer", "--backend", "cpu", "--weights"])
+            .arg(out.join("weights.safetensors"))
+            .arg("--features")
+            .arg(&f)
+            .arg("--out")
+            .arg(dir.path().join("inferred")),
+    );
+}
+
+#[test]
+fn bad_training_files_exit_with_code_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("t.toml");
+    let out = dir.path().join("never");
+    for (text, needle) in [
+        ("[training]\nepoch = 1\n", "epoch"),
+        ("[training]\nepochs = \"one\"\n", "epochs"),
+        ("[training.optimizer]\nkind = \"rmsprop\"\n", "rmsprop"),
+        ("[training.network]\npreset = \"unet\"\n", "unet"),
+        ("[training]\ndiscount = 0\n", "discount"),
+    ] {
+        std::fs::write(&config, text).unwrap();
+        let msg = run_input_error(
+            medirl()
+                .arg("train")
+                .arg("--config")
+                .arg(&config)
+                .arg("--out")
+                .arg(&out),
+        );
+        assert!(
+            msg.contains(needle) && msg.contains("t.toml"),
+            "{text}: {msg}"
+        );
+        assert!(!out.exists());
+    }
+}
