@@ -1,0 +1,12 @@
+//! From logs to training data: MCAP and rosbag2 ingestion, static maps, demonstrations
+//! and dataset shards. The modules follow the data flow:
+//! [`log`] → [`pointcloud`] / [`pose`] → [`static_map`] + [`demonstration`] → [`shard`].
+
+pub mod cdr;
+pub mod error;
+pub mod log;
+pub mod pointcloud;
+pub mod pose;
+pub mod protobuf;
+
+pub use error::{DecodeError, LogError};

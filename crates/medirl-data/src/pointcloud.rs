@@ -1,0 +1,408 @@
+//! Point clouds off the wire: `sensor_msgs/msg/PointCloud2` (CDR) and `foxglove.PointCloud`
+//! (protobuf). The layout always comes from the message's own field list, so any field
+//! order, extra fields, padded point steps, organised clouds and either byte order decode.
+
+use crate::cdr::{read_header, CdrReader};
+use crate::error::DecodeError;
+use crate::pose::Transform;
+use crate::protobuf::{FieldIter, WireValue};
+
+/// The numeric type of one field of a point.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NumericType {
+    I8,
+    U8,
+    I16,
+    U16,
+    I32,
+    U32,
+    F32,
+    F64,
+}
+
+impl NumericType {
+    /// Size in bytes.
+    pub fn size(self) -> usize {
+        match self {
+            NumericType::I8 | NumericType::U8 => 1,
+            NumericType::I16 | NumericType::U16 => 2,
+            NumericType::I32 | NumericType::U32 | NumericType::F32 => 4,
+            NumericType::F64 => 8,
+        }
+    }
+
+    /// From `sensor_msgs/PointField` datatype codes (INT8 = 1 … FLOAT64 = 8).
+    pub fn from_ros(code: u8) -> Option<Self> {
+        Some(match code {
+            1 => NumericType::I8,
+            2 => NumericType::U8,
+            3 => NumericType::I16,
+            4 => NumericType::U16,
+            5 => NumericType::I32,
+            6 => NumericType::U32,
+            7 => NumericType::F32,
+            8 => NumericType::F64,
+            _ => return None,
+        })
+    }
+
+    /// From `foxglove.PackedElementField.NumericType` (UINT8 = 1, INT8 = 2, … FLOAT64 = 8).
+    pub fn from_foxglove(code: u64) -> Option<Self> {
+        Some(match code {
+            1 => NumericType::U8,
+            2 => NumericType::I8,
+            3 => NumericType::U16,
+            4 => NumericType::I16,
+            5 => NumericType::U32,
+            6 => NumericType::I32,
+            7 => NumericType::F32,
+            8 => NumericType::F64,
+            _ => return None,
+        })
+    }
+
+    /// Reads one value at the start of `b` (which holds at least `size()` bytes).
+    #[inline]
+    fn read(self, b: &[u8], big_endian: bool) -> f64 {
+        macro_rules! get {
+            ($t:ty, $n:expr) => {{
+                let mut a = [0u8; $n];
+                a.copy_from_slice(&b[..$n]);
+                if big_endian {
+                    <$t>::from_be_bytes(a) as f64
+                } else {
+                    <$t>::from_le_bytes(a) as f64
+                }
+            }};
+        }
+        match self {
+            NumericType::I8 => b[0] as i8 as f64,
+            NumericType::U8 => b[0] as f64,
+            NumericType::I16 => get!(i16, 2),
+            NumericType::U16 => get!(u16, 2),
+            NumericType::I32 => get!(i32, 4),
+            NumericType::U32 => get!(u32, 4),
+            NumericType::F32 => get!(f32, 4),
+            NumericType::F64 => get!(f64, 8),
+        }
+    }
+}
+
+/// One named field of a point, as the message declares it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PointField {
+    pub name: String,
+    pub offset: usize,
+    pub datatype: NumericType,
+}
+
+/// Where x, y, z and the optional per-point time sit inside each point.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PointLayout {
+    x: PointField,
+    y: PointField,
+    z: PointField,
+    time: Option<PointField>,
+    point_step: usize,
+    big_endian: bool,
+}
+
+/// Names a per-point time field may have (Velodyne/ROS `time`, Ouster `t`, Hesai `timestamp`).
+const TIME_FIELDS: [&str; 4] = ["time", "t", "timestamp", "time_stamp"];
+
+impl PointLayout {
+    /// Builds the layout from a message's fields; x, y and z are required.
+    pub fn new(
+        fields: &[PointField],
+        point_step: usize,
+        big_endian: bool,
+    ) -> Result<Self, DecodeError> {
+        let find = |name: &'static str| {
+            fields
+                .iter()
+                .find(|f| f.name == name)
+                .cloned()
+                .ok_or(DecodeError::MissingField(name))
+        };
+        let x = find("x")?;
+        let y = find("y")?;
+        let z = find("z")?;
+        let time = TIME_FIELDS
+            .iter()
+            .find_map(|&n| fields.iter().find(|f| f.name == n).cloned());
+        let fields_end = [Some(&x), Some(&y), Some(&z), time.as_ref()]
+            .into_iter()
+            .flatten()
+            .map(|f| f.offset + f.datatype.size())
+            .max()
+            .unwrap_or(0);
+        if point_step < fields_end {
+            return Err(DecodeError::PointStepTooSmall {
+                point_step,
+                fields_end,
+            });
+        }
+        Ok(Self {
+            x,
+            y,
+            z,
+            time,
+            point_step,
+            big_endian,
+        })
+    }
+}
+
+/// A decoded cloud: points in the sensor frame, ready for the static map.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Cloud {
+    /// Acquisition time of the cloud (header stamp), ns since the epoch.
+    pub stamp_ns: i64,
+    pub frame_id: String,
+    /// `[x, y, z, time offset s]`; the offset is 0 when the cloud has no time field.
+    pub points: Vec<[f32; 4]>,
+    /// Points skipped because a coordinate was NaN or infinite (organised clouds pad with NaN).
+    pub non_finite: u64,
+}
+
+/// Reads every point of `data` laid out by `layout` into `cloud`, skipping non-finite ones.
+/// `rows` × `columns` points; row `r` starts at `r · row_step`.
+fn decode_points(
+    layout: &PointLayout,
+    data: &[u8],
+    rows: usize,
+    columns: usize,
+    row_step: usize,
+    cloud: &mut Cloud,
+) -> Result<(), DecodeError> {
+    let needed = if rows == 0 || columns == 0 {
+        0
+    } else {
+        (rows - 1)
+            .checked_mul(row_step)
+            .and_then(|v| v.checked_add(columns.checked_mul(layout.point_step)?))
+            .unwrap_or(usize::MAX)
+    };
+    if needed > data.len() || (rows > 1 && row_step < columns * layout.point_step) {
+        return Err(DecodeError::DataTooShort {
+            len: data.len(),
+            needed,
+        });
+    }
+    let stamp_s = cloud.stamp_ns as f64 * 1e-9;
+    cloud.points.reserve(rows * columns);
+    let be = layout.big_endian;
+    for row in 0..rows {
+        let row_data = &data[row * row_step..];
+        for point in row_data.chunks_exact(layout.point_step).take(columns) {
+            let x = layout.x.datatype.read(&point[layout.x.offset..], be);
+            let y = layout.y.datatype.read(&point[layout.y.offset..], be);
+            let z = layout.z.datatype.read(&point[layout.z.offset..], be);
+            if !(x.is_finite() && y.is_finite() && z.is_finite()) {
+                cloud.non_finite += 1;
+                continue;
+            }
+            let offset_s = match &layout.time {
+                None => 0.0,
+                Some(f) => time_offset_s(f, point, be, stamp_s),
+            };
+            cloud
+                .points
+                .push([x as f32, y as f32, z as f32, offset_s as f32]);
+        }
+    }
+    Ok(())
+}
+
+/// Per-point time relative to the cloud stamp, in seconds. Float fields hold seconds,
+/// either relative (Velodyne `time`) or absolute (Hesai `timestamp`, told apart by size);
+/// integer fields hold nanoseconds relative to the stamp (Ouster `t`).
+fn time_offset_s(field: &PointField, point: &[u8], be: bool, stamp_s: f64) -> f64 {
+    let v = field.datatype.read(&point[field.offset..], be);
+    let offset = match field.datatype {
+        NumericType::F32 | NumericType::F64 if v.abs() > 1e8 => v - stamp_s,
+        NumericType::F32 | NumericType::F64 => v,
+        _ => v * 1e-9,
+    };
+    if offset.is_finite() {
+        offset
+    } else {
+        0.0
+    }
+}
+
+/// Decodes a CDR `sensor_msgs/msg/PointCloud2`.
+pub fn decode_point_cloud2(message: &[u8]) -> Result<Cloud, DecodeError> {
+    let mut r = CdrReader::new(message)?;
+    let header = read_header(&mut r)?;
+    let height = r.u32()? as usize;
+    let width = r.u32()? as usize;
+    // Each PointField takes at least 4 (name) + 4 + 1 + 4 bytes.
+    let field_count = r.sequence_len(13)?;
+    let mut fields = Vec::with_capacity(field_count);
+    for _ in 0..field_count {
+        let name = r.string()?;
+        let offset = r.u32()? as usize;
+        let code = r.u8()?;
+        let count = r.u32()?;
+        let datatype = NumericType::from_ros(code).ok_or_else(|| DecodeError::BadField {
+            field: name.clone(),
+            problem: format!("unknown PointField datatype {code}"),
+        });
+        match datatype {
+            Ok(datatype) if count >= 1 => fields.push(PointField {
+                name,
+                offset,
+                datatype,
+            }),
+            // Fields we do not read may be exotic; only x/y/z/time must decode.
+            _ if !["x", "y", "z"].contains(&name.as_str()) => {}
+            Ok(_) => {
+                return Err(DecodeError::BadField {
+                    field: name,
+                    problem: "count 0".into(),
+                })
+            }
+            Err(e) => return Err(e),
+        }
+    }
+    let big_endian = r.bool()?;
+    let point_step = r.u32()? as usize;
+    let row_step = r.u32()? as usize;
+    let data = r.byte_sequence()?;
+    let layout = PointLayout::new(&fields, point_step, big_endian)?;
+    let mut cloud = Cloud {
+        stamp_ns: header.stamp_ns,
+        frame_id: header.frame_id,
+        ..Cloud::default()
+    };
+    decode_points(&layout, data, height, width, row_step, &mut cloud)?;
+    Ok(cloud)
+}
+
+/// Decodes a protobuf `foxglove.PointCloud`; its `pose` (the cloud origin in `frame_id`)
+/// is applied, so points come out in `frame_id`.
+pub fn decode_foxglove_point_cloud(message: &[u8]) -> Result<Cloud, DecodeError> {
+    let mut stamp_ns = 0i64;
+    let mut frame_id = String::new();
+    let mut pose = Transform::IDENTITY;
+    let mut point_stride = 0usize;
+    let mut fields = Vec::new();
+    let mut data: &[u8] = &[];
+    for item in FieldIter::new(message) {
+        match item? {
+            (1, WireValue::Bytes(b)) => stamp_ns = crate::pose::decode_proto_timestamp(b)?,
+            (2, WireValue::Bytes(b)) => frame_id = String::from_utf8_lossy(b).into_owned(),
+            (3, WireValue::Bytes(b)) => pose = crate::pose::decode_proto_pose(b)?,
+            (4, v) => point_stride = v.as_u64() as usize,
+            (5, WireValue::Bytes(b)) => {
+                let mut name = String::new();
+                let mut offset = 0usize;
+                let mut code = 0u64;
+                for f in FieldIter::new(b) {
+                    match f? {
+                        (1, WireValue::Bytes(n)) => name = String::from_utf8_lossy(n).into_owned(),
+                        (2, v) => offset = v.as_u64() as usize,
+                        (3, v) => code = v.as_u64(),
+                        _ => {}
+                    }
+                }
+                if let Some(datatype) = NumericType::from_foxglove(code) {
+                    fields.push(PointField {
+                        name,
+                        offset,
+                        datatype,
+                    });
+                } else if ["x", "y", "z"].contains(&name.as_str()) {
+                    return Err(DecodeError::BadField {
+                        field: name,
+                        problem: format!("unknown numeric type {code}"),
+                    });
+                }
+            }
+            (6, WireValue::Bytes(b)) => data = b,
+            _ => {}
+        }
+    }
+    let layout = PointLayout::new(&fields, point_stride, false)?;
+    if point_stride == 0 {
+        return Err(DecodeError::PointStepTooSmall {
+            point_step: 0,
+            fields_end: 1,
+        });
+    }
+    let mut cloud = Cloud {
+        stamp_ns,
+        frame_id,
+        ..Cloud::default()
+    };
+    let columns = data.len() / point_stride;
+    decode_points(&layout, data, 1, columns, point_stride, &mut cloud)?;
+    if pose != Transform::IDENTITY {
+        for p in &mut cloud.points {
+            let q = pose.apply([f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]);
+            p[0] = q[0] as f32;
+            p[1] = q[1] as f32;
+            p[2] = q[2] as f32;
+        }
+    }
+    Ok(cloud)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn field(name: &str, offset: usize, datatype: NumericType) -> PointField {
+        PointField {
+            name: name.into(),
+            offset,
+            datatype,
+        }
+    }
+
+    #[test]
+    fn missing_z_is_named() {
+        let fields = [
+            field("x", 0, NumericType::F32),
+            field("y", 4, NumericType::F32),
+        ];
+        assert_eq!(
+            PointLayout::new(&fields, 12, false),
+            Err(DecodeError::MissingField("z"))
+        );
+    }
+
+    #[test]
+    fn point_step_smaller_than_fields_is_refused() {
+        let fields = [
+            field("x", 0, NumericType::F32),
+            field("y", 4, NumericType::F32),
+            field("z", 8, NumericType::F32),
+        ];
+        assert_eq!(
+            PointLayout::new(&fields, 10, false),
+            Err(DecodeError::PointStepTooSmall {
+                point_step: 10,
+                fields_end: 12
+            })
+        );
+    }
+
+    #[test]
+    fn big_endian_values_are_read_big_endian() {
+        let fields = [
+            field("z", 0, NumericType::F64),
+            field("x", 8, NumericType::I16),
+            field("y", 10, NumericType::U8),
+        ];
+        let layout = PointLayout::new(&fields, 12, true).unwrap();
+        let mut data = Vec::new();
+        data.extend_from_slice(&(-1.5f64).to_be_bytes());
+        data.extend_from_slice(&(-3i16).to_be_bytes());
+        data.extend_from_slice(&[200, 0]);
+        let mut cloud = Cloud::default();
+        decode_points(&layout, &data, 1, 1, 12, &mut cloud).unwrap();
+        assert_eq!(cloud.points, vec![[-3.0, 200.0, -1.5, 0.0]]);
+    }
+}
