@@ -10,3 +10,6 @@ pub mod pose;
 pub mod protobuf;
 
 pub use error::{DecodeError, LogError};
+pub mod demonstration;
+pub mod scan;
+pub mod static_map;

@@ -1,0 +1,193 @@
+//! Demonstrations: the vehicle's path over the next ~15 m, mapped into the sample's map
+//! frame, discretised to cells, repeats removed, gaps filled to 8-adjacency and turned into
+//! canonical moves. A path that leaves the grid is **cut** at its last in-grid cell; it is
+//! dropped only when what is left is shorter than `min_length_m`.
+
+use crate::pose::{Trajectory, Transform};
+use crate::static_map::MapConfig;
+use medirl_core::{Cell, Demonstration, GridShape};
+use serde::{Deserialize, Serialize};
+
+/// How long demonstrations are and when a cut one is still kept.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DemoConfig {
+    pub length_m: f64,
+    pub min_length_m: f64,
+}
+
+impl Default for DemoConfig {
+    fn default() -> Self {
+        Self {
+            length_m: 15.0,
+            min_length_m: 5.0,
+        }
+    }
+}
+
+/// Why no demonstration came out of a start time.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum DemoSkip {
+    /// The trajectory ends (or has no pose) before `length_m` was driven.
+    TrajectoryEnds,
+    /// Cut at the grid's edge, less than `min_length_m` was left.
+    LeavesGrid,
+}
+
+/// A demonstration and whether it was cut at the grid's edge.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BuiltDemonstration {
+    pub demonstration: Demonstration,
+    pub cut: bool,
+}
+
+/// Builds the demonstration starting at `start_ns` in the map frame `map_from_world`.
+pub fn demonstration_at(
+    trajectory: &Trajectory,
+    start_ns: i64,
+    map_from_world: &Transform,
+    map: &MapConfig,
+    config: &DemoConfig,
+) -> Result<BuiltDemonstration, DemoSkip> {
+    let start = trajectory.at(start_ns).ok_or(DemoSkip::TrajectoryEnds)?;
+    let mut path = vec![start.translation];
+    let mut driven = 0.0;
+    for (stamp, pose) in trajectory.iter() {
+        if stamp <= start_ns {
+            continue;
+        }
+        let last = path[path.len() - 1];
+        let p = pose.translation;
+        driven += ((p[0] - last[0]).powi(2) + (p[1] - last[1]).powi(2)).sqrt();
+        path.push(p);
+        if driven >= config.length_m {
+            break;
+        }
+    }
+    if driven < config.length_m {
+        return Err(DemoSkip::TrajectoryEnds);
+    }
+    let in_map: Vec<[f64; 2]> = path
+        .iter()
+        .map(|&p| {
+            let q = map_from_world.apply(p);
+            [q[0], q[1]]
+        })
+        .collect();
+    let (cells, kept_length_m, cut) = cells_along(&in_map, map);
+    if kept_length_m < config.min_length_m.min(config.length_m) || cells.len() < 2 {
+        return Err(DemoSkip::LeavesGrid);
+    }
+    let shape = GridShape::new(map.rows, map.cols);
+    // Cells come from the grid and are 8-adjacent by construction; a failure is a bug.
+    let demonstration =
+        Demonstration::from_cells(shape, cells).map_err(|_| DemoSkip::LeavesGrid)?;
+    Ok(BuiltDemonstration { demonstration, cut })
+}
+
+/// Discretises a map-frame polyline: cells of its vertices, consecutive repeats removed,
+/// gaps filled so consecutive cells are 8-adjacent. Stops at the first vertex off the grid.
+/// Returns the cells, the length of the part kept, and whether it was cut.
+pub fn cells_along(path: &[[f64; 2]], map: &MapConfig) -> (Vec<Cell>, f64, bool) {
+    let mut cells: Vec<Cell> = Vec::new();
+    let mut kept_length_m = 0.0;
+    for (i, p) in path.iter().enumerate() {
+        let Some((row, col)) = map.cell_of(p[0], p[1]) else {
+            return (cells, kept_length_m, true);
+        };
+        if i > 0 {
+            let q = path[i - 1];
+            kept_length_m += ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt();
+        }
+        let cell = Cell::new(row, col);
+        match cells.last() {
+            Some(&last) if last == cell => {}
+            Some(&last) => fill_gap(&mut cells, last, cell),
+            None => cells.push(cell),
+        }
+    }
+    (cells, kept_length_m, false)
+}
+
+/// Appends the cells of a straight 8-connected line from `from` (already in `cells`) to `to`.
+fn fill_gap(cells: &mut Vec<Cell>, from: Cell, to: Cell) {
+    let dr = to.row as i64 - from.row as i64;
+    let dc = to.col as i64 - from.col as i64;
+    let steps = dr.abs().max(dc.abs());
+    for k in 1..=steps {
+        let row = from.row as i64 + ((dr * k) as f64 / steps as f64).round() as i64;
+        let col = from.col as i64 + ((dc * k) as f64 / steps as f64).round() as i64;
+        cells.push(Cell::new(row as usize, col as usize));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn map() -> MapConfig {
+        MapConfig::default()
+    }
+
+    #[test]
+    fn straight_ahead_path_gives_the_middle_column() {
+        let mut traj = Trajectory::default();
+        for i in 0..=20 {
+            traj.push(
+                i * 100_000_000,
+                Transform::from_xyz_rpy([i as f64, 0.0, 0.0], 0.0, 0.0, 0.0),
+            );
+        }
+        let built = demonstration_at(
+            &traj,
+            0,
+            &Transform::IDENTITY,
+            &map(),
+            &DemoConfig::default(),
+        )
+        .unwrap();
+        let cells = built.demonstration.cells();
+        // The vehicle is the centre of cell (75, 50).
+        assert_eq!(cells[0], Cell::new(75, 50));
+        // 15 m ahead: x = 15 → row 75 − 60 = 15.
+        assert_eq!(*cells.last().unwrap(), Cell::new(15, 50));
+        assert_eq!(cells.len(), 61);
+        assert!(!built.cut);
+    }
+
+    #[test]
+    fn gaps_are_filled_diagonally_and_repeats_removed() {
+        let m = map();
+        let path = [[0.1, -0.1], [0.1, -0.1], [1.1, -1.1]];
+        let (cells, _, cut) = cells_along(&path, &m);
+        assert!(!cut);
+        let expected: Vec<Cell> = (0..=4).map(|k| Cell::new(75 - k, 50 + k)).collect();
+        assert_eq!(cells, expected);
+    }
+
+    #[test]
+    fn leaving_the_grid_cuts_or_drops() {
+        let mut traj = Trajectory::default();
+        // Drives backwards: off the rear edge after 6.25 m.
+        for i in 0..=20 {
+            traj.push(
+                i * 100_000_000,
+                Transform::from_xyz_rpy([-(i as f64), 0.0, 0.0], 0.0, 0.0, 0.0),
+            );
+        }
+        // 6 m stay on the grid (x = −6 is row 99): kept with the default 5 m minimum ...
+        let config = DemoConfig::default();
+        let cut = demonstration_at(&traj, 0, &Transform::IDENTITY, &map(), &config).unwrap();
+        assert!(cut.cut);
+        assert_eq!(
+            *cut.demonstration.cells().last().unwrap(),
+            Cell::new(99, 50)
+        );
+        // ... and dropped when 8 m are required.
+        let strict = DemoConfig {
+            min_length_m: 8.0,
+            ..config
+        };
+        let dropped = demonstration_at(&traj, 0, &Transform::IDENTITY, &map(), &strict);
+        assert_eq!(dropped, Err(DemoSkip::LeavesGrid));
+    }
+}

@@ -1,0 +1,325 @@
+//! Static maps: returns in the ego-aligned map frame accumulated into an H×W ground grid
+//! (default 100 × 100 at 0.25 m): mean height, height variance, visibility, point count.
+//!
+//! Statistics are kept per voxel (cell × height slice) so that dynamic obstacles can be
+//! removed afterwards: a voxel that a *later* scan's ray passed through, and that no scan
+//! hit since, held something that moved; its returns are dropped from the map.
+
+use serde::{Deserialize, Serialize};
+
+/// The feature channels of a static map, in storage order.
+pub const CHANNEL_NAMES: [&str; 4] = [
+    "mean_height",
+    "height_variance",
+    "visibility",
+    "point_count",
+];
+
+/// A box in the vehicle (base) frame whose returns are the vehicle itself and are dropped.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EgoBox {
+    pub x_min_m: f64,
+    pub x_max_m: f64,
+    pub y_min_m: f64,
+    pub y_max_m: f64,
+}
+
+impl EgoBox {
+    /// The project's cart: 2.6 m × 1.4 m centred on the base frame.
+    pub const CART: EgoBox = EgoBox {
+        x_min_m: -1.3,
+        x_max_m: 1.3,
+        y_min_m: -0.7,
+        y_max_m: 0.7,
+    };
+
+    pub fn contains(&self, x: f64, y: f64) -> bool {
+        x >= self.x_min_m && x <= self.x_max_m && y >= self.y_min_m && y <= self.y_max_m
+    }
+}
+
+/// Geometry and statistics settings of a static map.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MapConfig {
+    pub rows: usize,
+    pub cols: usize,
+    pub cell_size_m: f64,
+    /// The row whose cell centre is the vehicle; it sits on the middle column (`cols / 2`),
+    /// facing row 0 (north). The default 75 leaves 18.75 m ahead for a 15 m demonstration.
+    pub ego_row: usize,
+    /// A cell's mean height needs at least this many returns, its variance at least
+    /// `max(2, min_points_for_stats)`; below that the statistic is 0. Visibility needs one.
+    pub min_points_for_stats: u32,
+    /// Returns of the vehicle itself, dropped before mapping; `None` keeps everything.
+    pub ego_box: Option<EgoBox>,
+    /// Remove returns of moving things by ray traversal (see the module docs).
+    pub dynamic_removal: bool,
+    /// Height range of the voxel grid used for ray traversal, in the map frame.
+    pub z_min_m: f64,
+    pub z_max_m: f64,
+    pub voxel_height_m: f64,
+}
+
+impl Default for MapConfig {
+    fn default() -> Self {
+        Self {
+            rows: 100,
+            cols: 100,
+            cell_size_m: 0.25,
+            ego_row: 75,
+            min_points_for_stats: 1,
+            ego_box: Some(EgoBox::CART),
+            dynamic_removal: true,
+            z_min_m: -4.0,
+            z_max_m: 4.0,
+            voxel_height_m: 0.25,
+        }
+    }
+}
+
+impl MapConfig {
+    /// The cell `(row, col)` holding map-frame point `(x, y)` (x forward, y left), if any.
+    pub fn cell_of(&self, x: f64, y: f64) -> Option<(usize, usize)> {
+        let row = (self.ego_row as f64 + 0.5 - x / self.cell_size_m).floor();
+        let col = ((self.cols / 2) as f64 + 0.5 - y / self.cell_size_m).floor();
+        if row >= 0.0 && col >= 0.0 && (row as usize) < self.rows && (col as usize) < self.cols {
+            Some((row as usize, col as usize))
+        } else {
+            None
+        }
+    }
+
+    fn slices(&self) -> usize {
+        (((self.z_max_m - self.z_min_m) / self.voxel_height_m).ceil() as usize).max(1)
+    }
+
+    fn slice_of(&self, z: f64) -> usize {
+        let s = ((z - self.z_min_m) / self.voxel_height_m).floor();
+        (s.max(0.0) as usize).min(self.slices() - 1)
+    }
+}
+
+/// A finished static map: `channels` holds `[CHANNEL_NAMES.len()][rows][cols]` row-major.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StaticMap {
+    pub rows: usize,
+    pub cols: usize,
+    pub channels: Vec<f32>,
+    /// Scans and returns that went into the map, and returns removed as dynamic.
+    pub scans: u32,
+    pub returns: u64,
+    pub dynamic_removed: u64,
+}
+
+impl StaticMap {
+    /// One channel, `rows × cols` row-major.
+    pub fn channel(&self, index: usize) -> &[f32] {
+        let n = self.rows * self.cols;
+        &self.channels[index * n..(index + 1) * n]
+    }
+}
+
+#[derive(Clone, Copy, Default)]
+struct VoxelStats {
+    count: u32,
+    sum_z: f64,
+    sum_z2: f64,
+}
+
+/// Accumulates scans into a static map.
+pub struct StaticMapBuilder {
+    config: MapConfig,
+    slices: usize,
+    voxels: Vec<VoxelStats>,
+    /// 1-based index of the last scan that hit / saw through each voxel (0 = never).
+    last_hit: Vec<u32>,
+    last_free: Vec<u32>,
+    scans: u32,
+    returns: u64,
+}
+
+impl StaticMapBuilder {
+    pub fn new(config: MapConfig) -> Self {
+        let slices = config.slices();
+        let n = config.rows * config.cols * slices;
+        let with_rays = if config.dynamic_removal { n } else { 0 };
+        Self {
+            config,
+            slices,
+            voxels: vec![VoxelStats::default(); n],
+            last_hit: vec![0; with_rays],
+            last_free: vec![0; with_rays],
+            scans: 0,
+            returns: 0,
+        }
+    }
+
+    pub fn config(&self) -> &MapConfig {
+        &self.config
+    }
+
+    fn voxel(&self, x: f64, y: f64, z: f64) -> Option<usize> {
+        let (row, col) = self.config.cell_of(x, y)?;
+        Some((row * self.config.cols + col) * self.slices + self.config.slice_of(z))
+    }
+
+    /// Adds one scan: returns in the map frame and the sensor origin they were seen from.
+    /// Scans must come in time order, since "later" decides what is dynamic.
+    pub fn add_scan(&mut self, origin: [f64; 3], points: &[[f64; 3]]) {
+        self.scans += 1;
+        let scan = self.scans;
+        for p in points {
+            let Some(v) = self.voxel(p[0], p[1], p[2]) else {
+                continue;
+            };
+            let stats = &mut self.voxels[v];
+            stats.count += 1;
+            stats.sum_z += p[2];
+            stats.sum_z2 += p[2] * p[2];
+            self.returns += 1;
+            if self.config.dynamic_removal {
+                self.last_hit[v] = scan;
+                self.trace_free(origin, *p, scan);
+            }
+        }
+    }
+
+    /// Marks the voxels the ray from `origin` to `end` passes through as seen through,
+    /// sampling every half voxel and stopping one cell short of the return itself.
+    fn trace_free(&mut self, origin: [f64; 3], end: [f64; 3], scan: u32) {
+        let d = [end[0] - origin[0], end[1] - origin[1], end[2] - origin[2]];
+        let length = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        let free_length = length - self.config.cell_size_m;
+        if free_length <= 0.0 {
+            return;
+        }
+        let step = 0.5 * self.config.cell_size_m.min(self.config.voxel_height_m);
+        let samples = (free_length / step) as usize;
+        let (z_min, z_max) = (self.config.z_min_m, self.config.z_max_m);
+        for i in 0..samples {
+            let f = (i as f64 * step) / length;
+            let z = origin[2] + f * d[2];
+            if z < z_min || z >= z_max {
+                continue;
+            }
+            if let Some(v) = self.voxel(origin[0] + f * d[0], origin[1] + f * d[1], z) {
+                self.last_free[v] = scan;
+            }
+        }
+    }
+
+    /// Computes the channels.
+    pub fn finish(&self) -> StaticMap {
+        let (rows, cols) = (self.config.rows, self.config.cols);
+        let n = rows * cols;
+        let mut channels = vec![0f32; CHANNEL_NAMES.len() * n];
+        let mut dynamic_removed = 0u64;
+        let min_mean = self.config.min_points_for_stats.max(1);
+        let min_variance = self.config.min_points_for_stats.max(2);
+        for cell in 0..n {
+            let mut total = VoxelStats::default();
+            for s in 0..self.slices {
+                let v = cell * self.slices + s;
+                let stats = self.voxels[v];
+                if self.config.dynamic_removal && self.last_free[v] > self.last_hit[v] {
+                    dynamic_removed += u64::from(stats.count);
+                    continue;
+                }
+                total.count += stats.count;
+                total.sum_z += stats.sum_z;
+                total.sum_z2 += stats.sum_z2;
+            }
+            let count = total.count;
+            if count >= min_mean {
+                let mean = total.sum_z / f64::from(count);
+                channels[cell] = mean as f32;
+                if count >= min_variance {
+                    // Population variance; clamp the rounding error of E[z²] − E[z]².
+                    let variance = (total.sum_z2 / f64::from(count) - mean * mean).max(0.0);
+                    channels[n + cell] = variance as f32;
+                }
+            }
+            channels[2 * n + cell] = if count >= 1 { 1.0 } else { 0.0 };
+            channels[3 * n + cell] = count as f32;
+        }
+        StaticMap {
+            rows,
+            cols,
+            channels,
+            scans: self.scans,
+            returns: self.returns - dynamic_removed,
+            dynamic_removed,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config(dynamic_removal: bool) -> MapConfig {
+        MapConfig {
+            rows: 4,
+            cols: 4,
+            cell_size_m: 1.0,
+            ego_row: 2,
+            ego_box: None,
+            dynamic_removal,
+            ..MapConfig::default()
+        }
+    }
+
+    #[test]
+    fn cells_are_ego_aligned_north_is_forward_east_is_right() {
+        let c = config(false);
+        // The vehicle is the centre of cell (2, 2): forward (+x) is up, left (+y) is west.
+        assert_eq!(c.cell_of(0.2, 0.2), Some((2, 2)));
+        assert_eq!(c.cell_of(1.2, -1.2), Some((1, 3)));
+        assert_eq!(c.cell_of(-0.8, 0.8), Some((3, 1)));
+        assert_eq!(c.cell_of(2.6, 0.0), None);
+    }
+
+    #[test]
+    fn known_points_give_exact_statistics() {
+        let mut b = StaticMapBuilder::new(config(false));
+        b.add_scan(
+            [0.0; 3],
+            &[[0.2, 0.2, 1.0], [0.2, 0.2, 3.0], [1.2, -1.2, -2.0]],
+        );
+        let m = b.finish();
+        let at = |ch: usize, row: usize, col: usize| m.channel(ch)[row * 4 + col];
+        assert_eq!(at(0, 2, 2), 2.0);
+        assert_eq!(at(1, 2, 2), 1.0);
+        assert_eq!(at(2, 2, 2), 1.0);
+        assert_eq!(at(3, 2, 2), 2.0);
+        // One return: a mean, visibility, no variance.
+        assert_eq!((at(0, 1, 3), at(1, 1, 3), at(2, 1, 3)), (-2.0, 0.0, 1.0));
+        assert_eq!(at(2, 3, 0), 0.0);
+    }
+
+    #[test]
+    fn min_points_hides_thin_cells_but_not_visibility() {
+        let mut c = config(false);
+        c.min_points_for_stats = 3;
+        let mut b = StaticMapBuilder::new(c);
+        b.add_scan([0.0; 3], &[[0.2, 0.2, 1.0], [0.2, 0.2, 3.0]]);
+        let m = b.finish();
+        assert_eq!(m.channel(0)[10], 0.0);
+        assert_eq!(m.channel(2)[10], 1.0);
+    }
+
+    #[test]
+    fn a_return_seen_through_later_is_removed_and_a_static_one_kept() {
+        let mut b = StaticMapBuilder::new(config(true));
+        // Scan 1: something at (0.2, 0.2, 0.1) and a wall at x = -1.2.
+        b.add_scan([0.0, 0.0, 0.1], &[[0.2, 0.2, 0.1], [-1.2, 0.2, 0.1]]);
+        // Scan 2 from further back sees past where the obstacle was, to x = 1.9.
+        b.add_scan([-1.0, 0.2, 0.1], &[[1.9, 0.2, 0.1], [-1.2, 0.2, 0.1]]);
+        let m = b.finish();
+        assert_eq!(m.dynamic_removed, 1);
+        let count = m.channel(3);
+        // The wall cell (3, 2) kept both returns; the obstacle's cell (2, 2) is empty.
+        assert_eq!(count[3 * 4 + 2], 2.0);
+        assert_eq!(count[2 * 4 + 2], 0.0);
+    }
+}
