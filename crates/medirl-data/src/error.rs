@@ -56,13 +56,14 @@ pub enum LogError {
         source: DecodeError,
     },
     #[error(
-        "{}: channel {topic}: no extrinsics from sensor frame `{frame}` to `{base_frame}` \
-         (none in /tf_static; pass --extrinsic {frame}=x,y,z,roll,pitch,yaw)",
+        "{}: channel {topic}, message near byte {offset}: no extrinsics from sensor frame \
+         `{frame}` to `{base_frame}` (none in /tf_static; pass --extrinsic {frame}=x,y,z,roll,pitch,yaw)",
         file.display()
     )]
     MissingExtrinsics {
         file: PathBuf,
         topic: String,
+        offset: u64,
         frame: String,
         base_frame: String,
     },

@@ -11,5 +11,8 @@ pub mod protobuf;
 
 pub use error::{DecodeError, LogError};
 pub mod demonstration;
+pub mod sample;
 pub mod scan;
 pub mod static_map;
+pub mod survey;
+pub mod testlog;

@@ -1,0 +1,286 @@
+//! The second pass: clouds streamed once through every open sample window, each window
+//! accumulating its static map in its own ego-aligned frame. Windows open and close as the
+//! log goes by, so memory depends on the window length, not the log length.
+
+use crate::demonstration::{demonstration_at, DemoConfig, DemoSkip};
+use crate::error::LogError;
+use crate::log::Log;
+use crate::pose::Transform;
+use crate::scan::{PlaceError, Placer, Warnings};
+use crate::static_map::{MapConfig, StaticMap, StaticMapBuilder};
+use crate::survey::{Survey, TopicSelection};
+use medirl_core::Demonstration;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+
+/// How samples are cut out of a log.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SampleConfig {
+    pub map: MapConfig,
+    pub demo: DemoConfig,
+    /// Scans with a stamp in `[start − before, start + after]` build the start's map.
+    pub window_before_s: f64,
+    pub window_after_s: f64,
+    /// Distance driven between consecutive sample starts; below `demo.length_m` the
+    /// samples overlap, each with a map from its own viewpoint, as the paper keeps them.
+    pub spacing_m: f64,
+}
+
+impl Default for SampleConfig {
+    fn default() -> Self {
+        Self {
+            map: MapConfig::default(),
+            demo: DemoConfig::default(),
+            window_before_s: 0.5,
+            window_after_s: 0.5,
+            spacing_m: 5.0,
+        }
+    }
+}
+
+/// One (static map, demonstration) pair.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sample {
+    pub start_ns: i64,
+    pub map: StaticMap,
+    pub demonstration: Option<Demonstration>,
+    /// Whether the demonstration was cut at the grid's edge.
+    pub cut: bool,
+}
+
+/// Counts of what became of candidate starts.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct SampleCounts {
+    pub candidates: u64,
+    pub built: u64,
+    pub cut: u64,
+    pub dropped_trajectory_ends: u64,
+    pub dropped_leaves_grid: u64,
+    pub dropped_no_scans: u64,
+}
+
+struct Window {
+    start_ns: i64,
+    map_from_world: Transform,
+    builder: StaticMapBuilder,
+    demonstration: Option<(Demonstration, bool)>,
+}
+
+/// Sample starts along the trajectory, one every `spacing_m`, each with its demonstration.
+fn plan_windows(survey: &Survey, config: &SampleConfig, counts: &mut SampleCounts) -> Vec<Window> {
+    let Some(trajectory) = &survey.trajectory else {
+        return Vec::new();
+    };
+    let mut windows = Vec::new();
+    let mut last: Option<[f64; 3]> = None;
+    let mut driven = 0.0;
+    for (stamp, pose) in trajectory.iter() {
+        let p = pose.translation;
+        if let Some(q) = last {
+            driven += ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt();
+        }
+        last = Some(p);
+        if windows.is_empty() && counts.candidates == 0 || driven >= config.spacing_m {
+            driven = 0.0;
+            counts.candidates += 1;
+            let map_from_world = pose.inverse();
+            match demonstration_at(
+                trajectory,
+                stamp,
+                &map_from_world,
+                &config.map,
+                &config.demo,
+            ) {
+                Ok(built) => windows.push(Window {
+                    start_ns: stamp,
+                    map_from_world,
+                    builder: StaticMapBuilder::new(config.map.clone()),
+                    demonstration: Some((built.demonstration, built.cut)),
+                }),
+                Err(DemoSkip::TrajectoryEnds) => counts.dropped_trajectory_ends += 1,
+                Err(DemoSkip::LeavesGrid) => counts.dropped_leaves_grid += 1,
+            }
+        }
+    }
+    windows
+}
+
+/// Streams the clouds of `log` through `windows`, handing each finished one to `emit`.
+fn stream_windows(
+    log: &Log,
+    survey: &Survey,
+    selection: &TopicSelection,
+    config: &SampleConfig,
+    mut windows: Vec<Window>,
+    warnings: &mut Warnings,
+    mut emit: impl FnMut(Window) -> Result<(), LogError>,
+) -> Result<(), LogError> {
+    let before_ns = (config.window_before_s * 1e9) as i64;
+    let after_ns = (config.window_after_s * 1e9) as i64;
+    // Log time and header stamp differ by transport latency; this much slack covers it.
+    let slack_ns = 1_000_000_000i64;
+    windows.sort_by_key(|w| w.start_ns);
+    let mut pending = windows.into_iter().peekable();
+    let mut active: Vec<Window> = Vec::new();
+    let placer = Placer {
+        trajectory: survey.trajectory.as_ref(),
+        extrinsics: &survey.extrinsics,
+        ego_box: config.map.ego_box,
+    };
+    let mut last_stamp: HashMap<String, i64> = HashMap::new();
+    let mut points = Vec::new();
+    log.for_each_message(|m| {
+        if !(m.kind.is_cloud() && selection.reads_cloud(m.topic)) {
+            return Ok(());
+        }
+        let log_ns = m.log_time_ns as i64;
+        while pending
+            .peek()
+            .is_some_and(|w| w.start_ns - before_ns - slack_ns <= log_ns)
+        {
+            active.extend(pending.next());
+        }
+        // Windows whose last scan is surely past are finished.
+        let mut i = 0;
+        while i < active.len() {
+            if active[i].start_ns + after_ns + slack_ns < log_ns {
+                emit(active.swap_remove(i))?;
+            } else {
+                i += 1;
+            }
+        }
+        if active.is_empty() {
+            return Ok(());
+        }
+        let cloud = m.cloud()?;
+        warnings.non_finite_points += cloud.non_finite;
+        let previous = last_stamp.insert(m.topic.to_string(), cloud.stamp_ns);
+        if previous.is_some_and(|p| cloud.stamp_ns < p) {
+            warnings.backwards_clouds += 1;
+            return Ok(());
+        }
+        for window in active.iter_mut() {
+            let offset = cloud.stamp_ns - window.start_ns;
+            if offset < -before_ns || offset > after_ns {
+                continue;
+            }
+            match placer.place(&cloud, &window.map_from_world, &mut points, warnings) {
+                Ok(Some(origin)) => window.builder.add_scan(origin, &points),
+                Ok(None) => {}
+                Err(PlaceError::MissingExtrinsics(frame)) => {
+                    return Err(LogError::MissingExtrinsics {
+                        file: m.file.to_path_buf(),
+                        topic: m.topic.to_string(),
+                        offset: m.offset,
+                        frame,
+                        base_frame: survey.extrinsics.base_frame().to_string(),
+                    })
+                }
+            }
+        }
+        Ok(())
+    })?;
+    for window in active.into_iter().chain(pending) {
+        emit(window)?;
+    }
+    Ok(())
+}
+
+/// Builds every sample of a log (one per planned start with a demonstration and at least
+/// one scan), calling `emit` as each window closes (in closing order, close to start order).
+pub fn build_samples(
+    log: &Log,
+    survey: &Survey,
+    selection: &TopicSelection,
+    config: &SampleConfig,
+    warnings: &mut Warnings,
+    mut emit: impl FnMut(Sample) -> Result<(), LogError>,
+) -> Result<SampleCounts, LogError> {
+    let mut counts = SampleCounts::default();
+    let windows = plan_windows(survey, config, &mut counts);
+    let counts_ref = &mut counts;
+    stream_windows(
+        log,
+        survey,
+        selection,
+        config,
+        windows,
+        warnings,
+        |window| {
+            // Finished at once, so only open windows hold voxel grids.
+            let map = window.builder.finish();
+            if map.scans == 0 {
+                counts_ref.dropped_no_scans += 1;
+                return Ok(());
+            }
+            let (demonstration, cut) = match window.demonstration {
+                Some((d, cut)) => (Some(d), cut),
+                None => (None, false),
+            };
+            counts_ref.built += 1;
+            counts_ref.cut += u64::from(cut);
+            emit(Sample {
+                start_ns: window.start_ns,
+                map,
+                demonstration,
+                cut,
+            })
+        },
+    )?;
+    Ok(counts)
+}
+
+/// One static map around `at_ns` (a cloud stamp), without a demonstration: for
+/// `medirl map`. Without a trajectory the map frame is the vehicle (or sensor) frame.
+pub fn map_at(
+    log: &Log,
+    survey: &Survey,
+    selection: &TopicSelection,
+    config: &SampleConfig,
+    at_ns: i64,
+    warnings: &mut Warnings,
+) -> Result<StaticMap, LogError> {
+    let map_from_world = match &survey.trajectory {
+        Some(t) => t
+            .at(at_ns)
+            .ok_or_else(|| LogError::Invalid {
+                file: log.path().to_path_buf(),
+                problem: format!("no pose at time {at_ns} ns (outside the trajectory)"),
+            })?
+            .inverse(),
+        None => Transform::IDENTITY,
+    };
+    let window = Window {
+        start_ns: at_ns,
+        map_from_world,
+        builder: StaticMapBuilder::new(config.map.clone()),
+        demonstration: None,
+    };
+    let mut result = None;
+    stream_windows(
+        log,
+        survey,
+        selection,
+        config,
+        vec![window],
+        warnings,
+        |w| {
+            result = Some(w.builder.finish());
+            Ok(())
+        },
+    )?;
+    let map = result.ok_or_else(|| LogError::Invalid {
+        file: log.path().to_path_buf(),
+        problem: "no map was built".into(),
+    })?;
+    if map.scans == 0 {
+        return Err(LogError::Invalid {
+            file: log.path().to_path_buf(),
+            problem: format!(
+                "no scan with a stamp within [-{}, +{}] s of {at_ns} ns",
+                config.window_before_s, config.window_after_s
+            ),
+        });
+    }
+    Ok(map)
+}

@@ -1,0 +1,199 @@
+//! End to end: synthetic logs written with the mcap writer → survey → samples, and the
+//! real nuScenes sweep when `/work/shared/data/real` (or `../shared/data/real`) exists.
+
+use medirl_core::Cell;
+use medirl_data::log::Log;
+use medirl_data::sample::{build_samples, map_at, Sample, SampleConfig};
+use medirl_data::scan::Warnings;
+use medirl_data::static_map::{MapConfig, StaticMap};
+use medirl_data::survey::{survey, TopicSelection};
+use medirl_data::testlog::{CloudEncoding, CloudLayout, SyntheticDrive};
+use std::path::{Path, PathBuf};
+
+fn samples_of(path: &Path) -> (Vec<Sample>, Warnings) {
+    let log = Log::open(path).unwrap();
+    let selection = TopicSelection::default();
+    let found = survey(&log, &selection).unwrap();
+    let mut warnings = found.warnings.clone();
+    let mut samples = Vec::new();
+    build_samples(
+        &log,
+        &found,
+        &selection,
+        &SampleConfig::default(),
+        &mut warnings,
+        |s| {
+            samples.push(s);
+            Ok(())
+        },
+    )
+    .unwrap();
+    samples.sort_by_key(|s| s.start_ns);
+    (samples, warnings)
+}
+
+#[test]
+fn a_straight_drive_gives_flat_ground_a_wall_and_the_known_cells() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("drive.mcap");
+    SyntheticDrive::default()
+        .write(&path, &CloudEncoding::Ros2(CloudLayout::default()))
+        .unwrap();
+    let (samples, warnings) = samples_of(&path);
+    assert_eq!(
+        warnings.unrecognised_channels,
+        vec!["/ground_truth".to_string()]
+    );
+    // 28 m driven, a start every 5 m, 15 m needed ahead: starts at 0, 5 and 10 m.
+    assert_eq!(samples.len(), 3, "{warnings:?}");
+    let first = &samples[0];
+    let expected: Vec<Cell> = (0..=60).map(|k| Cell::new(75 - k, 50)).collect();
+    assert_eq!(first.demonstration.as_ref().unwrap().cells(), &expected[..]);
+    let map = &first.map;
+    let n = map.cols;
+    // Ground 3 m to the right of the vehicle: height 0 (the base frame is on the ground).
+    let ground = 75 * n + 50 + 12;
+    assert_eq!(map.channel(2)[ground], 1.0);
+    assert!(
+        map.channel(0)[ground].abs() < 1e-4,
+        "{}",
+        map.channel(0)[ground]
+    );
+    // The wall at y = 4 m (col 34): 2 m high, so a mean height well above ground.
+    let wall_heights: Vec<f32> = (60..75).map(|r| map.channel(0)[r * n + 34]).collect();
+    assert!(wall_heights.iter().any(|&h| h > 0.5), "{wall_heights:?}");
+    // Behind the wall (y > 4.5 m) nothing is seen.
+    assert!((0..100).all(|r| map.channel(2)[r * n + 30] == 0.0));
+}
+
+fn map_for(encoding: CloudEncoding) -> StaticMap {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("drive.mcap");
+    let drive = SyntheticDrive {
+        duration_s: 2.0,
+        ..SyntheticDrive::default()
+    };
+    drive.write(&path, &encoding).unwrap();
+    let log = Log::open(&path).unwrap();
+    let selection = TopicSelection::default();
+    let found = survey(&log, &selection).unwrap();
+    let mut warnings = found.warnings.clone();
+    let start = found.trajectory.as_ref().unwrap().span_ns().unwrap().0 + 500_000_000;
+    map_at(
+        &log,
+        &found,
+        &selection,
+        &SampleConfig::default(),
+        start,
+        &mut warnings,
+    )
+    .unwrap()
+}
+
+#[test]
+fn every_layout_of_the_same_cloud_gives_the_same_map() {
+    let reference = map_for(CloudEncoding::Ros2(CloudLayout::default()));
+    assert!(reference.returns > 10_000);
+    let layouts = [
+        CloudLayout {
+            field_order: vec!["time", "ring", "z", "intensity", "y", "x"],
+            ..CloudLayout::default()
+        },
+        // PCL-style 32-byte points.
+        CloudLayout {
+            padding: 10,
+            ..CloudLayout::default()
+        },
+        CloudLayout {
+            organised_width: Some(97),
+            ..CloudLayout::default()
+        },
+        CloudLayout {
+            big_endian: true,
+            field_order: vec!["x", "ring", "y", "z", "time"],
+            padding: 3,
+            organised_width: Some(32),
+        },
+    ];
+    for layout in layouts {
+        assert_eq!(
+            map_for(CloudEncoding::Ros2(layout.clone())),
+            reference,
+            "{layout:?}"
+        );
+    }
+    assert_eq!(map_for(CloudEncoding::Foxglove), reference, "foxglove");
+}
+
+fn real_dir() -> Option<PathBuf> {
+    [
+        "/work/shared/data/real",
+        "../shared/data/real",
+        "../../../shared/data/real",
+    ]
+    .iter()
+    .map(PathBuf::from)
+    .find(|p| p.join("nus_hdl32e_pc2_ros2.mcap").is_file())
+}
+
+#[test]
+fn the_real_sweep_is_a_street_with_ground_near_minus_1_8_m() {
+    let Some(dir) = real_dir() else {
+        println!("skipping: the real sweep (shared/data/real) is not here");
+        return;
+    };
+    let mut maps = Vec::new();
+    for file in ["nus_hdl32e_pc2_ros2.mcap", "nus_hdl32e_foxglove_pc.mcap"] {
+        let log = Log::open(&dir.join(file)).unwrap();
+        let selection = TopicSelection::default();
+        let found = survey(&log, &selection).unwrap();
+        assert!(found.trajectory.is_none());
+        let config = SampleConfig {
+            map: MapConfig {
+                ego_row: 50,
+                ego_box: Some(medirl_data::static_map::EgoBox {
+                    x_min_m: -0.65,
+                    x_max_m: 0.65,
+                    y_min_m: -1.13,
+                    y_max_m: 1.82,
+                }),
+                ..MapConfig::default()
+            },
+            ..SampleConfig::default()
+        };
+        let mut warnings = found.warnings.clone();
+        let at = found.cloud_span_ns.unwrap().0 as i64;
+        // The stamp may differ from the log time: use the window's slack generously.
+        let config = SampleConfig {
+            window_before_s: 5.0,
+            window_after_s: 5.0,
+            ..config
+        };
+        let map = map_at(&log, &found, &selection, &config, at, &mut warnings).unwrap();
+        // About a quarter of the 34,688 points are the car itself.
+        assert!(
+            warnings.ego_points > 5_000 && warnings.ego_points < 12_000,
+            "{warnings:?}"
+        );
+        // Median mean height of seen cells within 8 m: the ground.
+        let n = map.cols;
+        let mut near: Vec<f32> = (0..map.rows * n)
+            .filter(|&i| {
+                let (r, c) = ((i / n) as f32 - 50.0, (i % n) as f32 - 50.0);
+                map.channel(2)[i] == 1.0 && (r * r + c * c).sqrt() * 0.25 < 8.0
+            })
+            .map(|i| map.channel(0)[i])
+            .collect();
+        near.sort_by(f32::total_cmp);
+        let median = near[near.len() / 2];
+        assert!(
+            (-2.0..-1.6).contains(&median),
+            "{file}: median height {median}"
+        );
+        maps.push(map);
+    }
+    assert_eq!(
+        maps[0].channels, maps[1].channels,
+        "ROS 2 and Foxglove files differ"
+    );
+}
