@@ -41,20 +41,11 @@ pub enum LogError {
     Mcap {
         file: PathBuf,
         offset: u64,
-        source: mcap::McapError,
+        source: Box<mcap::McapError>,
     },
-    #[error(
-        "{}: channel {topic} ({schema}), message at log time {log_time_ns} ns near byte {offset}: {source}",
-        file.display()
-    )]
-    Decode {
-        file: PathBuf,
-        topic: String,
-        schema: String,
-        log_time_ns: u64,
-        offset: u64,
-        source: DecodeError,
-    },
+    /// A message that does not decode; boxed, as it is large and rare.
+    #[error(transparent)]
+    Decode(Box<MessageError>),
     #[error(
         "{}: channel {topic}, message near byte {offset}: no extrinsics from sensor frame \
          `{frame}` to `{base_frame}` (none in /tf_static; pass --extrinsic {frame}=x,y,z,roll,pitch,yaw)",
@@ -69,4 +60,19 @@ pub enum LogError {
     },
     #[error("{}: {problem}", file.display())]
     Invalid { file: PathBuf, problem: String },
+}
+
+/// A message that did not decode, and where it is.
+#[derive(Debug, Error)]
+#[error(
+    "{}: channel {topic} ({schema}), message at log time {log_time_ns} ns near byte {offset}: {source}",
+    file.display()
+)]
+pub struct MessageError {
+    pub file: PathBuf,
+    pub topic: String,
+    pub schema: String,
+    pub log_time_ns: u64,
+    pub offset: u64,
+    pub source: DecodeError,
 }

@@ -10,9 +10,12 @@ pub mod pose;
 pub mod protobuf;
 
 pub use error::{DecodeError, LogError};
+pub mod dataset;
 pub mod demonstration;
+pub mod export;
 pub mod sample;
 pub mod scan;
+pub mod shard;
 pub mod static_map;
 pub mod survey;
 pub mod testlog;

@@ -2,7 +2,7 @@
 //! streamed message by message through mcap's incremental reader, so memory is bounded by
 //! the largest chunk, never the file. Channels are recognised by schema and encoding.
 
-use crate::error::{DecodeError, LogError};
+use crate::error::{DecodeError, LogError, MessageError};
 use crate::pointcloud::{decode_foxglove_point_cloud, decode_point_cloud2, Cloud};
 use crate::pose::{
     decode_frame_transform, decode_odometry, decode_pose_stamped, decode_tf_message,
@@ -76,14 +76,14 @@ pub struct LogMessage<'a> {
 
 impl LogMessage<'_> {
     fn wrap(&self, source: DecodeError) -> LogError {
-        LogError::Decode {
+        LogError::Decode(Box::new(MessageError {
             file: self.file.to_path_buf(),
             topic: self.topic.to_string(),
             schema: self.schema.to_string(),
             log_time_ns: self.log_time_ns,
             offset: self.offset,
             source,
-        }
+        }))
     }
 
     /// Decodes a point-cloud message (either schema).
@@ -187,7 +187,7 @@ impl Log {
                 let message = message.map_err(|source| LogError::Mcap {
                     file: file.clone(),
                     offset: consumed.get(),
-                    source,
+                    source: Box::new(source),
                 })?;
                 let (schema, kind) = match &message.channel.schema {
                     Some(s) => (

@@ -189,10 +189,15 @@ const ROS2_SCHEMAS: [(&str, &str); 4] = [
 impl TestLogWriter {
     /// Creates `path` as a zstd-chunked ROS 2 MCAP.
     pub fn create(path: &Path) -> McapResult<Self> {
+        Self::create_with(path, Some(mcap::Compression::Zstd))
+    }
+
+    /// Creates `path` with the given chunk compression (`None`: uncompressed chunks).
+    pub fn create_with(path: &Path, compression: Option<mcap::Compression>) -> McapResult<Self> {
         let file = BufWriter::new(File::create(path)?);
         let writer = WriteOptions::new()
             .profile("ros2")
-            .compression(Some(mcap::Compression::Zstd))
+            .compression(compression)
             .chunk_size(Some(1 << 20))
             .create(file)?;
         Ok(Self {

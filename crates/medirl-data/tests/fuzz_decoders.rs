@@ -1,0 +1,59 @@
+//! Property-based fuzzing of the decoders: arbitrary bytes, and valid messages with bytes
+//! flipped or cut, must give a value or an error, never a panic or a huge allocation.
+
+use medirl_data::cdr::{read_header, CdrReader};
+use medirl_data::pointcloud::{decode_foxglove_point_cloud, decode_point_cloud2};
+use medirl_data::pose::{decode_frame_transform, decode_odometry, decode_tf_message};
+use medirl_data::testlog::{encode_foxglove_point_cloud, encode_point_cloud2, CloudLayout};
+use proptest::prelude::*;
+
+fn valid_cloud() -> Vec<u8> {
+    let points: Vec<[f32; 4]> = (0..40).map(|i| [i as f32, -1.0, 0.5, 0.01]).collect();
+    encode_point_cloud2(5, "lidar", &points, &CloudLayout::default())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(2000))]
+
+    #[test]
+    fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
+        let _ = decode_point_cloud2(&bytes);
+        let _ = decode_foxglove_point_cloud(&bytes);
+        let _ = decode_odometry(&bytes);
+        let _ = decode_tf_message(&bytes);
+        let _ = decode_frame_transform(&bytes);
+        if let Ok(mut r) = CdrReader::new(&bytes) {
+            let _ = read_header(&mut r);
+            let _ = r.f64();
+            let _ = r.byte_sequence();
+        }
+    }
+
+    #[test]
+    fn mutated_point_clouds_never_panic(
+        flips in proptest::collection::vec((any::<usize>(), any::<u8>()), 1..8),
+        cut in any::<usize>(),
+    ) {
+        for mut message in [valid_cloud(), encode_foxglove_point_cloud(5, "lidar", &[[1.0, 2.0, 3.0, 0.0]; 30])] {
+            for (at, value) in &flips {
+                let i = at % message.len();
+                message[i] ^= value;
+            }
+            let _ = decode_point_cloud2(&message);
+            let _ = decode_foxglove_point_cloud(&message);
+            let cut = cut % (message.len() + 1);
+            let _ = decode_point_cloud2(&message[..cut]);
+            let _ = decode_foxglove_point_cloud(&message[..cut]);
+        }
+    }
+
+    #[test]
+    fn decoded_points_are_finite(points in proptest::collection::vec(
+        (any::<f32>(), any::<f32>(), any::<f32>()), 0..64)) {
+        let points: Vec<[f32; 4]> = points.into_iter().map(|(x, y, z)| [x, y, z, 0.0]).collect();
+        let cloud = decode_point_cloud2(&encode_point_cloud2(0, "l", &points, &CloudLayout::default())).unwrap();
+        let finite = points.iter().filter(|p| p[..3].iter().all(|v| v.is_finite())).count();
+        prop_assert_eq!(cloud.points.len(), finite);
+        prop_assert_eq!(cloud.non_finite as usize, points.len() - finite);
+    }
+}
