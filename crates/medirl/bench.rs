@@ -14,6 +14,8 @@ use std::time::Instant;
 pub enum BenchCommand {
     /// Soft value iteration + policy + forward pass on a batch of random square maps.
     Mdp(MdpBenchArgs),
+    /// Log ingestion: points/s and peak memory (see crates/medirl/ingest_bench.rs).
+    Ingest(crate::ingest_bench::IngestBenchArgs),
 }
 
 #[derive(Args, Debug)]
@@ -105,6 +107,7 @@ fn gpu_figures(
 pub fn run(command: BenchCommand) -> Result<()> {
     match command {
         BenchCommand::Mdp(args) => mdp(args),
+        BenchCommand::Ingest(args) => crate::ingest_bench::run(args),
     }
 }
 

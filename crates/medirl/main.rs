@@ -2,7 +2,12 @@
 //! Entropy deep inverse reinforcement learning.
 
 mod bench;
+mod data_args;
+mod dataset_cmd;
+mod ingest_bench;
 mod input_error;
+mod log_cmd;
+mod map_cmd;
 mod npy;
 mod output;
 mod select;
@@ -26,6 +31,14 @@ struct Cli {
 enum Command {
     /// Solve the MaxEnt MDP on one reward or cost map: values, policy, visitation, gradient.
     Solve(solve::SolveArgs),
+    /// Inspect a log (MCAP file or rosbag2 directory).
+    #[command(subcommand)]
+    Log(log_cmd::LogCommand),
+    /// One static map from a log, as .npy + PNG per channel.
+    Map(map_cmd::MapCmdArgs),
+    /// Build, inspect and export datasets of (static map, demonstration) samples.
+    #[command(subcommand)]
+    Dataset(dataset_cmd::DatasetCommand),
     /// Benchmarks, printed as one JSON line each.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -54,6 +67,9 @@ fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Solve(args) => solve::run(args),
+        Command::Log(command) => log_cmd::run(command),
+        Command::Map(args) => map_cmd::run(args),
+        Command::Dataset(command) => dataset_cmd::run(command),
         Command::Bench(command) => bench::run(command),
     };
     match result {

@@ -48,6 +48,20 @@ impl Extrinsics {
         &self.base_frame
     }
 
+    /// Every frame with a known way to the base frame, sorted.
+    pub fn frames(&self) -> Vec<String> {
+        let mut frames: Vec<String> = self
+            .edges
+            .keys()
+            .chain(self.overrides.keys())
+            .filter(|f| self.lookup(f).is_some())
+            .cloned()
+            .collect();
+        frames.sort();
+        frames.dedup();
+        frames
+    }
+
     /// Adds static transforms (parent ← child edges of the tf tree).
     pub fn add_static(&mut self, transforms: &[StampedTransform]) {
         for t in transforms {

@@ -158,6 +158,11 @@ impl StaticMapBuilder {
         &self.config
     }
 
+    /// Scans added so far.
+    pub fn scans(&self) -> u32 {
+        self.scans
+    }
+
     fn voxel(&self, x: f64, y: f64, z: f64) -> Option<usize> {
         let (row, col) = self.config.cell_of(x, y)?;
         Some((row * self.config.cols + col) * self.slices + self.config.slice_of(z))

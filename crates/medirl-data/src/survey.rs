@@ -56,6 +56,9 @@ pub struct Survey {
     pub extrinsics: Extrinsics,
     /// Log-time span of the selected cloud channels.
     pub cloud_span_ns: Option<(u64, u64)>,
+    /// The first selected cloud's header stamp, frame and point count (the only cloud
+    /// decoded in this pass): `medirl map --at` counts from this stamp.
+    pub first_cloud: Option<(i64, String, usize)>,
     pub warnings: Warnings,
 }
 
@@ -73,6 +76,7 @@ pub fn survey(log: &Log, selection: &TopicSelection) -> Result<Survey, LogError>
     let mut tf_trajectory = Trajectory::default();
     let mut tf_parent: Option<String> = None;
     let mut cloud_span_ns: Option<(u64, u64)> = None;
+    let mut first_cloud = None;
     log.for_each_message(|m| {
         let summary = channels
             .entry(m.topic.to_string())
@@ -88,6 +92,10 @@ pub fn survey(log: &Log, selection: &TopicSelection) -> Result<Survey, LogError>
         summary.first_log_time_ns = summary.first_log_time_ns.min(m.log_time_ns);
         summary.last_log_time_ns = summary.last_log_time_ns.max(m.log_time_ns);
         if m.kind.is_cloud() && selection.reads_cloud(m.topic) {
+            if first_cloud.is_none() {
+                let cloud = m.cloud()?;
+                first_cloud = Some((cloud.stamp_ns, cloud.frame_id, cloud.points.len()));
+            }
             let (lo, hi) = cloud_span_ns.unwrap_or((m.log_time_ns, m.log_time_ns));
             cloud_span_ns = Some((lo.min(m.log_time_ns), hi.max(m.log_time_ns)));
         } else if m.kind.is_pose() {
@@ -156,6 +164,7 @@ pub fn survey(log: &Log, selection: &TopicSelection) -> Result<Survey, LogError>
         pose_topic,
         extrinsics,
         cloud_span_ns,
+        first_cloud,
         warnings,
     })
 }

@@ -162,13 +162,8 @@ fn the_real_sweep_is_a_street_with_ground_near_minus_1_8_m() {
             ..SampleConfig::default()
         };
         let mut warnings = found.warnings.clone();
-        let at = found.cloud_span_ns.unwrap().0 as i64;
-        // The stamp may differ from the log time: use the window's slack generously.
-        let config = SampleConfig {
-            window_before_s: 5.0,
-            window_after_s: 5.0,
-            ..config
-        };
+        let (at, frame, points) = found.first_cloud.clone().unwrap();
+        assert_eq!((frame.as_str(), points), ("velodyne", 34_688));
         let map = map_at(&log, &found, &selection, &config, at, &mut warnings).unwrap();
         // About a quarter of the 34,688 points are the car itself.
         assert!(

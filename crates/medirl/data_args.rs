@@ -1,0 +1,159 @@
+//! Command-line flags shared by the data commands (`log`, `map`, `dataset`): which
+//! topics to read, extrinsic overrides, and the static-map geometry.
+
+use crate::input_error::InputError;
+use clap::Args;
+use medirl_data::pose::Transform;
+use medirl_data::sample::SampleConfig;
+use medirl_data::static_map::{EgoBox, MapConfig};
+use medirl_data::survey::TopicSelection;
+
+/// Wraps a library error (which already names file, channel and offset) as user input.
+pub fn user_error(e: impl std::fmt::Display) -> anyhow::Error {
+    anyhow::Error::new(InputError(e.to_string()))
+}
+
+/// Which channels to read and how sensors sit on the vehicle.
+#[derive(Args, Debug, Clone)]
+pub struct InputArgs {
+    /// Point-cloud topic to read (repeat for several lidars); default: every
+    /// PointCloud2 / foxglove.PointCloud channel.
+    #[arg(long = "cloud-topic", value_name = "TOPIC")]
+    cloud_topics: Vec<String>,
+    /// Pose topic (Odometry or PoseStamped); default: the first one found, else `/tf`.
+    #[arg(long, value_name = "TOPIC")]
+    pose_topic: Option<String>,
+    /// The vehicle frame (odometry child frame, parent of the sensors in /tf_static).
+    #[arg(long, default_value = "base_link")]
+    base_frame: String,
+    /// Replace /tf_static for one sensor frame: FRAME=x,y,z,roll,pitch,yaw (m, rad),
+    /// the sensor's pose in the vehicle frame. Repeatable.
+    #[arg(long = "extrinsic", value_name = "FRAME=X,Y,Z,R,P,Y", value_parser = parse_extrinsic)]
+    pub extrinsics: Vec<(String, Transform)>,
+}
+
+impl InputArgs {
+    pub fn selection(&self) -> TopicSelection {
+        TopicSelection {
+            cloud_topics: self.cloud_topics.clone(),
+            pose_topic: self.pose_topic.clone(),
+            base_frame: self.base_frame.clone(),
+        }
+    }
+}
+
+fn parse_floats(s: &str, n: usize) -> Result<Vec<f64>, String> {
+    let values: Vec<f64> = s
+        .split(',')
+        .map(|v| v.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("`{s}`: expected {n} comma-separated numbers"))?;
+    if values.len() != n || values.iter().any(|v| !v.is_finite()) {
+        return Err(format!(
+            "`{s}`: expected {n} comma-separated finite numbers"
+        ));
+    }
+    Ok(values)
+}
+
+fn parse_extrinsic(s: &str) -> Result<(String, Transform), String> {
+    let (frame, values) = s
+        .split_once('=')
+        .ok_or_else(|| format!("`{s}`: expected FRAME=x,y,z,roll,pitch,yaw"))?;
+    let v = parse_floats(values, 6)?;
+    Ok((
+        frame.to_string(),
+        Transform::from_xyz_rpy([v[0], v[1], v[2]], v[3], v[4], v[5]),
+    ))
+}
+
+/// An ego box flag: a box, or `none` (clap would read a bare `Option` as "flag absent").
+#[derive(Clone, Copy, Debug)]
+pub struct EgoBoxArg(Option<EgoBox>);
+
+/// `none`, or `x_min,x_max,y_min,y_max` in metres in the vehicle frame.
+fn parse_ego_box(s: &str) -> Result<EgoBoxArg, String> {
+    if s == "none" {
+        return Ok(EgoBoxArg(None));
+    }
+    let v = parse_floats(s, 4)?;
+    if v[0] > v[1] || v[2] > v[3] {
+        return Err(format!("`{s}`: minimum above maximum"));
+    }
+    Ok(EgoBoxArg(Some(EgoBox {
+        x_min_m: v[0],
+        x_max_m: v[1],
+        y_min_m: v[2],
+        y_max_m: v[3],
+    })))
+}
+
+/// Static-map geometry and the scan window.
+#[derive(Args, Debug, Clone)]
+pub struct MapArgs {
+    /// Grid rows (north = the vehicle's heading at the sample start).
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u32).range(2..=4096))]
+    rows: u32,
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u32).range(2..=4096))]
+    cols: u32,
+    #[arg(long, default_value_t = 0.25)]
+    cell_size: f64,
+    /// Row of the vehicle's cell (on the middle column); default: three quarters down.
+    #[arg(long)]
+    ego_row: Option<usize>,
+    /// Returns a cell needs for its mean height (variance needs max(2, this)).
+    #[arg(long, default_value_t = 1)]
+    min_points: u32,
+    /// The vehicle's own returns, dropped: x_min,x_max,y_min,y_max in the vehicle frame
+    /// (the sensor frame when the log has no odometry), or `none`.
+    #[arg(long, default_value = "-1.3,1.3,-0.7,0.7", value_parser = parse_ego_box, allow_hyphen_values = true)]
+    ego_box: EgoBoxArg,
+    /// Keep returns of moving things (skip the ray-traversal removal).
+    #[arg(long)]
+    no_dynamic_removal: bool,
+    /// Scans from this long before the sample start go into its map (s).
+    #[arg(long, default_value_t = 0.5)]
+    window_before: f64,
+    /// ... and from this long after (s).
+    #[arg(long, default_value_t = 0.5)]
+    window_after: f64,
+}
+
+impl MapArgs {
+    pub fn sample_config(&self) -> anyhow::Result<SampleConfig> {
+        let (rows, cols) = (self.rows as usize, self.cols as usize);
+        let ego_row = self.ego_row.unwrap_or(rows * 3 / 4);
+        if ego_row >= rows {
+            crate::input_bail!("--ego-row {ego_row}: the grid has {rows} rows");
+        }
+        if !(self.cell_size > 0.0 && self.cell_size.is_finite()) {
+            crate::input_bail!(
+                "--cell-size {}: must be a positive number of metres",
+                self.cell_size
+            );
+        }
+        for (flag, v) in [
+            ("--window-before", self.window_before),
+            ("--window-after", self.window_after),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                crate::input_bail!("{flag} {v}: must be a non-negative number of seconds");
+            }
+        }
+        Ok(SampleConfig {
+            map: MapConfig {
+                rows,
+                cols,
+                cell_size_m: self.cell_size,
+                ego_row,
+                min_points_for_stats: self.min_points,
+                ego_box: self.ego_box.0,
+                dynamic_removal: !self.no_dynamic_removal,
+                ..MapConfig::default()
+            },
+            window_before_s: self.window_before,
+            window_after_s: self.window_after,
+            ..SampleConfig::default()
+        })
+    }
+}

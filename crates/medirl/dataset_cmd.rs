@@ -1,0 +1,225 @@
+//! `medirl dataset build|inspect|export`: logs to shards, a look at them, and `.npz`.
+
+use crate::data_args::{user_error, InputArgs, MapArgs};
+use crate::output::StagedDir;
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use medirl_core::picture::Image;
+use medirl_data::dataset::{
+    build_dataset, shard_stats, DatasetConfig, Progress, TEST_SHARD, TRAIN_SHARD,
+};
+use medirl_data::demonstration::DemoConfig;
+use medirl_data::export::export_npz;
+use medirl_data::shard::ShardReader;
+use std::path::{Path, PathBuf};
+
+#[derive(Subcommand, Debug)]
+pub enum DatasetCommand {
+    /// Build train/test shards from logs (see docs/formats.md).
+    Build(BuildArgs),
+    /// Counts, feature statistics and a PNG grid of samples with their demonstrations.
+    Inspect(InspectArgs),
+    /// Export the shards for Python users.
+    Export(ExportArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct BuildArgs {
+    /// .mcap files or rosbag2 directories.
+    #[arg(long, num_args = 1.., required = true)]
+    logs: Vec<PathBuf>,
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long)]
+    force: bool,
+    /// Seed of the train/test split.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Percentage of samples in the test split.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(0..=100))]
+    test_percent: u32,
+    /// Driver id stored with every sample (logs do not say who drove).
+    #[arg(long, default_value = "")]
+    driver: String,
+    /// Distance driven between sample starts (m).
+    #[arg(long, default_value_t = 5.0)]
+    spacing: f64,
+    /// Demonstration length (m).
+    #[arg(long, default_value_t = 15.0)]
+    demo_length: f64,
+    /// A demonstration cut at the grid's edge is kept when at least this long (m).
+    #[arg(long, default_value_t = 5.0)]
+    min_demo_length: f64,
+    #[command(flatten)]
+    input: InputArgs,
+    #[command(flatten)]
+    map: MapArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct InspectArgs {
+    dir: PathBuf,
+    /// Where to write the sample grid; default DIR/inspect.png.
+    #[arg(long)]
+    png: Option<PathBuf>,
+    /// Samples in the grid.
+    #[arg(long, default_value_t = 6)]
+    samples: u64,
+}
+
+#[derive(Args, Debug)]
+pub struct ExportArgs {
+    dir: PathBuf,
+    /// Write DIR/train.npz and DIR/test.npz (the only export format).
+    #[arg(long, required = true)]
+    npz: bool,
+}
+
+pub fn run(command: DatasetCommand) -> Result<()> {
+    match command {
+        DatasetCommand::Build(args) => build(args),
+        DatasetCommand::Inspect(args) => inspect(args),
+        DatasetCommand::Export(args) => export(args),
+    }
+}
+
+fn build(args: BuildArgs) -> Result<()> {
+    for (flag, v) in [
+        ("--spacing", args.spacing),
+        ("--demo-length", args.demo_length),
+        ("--min-demo-length", args.min_demo_length),
+    ] {
+        if !(v > 0.0 && v.is_finite()) {
+            crate::input_bail!("{flag} {v}: must be a positive number of metres");
+        }
+    }
+    let mut sample = args.map.sample_config()?;
+    sample.spacing_m = args.spacing;
+    sample.demo = DemoConfig {
+        length_m: args.demo_length,
+        min_length_m: args.min_demo_length,
+    };
+    let config = DatasetConfig {
+        sample,
+        selection: args.input.selection(),
+        extrinsic_overrides: args.input.extrinsics.clone(),
+        seed: args.seed,
+        test_percent: args.test_percent,
+        driver_id: args.driver.clone(),
+    };
+    let out = StagedDir::new(&args.out, args.force)?;
+    let bar = ProgressBar::new_spinner();
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} {elapsed} {msg}").expect("valid template"),
+    );
+    let staging = out.path("");
+    let report = build_dataset(&args.logs, &staging, &config, |p| match p {
+        Progress::Surveying(log) => bar.set_message(format!("surveying {}", log.display())),
+        Progress::Sampling(log) => bar.set_message(format!("sampling {}", log.display())),
+        Progress::Sample { train, test } => {
+            bar.set_message(format!("{train} train, {test} test samples"));
+            bar.tick();
+        }
+    })
+    .map_err(user_error)?;
+    bar.finish_and_clear();
+    let dir = out.commit()?;
+    println!(
+        "{}: {} train + {} test samples from {} logs",
+        dir.display(),
+        report.train_samples,
+        report.test_samples,
+        report.logs.len()
+    );
+    for log in &report.logs {
+        println!(
+            "  {}: {} samples ({} cut), dropped: {} trajectory ends, {} leave grid, {} no scans; warnings {}",
+            log.log,
+            log.samples.built,
+            log.samples.cut,
+            log.samples.dropped_trajectory_ends,
+            log.samples.dropped_leaves_grid,
+            log.samples.dropped_no_scans,
+            serde_json::to_string(&log.warnings)?
+        );
+    }
+    Ok(())
+}
+
+fn shard_paths(dir: &Path) -> Result<[PathBuf; 2]> {
+    let paths = [dir.join(TRAIN_SHARD), dir.join(TEST_SHARD)];
+    for p in &paths {
+        if !p.is_file() {
+            crate::input_bail!("{}: not a dataset (no {})", dir.display(), p.display());
+        }
+    }
+    Ok(paths)
+}
+
+fn inspect(args: InspectArgs) -> Result<()> {
+    let paths = shard_paths(&args.dir)?;
+    for path in &paths {
+        let stats = shard_stats(path).map_err(user_error)?;
+        println!(
+            "{}: {} samples ({} cut), {:.1} cells per demonstration",
+            path.display(),
+            stats.samples,
+            stats.cut,
+            stats.mean_demo_cells
+        );
+        for c in &stats.channels {
+            println!(
+                "  {:<16} min {:>9.3} max {:>9.3} mean {:>9.4} mean over seen cells {:>9.4}",
+                c.name, c.min, c.max, c.mean, c.mean_visible
+            );
+        }
+    }
+    // The grid: one row per sample, one image per channel with the demonstration in red.
+    let mut reader = ShardReader::open(&paths[0]).map_err(user_error)?;
+    let h = reader.header.clone();
+    let n = h.rows * h.cols;
+    let mut images = Vec::new();
+    for i in 0..args.samples.min(reader.len()) {
+        let s = reader.get(i).map_err(user_error)?;
+        let map = medirl_data::static_map::StaticMap {
+            rows: h.rows,
+            cols: h.cols,
+            channels: s.features.clone(),
+            scans: 0,
+            returns: 0,
+            dynamic_removed: 0,
+        };
+        for c in 0..h.channel_names.len().min(s.features.len() / n) {
+            let mut image = crate::map_cmd::channel_image(&map, c);
+            image.draw_cells(s.cells.iter().map(|c| (c.row, c.col)), [230, 30, 30]);
+            image.set(s.cells[0].row, s.cells[0].col, [255, 255, 255]);
+            images.push(image.upscale(2));
+        }
+    }
+    if images.is_empty() {
+        println!("no samples to draw");
+        return Ok(());
+    }
+    let png = args.png.unwrap_or_else(|| args.dir.join("inspect.png"));
+    Image::tile(&images, h.channel_names.len(), 4, [255, 255, 255])
+        .write_png(&png)
+        .with_context(|| format!("writing {}", png.display()))?;
+    println!(
+        "{}: {} samples × [{}], demonstrations in red (start white)",
+        png.display(),
+        images.len() / h.channel_names.len().max(1),
+        h.channel_names.join(", ")
+    );
+    Ok(())
+}
+
+fn export(args: ExportArgs) -> Result<()> {
+    debug_assert!(args.npz);
+    for path in shard_paths(&args.dir)? {
+        let out = path.with_extension("npz");
+        export_npz(&path, &out).map_err(user_error)?;
+        println!("{}", out.display());
+    }
+    Ok(())
+}

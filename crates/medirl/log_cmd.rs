@@ -1,0 +1,113 @@
+//! `medirl log inspect LOG`: what a log holds and what the pipeline will read from it.
+
+use crate::data_args::{user_error, InputArgs};
+use anyhow::Result;
+use clap::{Args, Subcommand};
+use medirl_data::log::{ChannelKind, Log};
+use medirl_data::survey::survey;
+use std::path::PathBuf;
+
+#[derive(Subcommand, Debug)]
+pub enum LogCommand {
+    /// List channels (schema, what the pipeline reads them as, counts, times), the
+    /// trajectory, the extrinsics found and any warnings.
+    Inspect(InspectArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct InspectArgs {
+    /// An .mcap file or a rosbag2 directory.
+    log: PathBuf,
+    #[command(flatten)]
+    input: InputArgs,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(command: LogCommand) -> Result<()> {
+    match command {
+        LogCommand::Inspect(args) => inspect(args),
+    }
+}
+
+fn inspect(args: InspectArgs) -> Result<()> {
+    let log = Log::open(&args.log).map_err(user_error)?;
+    let mut found = survey(&log, &args.input.selection()).map_err(user_error)?;
+    for (frame, t) in &args.input.extrinsics {
+        found.extrinsics.set_override(frame, *t);
+    }
+    let trajectory = found.trajectory.as_ref().map(|t| {
+        let (first, last) = t.span_ns().unwrap_or((0, 0));
+        let mut length_m = 0.0;
+        let mut previous: Option<[f64; 3]> = None;
+        for (_, pose) in t.iter() {
+            if let Some(q) = previous {
+                let p = pose.translation;
+                length_m += ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt();
+            }
+            previous = Some(pose.translation);
+        }
+        serde_json::json!({
+            "poses": t.len(),
+            "duration_s": (last - first) as f64 * 1e-9,
+            "length_m": length_m,
+        })
+    });
+    if args.json {
+        let value = serde_json::json!({
+            "files": log.files(),
+            "channels": found.channels,
+            "pose_topic": found.pose_topic,
+            "trajectory": trajectory,
+            "extrinsics_frames": found.extrinsics.frames(),
+            "first_cloud": found.first_cloud.as_ref().map(|(stamp, frame, points)| serde_json::json!({
+                "stamp_ns": stamp, "frame": frame, "points": points})),
+            "warnings": found.warnings,
+        });
+        println!("{}", serde_json::to_string_pretty(&value)?);
+        return Ok(());
+    }
+    for file in log.files() {
+        println!("file {}", file.display());
+    }
+    let start = found
+        .channels
+        .iter()
+        .map(|c| c.first_log_time_ns)
+        .min()
+        .unwrap_or(0);
+    println!(
+        "{:<28} {:<32} {:<24} {:>9} {:>10} {:>10}",
+        "topic", "schema", "read as", "messages", "first s", "last s"
+    );
+    for c in &found.channels {
+        let read_as = match c.kind {
+            ChannelKind::Unrecognised => "(ignored)".to_string(),
+            kind => format!("{kind:?}"),
+        };
+        println!(
+            "{:<28} {:<32} {:<24} {:>9} {:>10.3} {:>10.3}",
+            c.topic,
+            c.schema,
+            read_as,
+            c.messages,
+            (c.first_log_time_ns - start) as f64 * 1e-9,
+            (c.last_log_time_ns - start) as f64 * 1e-9
+        );
+    }
+    match (&found.pose_topic, &trajectory) {
+        (Some(topic), Some(t)) => println!("poses: {topic}: {t}"),
+        _ => println!("poses: none (maps are built in the vehicle/sensor frame)"),
+    }
+    println!(
+        "extrinsics to {}: {:?}",
+        found.extrinsics.base_frame(),
+        found.extrinsics.frames()
+    );
+    if let Some((stamp, frame, points)) = &found.first_cloud {
+        println!("first cloud: stamp {stamp} ns, frame {frame}, {points} finite points");
+    }
+    println!("warnings: {}", serde_json::to_string(&found.warnings)?);
+    Ok(())
+}

@@ -1,0 +1,120 @@
+//! `medirl map --log LOG --at TIME --out DIR`: one static map, as `.npy` + PNG per channel.
+
+use crate::data_args::{user_error, InputArgs, MapArgs};
+use crate::output::StagedDir;
+use anyhow::{Context, Result};
+use clap::Args;
+use medirl_core::picture::Image;
+use medirl_data::log::Log;
+use medirl_data::sample::map_at;
+use medirl_data::static_map::{StaticMap, CHANNEL_NAMES};
+use medirl_data::survey::survey;
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct MapCmdArgs {
+    /// An .mcap file or a rosbag2 directory.
+    #[arg(long)]
+    log: PathBuf,
+    /// Map time, in seconds after the first point cloud's stamp.
+    #[arg(long, default_value_t = 0.0)]
+    at: f64,
+    /// Output directory (written whole or not at all).
+    #[arg(long)]
+    out: PathBuf,
+    /// Replace a non-empty output directory.
+    #[arg(long)]
+    force: bool,
+    #[command(flatten)]
+    input: InputArgs,
+    #[command(flatten)]
+    map: MapArgs,
+}
+
+/// The channel as a picture: unseen cells grey for the statistics, viridis otherwise.
+pub fn channel_image(map: &StaticMap, channel: usize) -> Image {
+    let visibility = map.channel(2);
+    let values: Vec<f32> = map
+        .channel(channel)
+        .iter()
+        .zip(visibility)
+        .map(|(&v, &seen)| {
+            if seen > 0.0 || channel >= 2 {
+                v
+            } else {
+                f32::NAN
+            }
+        })
+        .collect();
+    Image::from_field(&values, map.rows, map.cols)
+}
+
+pub fn run(args: MapCmdArgs) -> Result<()> {
+    if !args.at.is_finite() {
+        crate::input_bail!("--at {}: must be a number of seconds", args.at);
+    }
+    let config = args.map.sample_config()?;
+    let selection = args.input.selection();
+    let log = Log::open(&args.log).map_err(user_error)?;
+    let mut found = survey(&log, &selection).map_err(user_error)?;
+    for (frame, t) in &args.input.extrinsics {
+        found.extrinsics.set_override(frame, *t);
+    }
+    let first_stamp = found.first_cloud.as_ref().map(|c| c.0).unwrap_or(0);
+    let at_ns = first_stamp + (args.at * 1e9) as i64;
+    let mut warnings = found.warnings.clone();
+    let map =
+        map_at(&log, &found, &selection, &config, at_ns, &mut warnings).map_err(user_error)?;
+    let out = StagedDir::new(&args.out, args.force)?;
+    for (i, name) in CHANNEL_NAMES.iter().enumerate() {
+        out.write_npy(
+            &format!("{name}.npy"),
+            &[map.rows, map.cols],
+            map.channel(i),
+        )?;
+        let factor = (400 / map.rows.max(map.cols)).max(1);
+        let path = out.path(&format!("{name}.png"));
+        channel_image(&map, i)
+            .upscale(factor)
+            .write_png(&path)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    let seen: Vec<f32> = (0..map.rows * map.cols)
+        .filter(|&i| map.channel(2)[i] > 0.0)
+        .map(|i| map.channel(0)[i])
+        .collect();
+    let mut sorted = seen.clone();
+    sorted.sort_by(f32::total_cmp);
+    let median_height = sorted.get(sorted.len() / 2).copied();
+    let summary = serde_json::json!({
+        "log": args.log,
+        "at_s": args.at,
+        "at_ns": at_ns,
+        "frame": if found.trajectory.is_some() { "vehicle at --at (ego-aligned)" } else { "vehicle/sensor (no odometry)" },
+        "rows": map.rows,
+        "cols": map.cols,
+        "cell_size_m": config.map.cell_size_m,
+        "channels": CHANNEL_NAMES,
+        "scans": map.scans,
+        "returns": map.returns,
+        "dynamic_removed": map.dynamic_removed,
+        "visible_cells": seen.len(),
+        "median_mean_height_m": median_height,
+        "config": config,
+        "warnings": warnings,
+    });
+    out.write_json("map.json", &summary)?;
+    let dir = out.commit()?;
+    println!(
+        "{}: {} scans, {} returns ({} dynamic removed, {} ego), {} of {} cells seen, median height {:.3} m",
+        dir.display(),
+        map.scans,
+        map.returns,
+        map.dynamic_removed,
+        warnings.ego_points,
+        seen.len(),
+        map.rows * map.cols,
+        median_height.unwrap_or(f32::NAN)
+    );
+    Ok(())
+}
