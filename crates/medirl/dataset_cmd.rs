@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 #[derive(Subcommand, Debug)]
 pub enum DatasetCommand {
     /// Build train/test shards from logs (see docs/formats.md).
-    Build(BuildArgs),
+    Build(Box<BuildArgs>),
     /// Counts, feature statistics and a PNG grid of samples with their demonstrations.
     Inspect(InspectArgs),
     /// Export the shards for Python users.
@@ -78,7 +78,7 @@ pub struct ExportArgs {
 
 pub fn run(command: DatasetCommand) -> Result<()> {
     match command {
-        DatasetCommand::Build(args) => build(args),
+        DatasetCommand::Build(args) => build(*args),
         DatasetCommand::Inspect(args) => inspect(args),
         DatasetCommand::Export(args) => export(args),
     }

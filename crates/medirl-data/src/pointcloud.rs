@@ -192,12 +192,27 @@ fn decode_points(
     let stamp_s = cloud.stamp_ns as f64 * 1e-9;
     cloud.points.reserve(rows * columns);
     let be = layout.big_endian;
+    let f32_le = |f: &PointField| (f.datatype == NumericType::F32 && !be).then_some(f.offset);
+    // The common case (little-endian f32 coordinates) reads them without the type switch.
+    let fast = match (f32_le(&layout.x), f32_le(&layout.y), f32_le(&layout.z)) {
+        (Some(x), Some(y), Some(z)) => Some((x, y, z)),
+        _ => None,
+    };
     for row in 0..rows {
         let row_data = &data[row * row_step..];
         for point in row_data.chunks_exact(layout.point_step).take(columns) {
-            let x = layout.x.datatype.read(&point[layout.x.offset..], be);
-            let y = layout.y.datatype.read(&point[layout.y.offset..], be);
-            let z = layout.z.datatype.read(&point[layout.z.offset..], be);
+            let (x, y, z) = match fast {
+                Some((ox, oy, oz)) => (
+                    f64::from(read_f32_le(point, ox)),
+                    f64::from(read_f32_le(point, oy)),
+                    f64::from(read_f32_le(point, oz)),
+                ),
+                None => (
+                    layout.x.datatype.read(&point[layout.x.offset..], be),
+                    layout.y.datatype.read(&point[layout.y.offset..], be),
+                    layout.z.datatype.read(&point[layout.z.offset..], be),
+                ),
+            };
             if !(x.is_finite() && y.is_finite() && z.is_finite()) {
                 cloud.non_finite += 1;
                 continue;
@@ -212,6 +227,13 @@ fn decode_points(
         }
     }
     Ok(())
+}
+
+#[inline]
+fn read_f32_le(point: &[u8], offset: usize) -> f32 {
+    let mut b = [0u8; 4];
+    b.copy_from_slice(&point[offset..offset + 4]);
+    f32::from_le_bytes(b)
 }
 
 /// Per-point time relative to the cloud stamp, in seconds. Float fields hold seconds,

@@ -192,3 +192,38 @@ fn the_real_sweep_is_a_street_with_ground_near_minus_1_8_m() {
         "ROS 2 and Foxglove files differ"
     );
 }
+
+#[test]
+fn a_rosbag2_directory_is_read_in_metadata_order() {
+    use medirl_data::testlog::TestLogWriter;
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("bag");
+    std::fs::create_dir(&bag).unwrap();
+    // The recorder's split order is in metadata.yaml, not in the names.
+    for (name, stamp) in [("b_1.mcap", 2_000_000_000i64), ("a_0.mcap", 1_000_000_000)] {
+        let mut w = TestLogWriter::create(&bag.join(name)).unwrap();
+        w.point_cloud2(
+            "/points",
+            stamp,
+            "lidar",
+            &[[3.0, 1.0, -1.0, 0.0]],
+            &CloudLayout::default(),
+        )
+        .unwrap();
+        w.finish().unwrap();
+    }
+    std::fs::write(
+        bag.join("metadata.yaml"),
+        "rosbag2_bagfile_information:\n  version: 8\n  storage_identifier: mcap\n  relative_file_paths:\n    - a_0.mcap\n    - b_1.mcap\n  duration:\n    nanoseconds: 1000000000\n",
+    )
+    .unwrap();
+    let log = Log::open(&bag).unwrap();
+    assert_eq!(log.files().len(), 2);
+    let found = survey(&log, &TopicSelection::default()).unwrap();
+    assert_eq!(found.channels[0].messages, 2);
+    assert_eq!(found.first_cloud.as_ref().unwrap().0, 1_000_000_000);
+    // Without metadata.yaml: every *.mcap in name order.
+    std::fs::remove_file(bag.join("metadata.yaml")).unwrap();
+    let files = Log::open(&bag).unwrap().files().to_vec();
+    assert!(files[0].ends_with("a_0.mcap") && files[1].ends_with("b_1.mcap"));
+}
