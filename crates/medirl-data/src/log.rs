@@ -114,6 +114,19 @@ impl LogMessage<'_> {
     }
 }
 
+/// A decoded cloud and where it came from, handed over by [`Log::for_each_cloud`].
+pub struct CloudMessage {
+    pub file: PathBuf,
+    pub topic: String,
+    pub log_time_ns: u64,
+    pub offset: u64,
+    pub cloud: Cloud,
+}
+
+/// Decoded clouds in flight between the reading thread and the caller: enough to keep
+/// both busy, few enough that memory stays a handful of clouds.
+const CLOUDS_IN_FLIGHT: usize = 4;
+
 /// A log on disk: the MCAP files it is made of, in order.
 #[derive(Clone, Debug)]
 pub struct Log {
@@ -208,6 +221,56 @@ impl Log {
             }
         }
         Ok(())
+    }
+}
+
+impl Log {
+    /// Decodes the clouds that `wanted(topic, log_time_ns)` selects on a second thread
+    /// (reading, decompression, CRCs and decoding) while `visit` runs on this one, so
+    /// ingestion uses two cores. Stops at the first error of either side.
+    pub fn for_each_cloud(
+        &self,
+        wanted: impl Fn(&str, u64) -> bool + Send,
+        mut visit: impl FnMut(CloudMessage) -> Result<(), LogError>,
+    ) -> Result<(), LogError> {
+        let (sender, receiver) =
+            std::sync::mpsc::sync_channel::<Result<CloudMessage, LogError>>(CLOUDS_IN_FLIGHT);
+        std::thread::scope(|scope| {
+            scope.spawn(move || {
+                let read = self.for_each_message(|m| {
+                    if !m.kind.is_cloud() || !wanted(m.topic, m.log_time_ns) {
+                        return Ok(());
+                    }
+                    let item = m.cloud().map(|cloud| CloudMessage {
+                        file: m.file.to_path_buf(),
+                        topic: m.topic.to_string(),
+                        log_time_ns: m.log_time_ns,
+                        offset: m.offset,
+                        cloud,
+                    });
+                    let failed = item.is_err();
+                    // A closed channel means the caller stopped: stop reading too.
+                    if sender.send(item).is_err() || failed {
+                        return Err(LogError::Invalid {
+                            file: m.file.to_path_buf(),
+                            problem: "reading stopped".into(),
+                        });
+                    }
+                    Ok(())
+                });
+                if let Err(e) = read {
+                    let _ = sender.send(Err(e));
+                }
+            });
+            // Consumes the receiver, so an early return unblocks the reading thread.
+            let drain = move || {
+                for item in receiver {
+                    visit(item?)?;
+                }
+                Ok(())
+            };
+            drain()
+        })
     }
 }
 

@@ -130,6 +130,46 @@ impl Transform {
     }
 }
 
+/// A transform as a 3 × 3 rotation matrix and a translation: cheaper than the quaternion
+/// for the millions of points of a scan.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Affine {
+    pub rotation: [[f64; 3]; 3],
+    pub translation: [f64; 3],
+}
+
+impl Affine {
+    #[inline]
+    pub fn apply(&self, p: [f64; 3]) -> [f64; 3] {
+        let r = &self.rotation;
+        [
+            r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2] + self.translation[0],
+            r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2] + self.translation[1],
+            r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2] + self.translation[2],
+        ]
+    }
+}
+
+impl From<&Transform> for Affine {
+    fn from(t: &Transform) -> Self {
+        let columns = [
+            t.rotate([1.0, 0.0, 0.0]),
+            t.rotate([0.0, 1.0, 0.0]),
+            t.rotate([0.0, 0.0, 1.0]),
+        ];
+        let mut rotation = [[0.0; 3]; 3];
+        for (c, column) in columns.iter().enumerate() {
+            for (r, v) in column.iter().enumerate() {
+                rotation[r][c] = *v;
+            }
+        }
+        Affine {
+            rotation,
+            translation: t.translation,
+        }
+    }
+}
+
 /// A transform between two named frames at one time.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StampedTransform {
@@ -340,6 +380,13 @@ mod tests {
         let p = [3.0, 4.0, -5.0];
         assert!(close(t.inverse().apply(t.apply(p)), p));
         assert!(close(t.compose(&t.inverse()).apply(p), p));
+    }
+
+    #[test]
+    fn matrix_form_agrees_with_the_quaternion() {
+        let t = Transform::from_xyz_rpy([1.0, -2.0, 0.5], 0.3, -0.2, 2.0);
+        let p = [0.7, -4.0, 2.5];
+        assert!(close(Affine::from(&t).apply(p), t.apply(p)));
     }
 
     #[test]

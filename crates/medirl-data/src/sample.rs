@@ -120,6 +120,16 @@ fn stream_windows(
     // Log time and header stamp differ by transport latency; this much slack covers it.
     let slack_ns = 1_000_000_000i64;
     windows.sort_by_key(|w| w.start_ns);
+    // Log-time spans worth decoding; all of one length, so sorted by both ends.
+    let spans: Vec<(i64, i64)> = windows
+        .iter()
+        .map(|w| {
+            (
+                w.start_ns - before_ns - slack_ns,
+                w.start_ns + after_ns + slack_ns,
+            )
+        })
+        .collect();
     let mut pending = windows.into_iter().peekable();
     let mut active: Vec<Window> = Vec::new();
     let placer = Placer {
@@ -129,10 +139,12 @@ fn stream_windows(
     };
     let mut last_stamp: HashMap<String, i64> = HashMap::new();
     let mut points = Vec::new();
-    log.for_each_message(|m| {
-        if !(m.kind.is_cloud() && selection.reads_cloud(m.topic)) {
-            return Ok(());
-        }
+    let wanted = |topic: &str, log_time_ns: u64| {
+        let t = log_time_ns as i64;
+        let first_not_ended = spans.partition_point(|&(_, hi)| hi < t);
+        selection.reads_cloud(topic) && spans.get(first_not_ended).is_some_and(|&(lo, _)| lo <= t)
+    };
+    log.for_each_cloud(wanted, |m| {
         let log_ns = m.log_time_ns as i64;
         while pending
             .peek()
@@ -149,12 +161,9 @@ fn stream_windows(
                 i += 1;
             }
         }
-        if active.is_empty() {
-            return Ok(());
-        }
-        let cloud = m.cloud()?;
+        let cloud = m.cloud;
         warnings.non_finite_points += cloud.non_finite;
-        let previous = last_stamp.insert(m.topic.to_string(), cloud.stamp_ns);
+        let previous = last_stamp.insert(m.topic.clone(), cloud.stamp_ns);
         if previous.is_some_and(|p| cloud.stamp_ns < p) {
             warnings.backwards_clouds += 1;
             return Ok(());
@@ -169,8 +178,8 @@ fn stream_windows(
                 Ok(None) => {}
                 Err(PlaceError::MissingExtrinsics(frame)) => {
                     return Err(LogError::MissingExtrinsics {
-                        file: m.file.to_path_buf(),
-                        topic: m.topic.to_string(),
+                        file: m.file.clone(),
+                        topic: m.topic.clone(),
                         offset: m.offset,
                         frame,
                         base_frame: survey.extrinsics.base_frame().to_string(),

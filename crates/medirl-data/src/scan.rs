@@ -3,7 +3,7 @@
 //! trajectory, deskewed by per-point time.
 
 use crate::pointcloud::Cloud;
-use crate::pose::{StampedTransform, Trajectory, Transform};
+use crate::pose::{Affine, StampedTransform, Trajectory, Transform};
 use crate::static_map::EgoBox;
 use serde::Serialize;
 use std::collections::HashMap;
@@ -161,12 +161,13 @@ impl Placer<'_> {
                 warnings.clouds_without_pose += 1;
                 return Ok(None);
             };
-            map_from_sensor.push(
-                map_from_world
+            map_from_sensor.push(Affine::from(
+                &map_from_world
                     .compose(&world_from_vehicle)
                     .compose(&vehicle_from_sensor),
-            );
+            ));
         }
+        let vehicle_from_sensor = Affine::from(&vehicle_from_sensor);
         out.reserve(cloud.points.len());
         for p in &cloud.points {
             let sensor = [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])];

@@ -227,3 +227,26 @@ fn a_rosbag2_directory_is_read_in_metadata_order() {
     let files = Log::open(&bag).unwrap().files().to_vec();
     assert!(files[0].ends_with("a_0.mcap") && files[1].ends_with("b_1.mcap"));
 }
+
+#[test]
+fn a_visitor_error_stops_the_reading_thread() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("drive.mcap");
+    SyntheticDrive::default()
+        .write(&path, &CloudEncoding::Ros2(CloudLayout::default()))
+        .unwrap();
+    let log = Log::open(&path).unwrap();
+    let mut seen = 0;
+    let result = log.for_each_cloud(
+        |_, _| true,
+        |m| {
+            seen += 1;
+            Err(medirl_data::LogError::Invalid {
+                file: m.file,
+                problem: "stop here".into(),
+            })
+        },
+    );
+    assert_eq!(seen, 1);
+    assert!(result.unwrap_err().to_string().contains("stop here"));
+}
