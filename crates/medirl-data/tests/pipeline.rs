@@ -250,3 +250,82 @@ fn a_visitor_error_stops_the_reading_thread() {
     assert_eq!(seen, 1);
     assert!(result.unwrap_err().to_string().contains("stop here"));
 }
+
+/// A standing vehicle; a pedestrian 5 m ahead in the first three scans walks away before
+/// the last three, which see the ground and a wall (at 9 m, 2 m high) behind where it stood.
+fn pedestrian_log(path: &Path) {
+    use medirl_data::pose::Transform;
+    use medirl_data::testlog::TestLogWriter;
+    let t0 = 1_700_000_000_000_000_000i64;
+    let mut w = TestLogWriter::create(path).unwrap();
+    let lidar = Transform::from_xyz_rpy([0.0, 0.0, 1.5], 0.0, 0.0, 0.0);
+    w.tf("/tf_static", t0, "base_link", "lidar", &lidar)
+        .unwrap();
+    for scan in 0..6 {
+        let stamp = t0 + scan * 100_000_000;
+        w.odometry(stamp, &Transform::IDENTITY).unwrap();
+        let mut points = Vec::new();
+        // Ground along the heading, every 10 cm from 3 to 10 m, three lines across.
+        for i in 0..70 {
+            for y in [-0.1f32, 0.0, 0.1] {
+                let x = 3.0 + i as f32 * 0.1;
+                let hidden = scan < 3 && x > 5.0;
+                if !hidden {
+                    points.push([x, y, -1.5, 0.0]);
+                }
+            }
+        }
+        for k in 0..20 {
+            for y in [-0.1f32, 0.0, 0.1] {
+                if scan >= 3 || y != 0.0 {
+                    points.push([9.0, y, k as f32 * 0.1 - 1.5, 0.0]);
+                }
+            }
+        }
+        if scan < 3 {
+            for k in 0..16 {
+                points.push([5.0, 0.0, 0.2 + k as f32 * 0.1 - 1.5, 0.0]);
+            }
+        }
+        w.point_cloud2("/points", stamp, "lidar", &points, &CloudLayout::default())
+            .unwrap();
+    }
+    w.finish().unwrap();
+}
+
+#[test]
+fn a_pedestrian_that_walks_away_is_removed_from_the_static_map() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("pedestrian.mcap");
+    pedestrian_log(&path);
+    let log = Log::open(&path).unwrap();
+    let selection = TopicSelection::default();
+    let found = survey(&log, &selection).unwrap();
+    let at = found.trajectory.as_ref().unwrap().span_ns().unwrap().0;
+    let height_at_pedestrian = |dynamic_removal: bool| {
+        let config = SampleConfig {
+            map: MapConfig {
+                dynamic_removal,
+                ..MapConfig::default()
+            },
+            ..SampleConfig::default()
+        };
+        let mut warnings = found.warnings.clone();
+        let map = map_at(&log, &found, &selection, &config, at, &mut warnings).unwrap();
+        let cell = config.map.cell_of(5.0, 0.0).unwrap();
+        let i = cell.0 * map.cols + cell.1;
+        (map.channel(0)[i], map.dynamic_removed)
+    };
+    let (kept, none_removed) = height_at_pedestrian(false);
+    assert_eq!(none_removed, 0);
+    assert!(
+        kept > 0.3,
+        "without removal the pedestrian raises the cell: {kept}"
+    );
+    let (removed, count) = height_at_pedestrian(true);
+    assert!(count >= 10, "{count} returns removed");
+    assert!(
+        removed.abs() < 0.05,
+        "with removal only the ground is left: {removed}"
+    );
+}
