@@ -6,9 +6,8 @@ use crate::log::Log;
 use crate::pose::Transform;
 use crate::sample::{build_samples, SampleConfig, SampleCounts};
 use crate::scan::Warnings;
-use crate::shard::{
-    is_test_sample, ShardError, ShardHeader, ShardReader, ShardSample, ShardWriter,
-};
+use crate::shard::{ShardError, ShardHeader, ShardReader, ShardSample, ShardWriter};
+use crate::split::is_test_sample;
 use crate::static_map::CHANNEL_NAMES;
 use crate::survey::{survey, TopicSelection};
 use serde::Serialize;

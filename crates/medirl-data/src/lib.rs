@@ -17,6 +17,7 @@ pub mod ingest;
 pub mod sample;
 pub mod scan;
 pub mod shard;
+pub mod split;
 pub mod static_map;
 pub mod survey;
 pub mod testlog;
