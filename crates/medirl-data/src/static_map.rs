@@ -93,6 +93,8 @@ impl MapConfig {
         (((self.z_max_m - self.z_min_m) / self.voxel_height_m).ceil() as usize).max(1)
     }
 
+    /// The reference for [`VoxelIndexer`], which inlines it.
+    #[cfg(test)]
     fn slice_of(&self, z: f64) -> usize {
         let s = ((z - self.z_min_m) / self.voxel_height_m).floor();
         (s.max(0.0) as usize).min(self.slices() - 1)
@@ -126,9 +128,52 @@ struct VoxelStats {
     sum_z2: f64,
 }
 
+/// The cell and slice arithmetic of [`MapConfig`] with its divisions done once, for the
+/// per-point hot loop.
+#[derive(Clone, Copy)]
+struct VoxelIndexer {
+    row0: f64,
+    col0: f64,
+    per_cell: f64,
+    z_min: f64,
+    per_slice: f64,
+    rows: usize,
+    cols: usize,
+    slices: usize,
+}
+
+impl VoxelIndexer {
+    fn new(c: &MapConfig) -> Self {
+        Self {
+            row0: c.ego_row as f64 + 0.5,
+            col0: (c.cols / 2) as f64 + 0.5,
+            per_cell: 1.0 / c.cell_size_m,
+            z_min: c.z_min_m,
+            per_slice: 1.0 / c.voxel_height_m,
+            rows: c.rows,
+            cols: c.cols,
+            slices: c.slices(),
+        }
+    }
+
+    /// Same cells as [`MapConfig::cell_of`], same slices as `MapConfig::slice_of`.
+    #[inline]
+    fn voxel(&self, x: f64, y: f64, z: f64) -> Option<usize> {
+        let row = (self.row0 - x * self.per_cell).floor();
+        let col = (self.col0 - y * self.per_cell).floor();
+        if !(row >= 0.0 && col >= 0.0 && row < self.rows as f64 && col < self.cols as f64) {
+            return None;
+        }
+        let slice = ((z - self.z_min) * self.per_slice).floor().max(0.0) as usize;
+        let cell = row as usize * self.cols + col as usize;
+        Some(cell * self.slices + slice.min(self.slices - 1))
+    }
+}
+
 /// Accumulates scans into a static map.
 pub struct StaticMapBuilder {
     config: MapConfig,
+    indexer: VoxelIndexer,
     slices: usize,
     voxels: Vec<VoxelStats>,
     /// 1-based index of the last scan that hit / saw through each voxel (0 = never).
@@ -144,6 +189,7 @@ impl StaticMapBuilder {
         let n = config.rows * config.cols * slices;
         let with_rays = if config.dynamic_removal { n } else { 0 };
         Self {
+            indexer: VoxelIndexer::new(&config),
             config,
             slices,
             voxels: vec![VoxelStats::default(); n],
@@ -163,9 +209,9 @@ impl StaticMapBuilder {
         self.scans
     }
 
+    #[inline]
     fn voxel(&self, x: f64, y: f64, z: f64) -> Option<usize> {
-        let (row, col) = self.config.cell_of(x, y)?;
-        Some((row * self.config.cols + col) * self.slices + self.config.slice_of(z))
+        self.indexer.voxel(x, y, z)
     }
 
     /// Adds one scan: returns in the map frame and the sensor origin they were seen from.
@@ -282,6 +328,23 @@ mod tests {
         assert_eq!(c.cell_of(1.2, -1.2), Some((1, 3)));
         assert_eq!(c.cell_of(-0.8, 0.8), Some((3, 1)));
         assert_eq!(c.cell_of(2.6, 0.0), None);
+    }
+
+    #[test]
+    fn the_fast_indexer_agrees_with_the_config() {
+        let c = MapConfig::default();
+        let fast = VoxelIndexer::new(&c);
+        for i in 0..2000 {
+            let (x, y, z) = (
+                (i as f64 * 0.0137) % 30.0 - 10.0,
+                (i as f64 * 0.0291) % 30.0 - 15.0,
+                (i as f64 * 0.0071) % 10.0 - 5.0,
+            );
+            let slow = c
+                .cell_of(x, y)
+                .map(|(r, col)| (r * c.cols + col) * c.slices() + c.slice_of(z));
+            assert_eq!(fast.voxel(x, y, z), slow, "({x}, {y}, {z})");
+        }
     }
 
     #[test]
