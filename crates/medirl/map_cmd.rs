@@ -61,7 +61,7 @@ pub fn run(args: MapCmdArgs) -> Result<()> {
         found.extrinsics.set_override(frame, *t);
     }
     let first_stamp = found.first_cloud.as_ref().map(|c| c.0).unwrap_or(0);
-    let at_ns = first_stamp + (args.at * 1e9) as i64;
+    let at_ns = first_stamp.saturating_add((args.at * 1e9) as i64);
     let mut warnings = found.warnings.clone();
     let map =
         map_at(&log, &found, &selection, &config, at_ns, &mut warnings).map_err(user_error)?;

@@ -175,9 +175,10 @@ fn decode_points(
     row_step: usize,
     cloud: &mut Cloud,
 ) -> Result<(), DecodeError> {
-    let needed = if rows == 0 || columns == 0 {
-        0
-    } else {
+    if rows == 0 || columns == 0 {
+        return Ok(());
+    }
+    let needed = {
         (rows - 1)
             .checked_mul(row_step)
             .and_then(|v| v.checked_add(columns.checked_mul(layout.point_step)?))
@@ -409,6 +410,19 @@ mod tests {
                 fields_end: 12
             })
         );
+    }
+
+    #[test]
+    fn an_empty_organised_cloud_with_a_large_row_step_is_empty_not_a_panic() {
+        let fields = [
+            field("x", 0, NumericType::F32),
+            field("y", 4, NumericType::F32),
+            field("z", 8, NumericType::F32),
+        ];
+        let layout = PointLayout::new(&fields, 12, false).unwrap();
+        let mut cloud = Cloud::default();
+        decode_points(&layout, &[], 5, 0, 1000, &mut cloud).unwrap();
+        assert!(cloud.points.is_empty());
     }
 
     #[test]

@@ -246,7 +246,12 @@ pub fn decode_proto_timestamp(message: &[u8]) -> Result<i64, DecodeError> {
             _ => {}
         }
     }
-    Ok(seconds.saturating_mul(1_000_000_000).saturating_add(nanos))
+    // Bounded so that differences of two stamps can never overflow an i64.
+    const LIMIT: i64 = 1 << 61;
+    Ok(seconds
+        .saturating_mul(1_000_000_000)
+        .saturating_add(nanos)
+        .clamp(-LIMIT, LIMIT))
 }
 
 fn decode_proto_vector(message: &[u8], out: &mut [f64]) -> Result<(), DecodeError> {

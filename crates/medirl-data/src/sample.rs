@@ -115,8 +115,10 @@ fn stream_windows(
     warnings: &mut Warnings,
     mut emit: impl FnMut(Window) -> Result<(), LogError>,
 ) -> Result<(), LogError> {
-    let before_ns = (config.window_before_s * 1e9) as i64;
-    let after_ns = (config.window_after_s * 1e9) as i64;
+    // Windows past ±2^61 ns (73 years) are as good as infinite, and keep sums in range.
+    let limit = (1i64 << 61) as f64;
+    let before_ns = (config.window_before_s * 1e9).min(limit) as i64;
+    let after_ns = (config.window_after_s * 1e9).min(limit) as i64;
     // Log time and header stamp differ by transport latency; this much slack covers it.
     let slack_ns = 1_000_000_000i64;
     windows.sort_by_key(|w| w.start_ns);
@@ -125,8 +127,8 @@ fn stream_windows(
         .iter()
         .map(|w| {
             (
-                w.start_ns - before_ns - slack_ns,
-                w.start_ns + after_ns + slack_ns,
+                w.start_ns.saturating_sub(before_ns + slack_ns),
+                w.start_ns.saturating_add(after_ns + slack_ns),
             )
         })
         .collect();
@@ -148,14 +150,14 @@ fn stream_windows(
         let log_ns = m.log_time_ns as i64;
         while pending
             .peek()
-            .is_some_and(|w| w.start_ns - before_ns - slack_ns <= log_ns)
+            .is_some_and(|w| w.start_ns.saturating_sub(before_ns + slack_ns) <= log_ns)
         {
             active.extend(pending.next());
         }
         // Windows whose last scan is surely past are finished.
         let mut i = 0;
         while i < active.len() {
-            if active[i].start_ns + after_ns + slack_ns < log_ns {
+            if active[i].start_ns.saturating_add(after_ns + slack_ns) < log_ns {
                 emit(active.swap_remove(i))?;
             } else {
                 i += 1;
@@ -169,7 +171,7 @@ fn stream_windows(
             return Ok(());
         }
         for window in active.iter_mut() {
-            let offset = cloud.stamp_ns - window.start_ns;
+            let offset = cloud.stamp_ns.saturating_sub(window.start_ns);
             if offset < -before_ns || offset > after_ns {
                 continue;
             }

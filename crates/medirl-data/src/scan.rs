@@ -156,7 +156,8 @@ impl Placer<'_> {
         let mut map_from_sensor = Vec::with_capacity(steps);
         for i in 0..steps {
             let offset_s = f64::from(min_offset) + span_s * (i as f64 + 0.5) / steps as f64;
-            let stamp = cloud.stamp_ns + (offset_s * 1e9) as i64;
+            // Offsets come from the data: a corrupt one must saturate, not overflow.
+            let stamp = cloud.stamp_ns.saturating_add((offset_s * 1e9) as i64);
             let Some(world_from_vehicle) = self.world_from_vehicle(stamp) else {
                 warnings.clouds_without_pose += 1;
                 return Ok(None);

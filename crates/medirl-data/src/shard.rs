@@ -278,6 +278,16 @@ impl ShardReader {
                 "header lengths do not match the file (truncated?)".into(),
             ));
         }
+        let features_bytes = (rows as u64)
+            .checked_mul(cols as u64)
+            .and_then(|v| v.checked_mul(channels as u64))
+            .and_then(|v| v.checked_mul(4));
+        if features_bytes.is_none_or(|b| count > 0 && b > file_len) {
+            return Err(bad(
+                16,
+                format!("{rows} × {cols} × {channels} features do not fit the file"),
+            ));
+        }
         let mut rest = vec![0u8; header_len - FIXED_HEADER_LEN];
         file.read_exact(&mut rest).map_err(io(path))?;
         let mut at = 0;
@@ -339,7 +349,8 @@ impl ShardReader {
             .and_then(|_| self.file.read_exact(&mut len))
             .map_err(|_| bad("record runs past the end"))?;
         let len = u32::from_le_bytes(len) as u64;
-        if offset + 4 + len > self.index_offset || offset + 4 + len > self.file_len {
+        let end = offset.saturating_add(4 + len);
+        if end > self.index_offset || end > self.file_len {
             return Err(bad("record length runs into the index"));
         }
         let mut b = vec![0u8; len as usize];
