@@ -1,5 +1,5 @@
-//! Property-based fuzzing of the decoders: arbitrary bytes, and valid messages with bytes
-//! flipped or cut, must give a value or an error, never a panic or a huge allocation.
+//! Property-based fuzzing of the decoders and the shard reader: arbitrary bytes, and valid
+//! messages or shards with bytes flipped or cut, must give a value or an error, never a panic.
 
 use medirl_data::cdr::{read_header, CdrReader};
 use medirl_data::pointcloud::{decode_foxglove_point_cloud, decode_point_cloud2};
@@ -55,5 +55,55 @@ proptest! {
         let finite = points.iter().filter(|p| p[..3].iter().all(|v| v.is_finite())).count();
         prop_assert_eq!(cloud.points.len(), finite);
         prop_assert_eq!(cloud.non_finite as usize, points.len() - finite);
+    }
+}
+
+fn valid_shard() -> Vec<u8> {
+    use medirl_core::Cell;
+    use medirl_data::shard::{ShardHeader, ShardSample, ShardWriter};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.shard");
+    let header = ShardHeader {
+        rows: 4,
+        cols: 4,
+        cell_size_m: 0.25,
+        channel_names: vec!["mean_height".into(), "visibility".into()],
+    };
+    let mut w = ShardWriter::create(&path, header).unwrap();
+    for i in 0..3 {
+        w.push(&ShardSample {
+            start_ns: i,
+            features: vec![0.5; 32],
+            cells: vec![Cell::new(3, 0), Cell::new(2, 1)],
+            source_log: "log.mcap".into(),
+            driver_id: String::new(),
+            cut: false,
+        })
+        .unwrap();
+    }
+    w.finish().unwrap();
+    std::fs::read(&path).unwrap()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(300))]
+
+    #[test]
+    fn mutated_shards_never_panic(
+        flips in proptest::collection::vec((any::<usize>(), any::<u8>()), 1..6),
+    ) {
+        let mut bytes = valid_shard();
+        for (at, value) in &flips {
+            let i = at % bytes.len();
+            bytes[i] ^= value;
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("m.shard");
+        std::fs::write(&path, &bytes).unwrap();
+        if let Ok(mut reader) = medirl_data::shard::ShardReader::open(&path) {
+            for sample in reader.samples() {
+                let _ = sample;
+            }
+        }
     }
 }
