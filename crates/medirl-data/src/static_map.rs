@@ -3,7 +3,9 @@
 //!
 //! Statistics are kept per voxel (cell × height slice) so that dynamic obstacles can be
 //! removed afterwards: a voxel that a *later* scan's ray passed through, and that no scan
-//! hit since, held something that moved; its returns are dropped from the map.
+//! hit since, held something that moved; its returns are dropped from the map — except
+//! within `ground_clearance_m` of the cell's lowest return, where grazing rays would
+//! otherwise erase the ground.
 
 use serde::{Deserialize, Serialize};
 
@@ -58,6 +60,10 @@ pub struct MapConfig {
     pub z_min_m: f64,
     pub z_max_m: f64,
     pub voxel_height_m: f64,
+    /// Voxels lying wholly within this height above the lowest return of their cell are
+    /// never removed as dynamic: rays graze the ground, so passing over it says nothing, and a
+    /// lidar's rings move with the vehicle, so later scans rarely hit the same ground.
+    pub ground_clearance_m: f64,
 }
 
 impl Default for MapConfig {
@@ -73,6 +79,7 @@ impl Default for MapConfig {
             z_min_m: -4.0,
             z_max_m: 4.0,
             voxel_height_m: 0.25,
+            ground_clearance_m: 0.3,
         }
     }
 }
@@ -179,6 +186,8 @@ pub struct StaticMapBuilder {
     /// 1-based index of the last scan that hit / saw through each voxel (0 = never).
     last_hit: Vec<u32>,
     last_free: Vec<u32>,
+    /// Lowest return per cell (the ground, where there is any).
+    lowest_z: Vec<f32>,
     scans: u32,
     returns: u64,
 }
@@ -195,6 +204,7 @@ impl StaticMapBuilder {
             voxels: vec![VoxelStats::default(); n],
             last_hit: vec![0; with_rays],
             last_free: vec![0; with_rays],
+            lowest_z: vec![f32::INFINITY; with_rays / slices],
             scans: 0,
             returns: 0,
         }
@@ -230,6 +240,8 @@ impl StaticMapBuilder {
             self.returns += 1;
             if self.config.dynamic_removal {
                 self.last_hit[v] = scan;
+                let lowest = &mut self.lowest_z[v / self.slices];
+                *lowest = lowest.min(p[2] as f32);
                 self.trace_free(origin, *p, scan);
             }
         }
@@ -267,12 +279,19 @@ impl StaticMapBuilder {
         let mut dynamic_removed = 0u64;
         let min_mean = self.config.min_points_for_stats.max(1);
         let min_variance = self.config.min_points_for_stats.max(2);
+        let c = &self.config;
         for cell in 0..n {
             let mut total = VoxelStats::default();
+            let protected_below = self
+                .lowest_z
+                .get(cell)
+                .map(|&z| f64::from(z) + c.ground_clearance_m);
             for s in 0..self.slices {
                 let v = cell * self.slices + s;
                 let stats = self.voxels[v];
-                if self.config.dynamic_removal && self.last_free[v] > self.last_hit[v] {
+                let slice_top = c.z_min_m + (s + 1) as f64 * c.voxel_height_m;
+                let above_ground = protected_below.is_some_and(|z| slice_top > z);
+                if c.dynamic_removal && above_ground && self.last_free[v] > self.last_hit[v] {
                     dynamic_removed += u64::from(stats.count);
                     continue;
                 }
@@ -316,6 +335,7 @@ mod tests {
             ego_row: 2,
             ego_box: None,
             dynamic_removal,
+            ground_clearance_m: 0.0,
             ..MapConfig::default()
         }
     }

@@ -50,6 +50,13 @@ fn a_straight_drive_gives_flat_ground_a_wall_and_the_known_cells() {
     let expected: Vec<Cell> = (0..=60).map(|k| Cell::new(75 - k, 50)).collect();
     assert_eq!(first.demonstration.as_ref().unwrap().cells(), &expected[..]);
     let map = &first.map;
+    // Nothing moves: rays grazing the ground between the moving rings must not erase it.
+    assert!(
+        map.dynamic_removed * 100 < map.returns,
+        "{} of {} removed",
+        map.dynamic_removed,
+        map.returns
+    );
     let n = map.cols;
     // Ground 3 m to the right of the vehicle: height 0 (the base frame is on the ground).
     let ground = 75 * n + 50 + 12;
