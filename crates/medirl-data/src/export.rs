@@ -147,12 +147,13 @@ impl ZipWriter {
             d.extend_from_slice(e.name.as_bytes());
         }
         let directory_start = u32::try_from(directory_start).map_err(|_| self.too_big())?;
+        let directory_len = d.len() as u32;
         let n = self.entries.len() as u16;
         d.extend_from_slice(&0x0605_4b50u32.to_le_bytes());
         d.extend_from_slice(&[0, 0, 0, 0]);
         d.extend_from_slice(&n.to_le_bytes());
         d.extend_from_slice(&n.to_le_bytes());
-        d.extend_from_slice(&(d.len() as u32 - 8 - 12).to_le_bytes());
+        d.extend_from_slice(&directory_len.to_le_bytes());
         d.extend_from_slice(&directory_start.to_le_bytes());
         d.extend_from_slice(&0u16.to_le_bytes());
         self.out.write_all(&d).map_err(self.io())?;

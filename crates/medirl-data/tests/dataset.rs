@@ -80,4 +80,14 @@ fn two_logs_become_a_split_dataset_that_reads_back() {
     }
     let expected = 4 * 100 * 100 * 4 * report.train_samples as usize;
     assert!(bytes.len() > expected);
+    // The end-of-central-directory record: 7 entries, and a directory that ends where
+    // the record starts (what zip readers such as numpy.load check).
+    let eocd = bytes.len() - 22;
+    let u16_at = |i: usize| u16::from_le_bytes([bytes[i], bytes[i + 1]]) as usize;
+    let u32_at = |i: usize| u32::from_le_bytes(bytes[i..i + 4].try_into().unwrap()) as usize;
+    assert_eq!(u32_at(eocd), 0x0605_4b50);
+    assert_eq!(u16_at(eocd + 10), 7);
+    let (directory_len, directory_start) = (u32_at(eocd + 12), u32_at(eocd + 16));
+    assert_eq!(directory_start + directory_len, eocd);
+    assert_eq!(u32_at(directory_start), 0x0201_4b50);
 }
