@@ -230,7 +230,12 @@ impl StaticMapBuilder {
         self.scans += 1;
         let scan = self.scans;
         for p in points {
-            let Some(v) = self.voxel(p[0], p[1], p[2]) else {
+            let voxel = self.voxel(p[0], p[1], p[2]);
+            if self.config.dynamic_removal {
+                // Returns beyond the grid still see through it on their way out.
+                self.trace_free(origin, *p, scan);
+            }
+            let Some(v) = voxel else {
                 continue;
             };
             let stats = &mut self.voxels[v];
@@ -242,32 +247,55 @@ impl StaticMapBuilder {
                 self.last_hit[v] = scan;
                 let lowest = &mut self.lowest_z[v / self.slices];
                 *lowest = lowest.min(p[2] as f32);
-                self.trace_free(origin, *p, scan);
             }
         }
     }
 
     /// Marks the voxels the ray from `origin` to `end` passes through as seen through,
-    /// sampling every half voxel and stopping one cell short of the return itself.
+    /// sampling every half voxel and stopping one cell short of the return itself. The
+    /// ray is first clipped to the voxel grid's box, so only samples inside it are taken.
     fn trace_free(&mut self, origin: [f64; 3], end: [f64; 3], scan: u32) {
         let d = [end[0] - origin[0], end[1] - origin[1], end[2] - origin[2]];
         let length = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
         let free_length = length - self.config.cell_size_m;
-        if free_length <= 0.0 {
+        if free_length <= 0.0 || !free_length.is_finite() {
             return;
         }
-        let step = 0.5 * self.config.cell_size_m.min(self.config.voxel_height_m);
-        let samples = (free_length / step) as usize;
-        let (z_min, z_max) = (self.config.z_min_m, self.config.z_max_m);
-        for i in 0..samples {
-            let f = (i as f64 * step) / length;
-            let z = origin[2] + f * d[2];
-            if z < z_min || z >= z_max {
+        let ix = &self.indexer;
+        let cs = self.config.cell_size_m;
+        // The box the indexer maps into the grid: x in (x_lo, x_hi], y likewise, z in range.
+        let bounds = [
+            ((ix.row0 - ix.rows as f64) * cs, ix.row0 * cs),
+            ((ix.col0 - ix.cols as f64) * cs, ix.col0 * cs),
+            (self.config.z_min_m, self.config.z_max_m),
+        ];
+        let (mut t0, mut t1) = (0.0f64, free_length / length);
+        for axis in 0..3 {
+            let (lo, hi) = bounds[axis];
+            if d[axis].abs() < 1e-12 {
+                if origin[axis] < lo || origin[axis] > hi {
+                    return;
+                }
                 continue;
             }
-            if let Some(v) = self.voxel(origin[0] + f * d[0], origin[1] + f * d[1], z) {
-                self.last_free[v] = scan;
+            let (ta, tb) = ((lo - origin[axis]) / d[axis], (hi - origin[axis]) / d[axis]);
+            t0 = t0.max(ta.min(tb));
+            t1 = t1.min(ta.max(tb));
+        }
+        if t0 >= t1 {
+            return;
+        }
+        let step = 0.5 * cs.min(self.config.voxel_height_m) / length;
+        let mut t = t0;
+        while t < t1 {
+            let z = origin[2] + t * d[2];
+            if let Some(v) = self.voxel(origin[0] + t * d[0], origin[1] + t * d[1], z) {
+                // Clipping keeps z in range; the indexer clamps slices at the edges.
+                if z >= self.config.z_min_m && z < self.config.z_max_m {
+                    self.last_free[v] = scan;
+                }
             }
+            t += step;
         }
     }
 
