@@ -107,3 +107,63 @@ proptest! {
         }
     }
 }
+
+fn small_log(zstd: bool) -> Vec<u8> {
+    use medirl_data::pose::Transform;
+    use medirl_data::testlog::TestLogWriter;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("small.mcap");
+    let compression = zstd.then_some(mcap::Compression::Zstd);
+    let mut w = TestLogWriter::create_with(&path, compression).unwrap();
+    let lidar = Transform::from_xyz_rpy([0.0, 0.0, 1.5], 0.0, 0.0, 0.0);
+    w.tf("/tf_static", 0, "base_link", "lidar", &lidar).unwrap();
+    for i in 0..4 {
+        let stamp = 1_000_000_000 + i * 100_000_000;
+        w.odometry(
+            stamp,
+            &Transform::from_xyz_rpy([i as f64 * 0.1, 0.0, 0.0], 0.0, 0.0, 0.0),
+        )
+        .unwrap();
+        let points: Vec<[f32; 4]> = (0..50)
+            .map(|k| [2.0 + k as f32 * 0.1, 0.5, -1.5, 0.0])
+            .collect();
+        w.point_cloud2("/points", stamp, "lidar", &points, &CloudLayout::default())
+            .unwrap();
+    }
+    w.finish().unwrap();
+    std::fs::read(&path).unwrap()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(400))]
+
+    /// The whole read path (mcap reader, survey, map) on corrupted files.
+    #[test]
+    fn mutated_logs_never_panic(
+        zstd in any::<bool>(),
+        flips in proptest::collection::vec((any::<usize>(), any::<u8>()), 1..4),
+        cut in proptest::option::of(any::<usize>()),
+    ) {
+        use medirl_data::log::Log;
+        use medirl_data::sample::{map_at, SampleConfig};
+        use medirl_data::survey::{survey, TopicSelection};
+        let mut bytes = small_log(zstd);
+        for (at, value) in &flips {
+            let i = at % bytes.len();
+            bytes[i] ^= value;
+        }
+        if let Some(cut) = cut {
+            bytes.truncate(cut % bytes.len());
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("m.mcap");
+        std::fs::write(&path, &bytes).unwrap();
+        let log = Log::open(&path).unwrap();
+        let selection = TopicSelection::default();
+        if let Ok(found) = survey(&log, &selection) {
+            let mut warnings = found.warnings.clone();
+            let at = found.trajectory.as_ref().and_then(|t| t.span_ns()).map(|s| s.0).unwrap_or(0);
+            let _ = map_at(&log, &found, &selection, &SampleConfig::default(), at, &mut warnings);
+        }
+    }
+}
