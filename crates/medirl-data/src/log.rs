@@ -176,8 +176,8 @@ impl Log {
         &self.files
     }
 
-    /// Streams every message of every file to `visit`, in file order. CRCs of chunks are
-    /// checked; the first error (bad file, or one returned by `visit`) stops the stream.
+    /// Streams every message of every file to `visit`, in file order. Chunk CRCs are
+    /// checked before a chunk is parsed; the first error (bad file, or one returned by `visit`) stops the stream.
     pub fn for_each_message(
         &self,
         mut visit: impl FnMut(&LogMessage<'_>) -> Result<(), LogError>,
@@ -192,8 +192,11 @@ impl Log {
                 inner: BufReader::with_capacity(1 << 20, handle),
                 consumed: consumed.clone(),
             };
+            // Each chunk's CRC is checked before any record of it is parsed: mcap 0.26's
+            // reader can overflow on a corrupt record length inside an uncompressed chunk
+            // (found by `mutated_logs_never_panic`), so corrupt chunks must not reach it.
             let options = mcap::sans_io::LinearReaderOptions::default()
-                .with_validate_chunk_crcs(true)
+                .with_prevalidate_chunk_crcs(true)
                 // A corrupt length must not become a multi-gigabyte allocation.
                 .with_record_length_limit(1 << 30);
             for message in mcap::io::MessageReader::new_with_options(source, options) {
