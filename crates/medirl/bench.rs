@@ -16,6 +16,8 @@ pub enum BenchCommand {
     Mdp(MdpBenchArgs),
     /// One full training step of a network preset (see bench_train.rs).
     TrainStep(crate::bench_train::TrainStepArgs),
+    /// Log ingestion: points/s and peak memory (see crates/medirl/ingest_bench.rs).
+    Ingest(crate::ingest_bench::IngestBenchArgs),
 }
 
 #[derive(Args, Debug)]
@@ -108,6 +110,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
     match command {
         BenchCommand::Mdp(args) => mdp(args),
         BenchCommand::TrainStep(args) => crate::bench_train::run(args),
+        BenchCommand::Ingest(args) => crate::ingest_bench::run(args),
     }
 }
 

@@ -4,7 +4,12 @@
 mod bench;
 mod bench_train;
 mod infer;
+mod data_args;
+mod dataset_cmd;
+mod ingest_bench;
 mod input_error;
+mod log_cmd;
+mod map_cmd;
 mod npy;
 mod output;
 mod select;
@@ -33,6 +38,14 @@ enum Command {
     Infer(infer::InferArgs),
     /// Train a network by MaxEnt deep IRL from a TOML file.
     Train(train::TrainArgs),
+    /// Inspect a log (MCAP file or rosbag2 directory).
+    #[command(subcommand)]
+    Log(log_cmd::LogCommand),
+    /// One static map from a log, as .npy + PNG per channel.
+    Map(map_cmd::MapCmdArgs),
+    /// Build, inspect and export datasets of (static map, demonstration) samples.
+    #[command(subcommand)]
+    Dataset(dataset_cmd::DatasetCommand),
     /// Benchmarks, printed as one JSON line each.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -63,6 +76,9 @@ fn main() -> ExitCode {
         Command::Solve(args) => solve::run(args),
         Command::Infer(args) => infer::run(args),
         Command::Train(args) => train::run(args),
+        Command::Log(command) => log_cmd::run(command),
+        Command::Map(args) => map_cmd::run(args),
+        Command::Dataset(command) => dataset_cmd::run(command),
         Command::Bench(command) => bench::run(command),
     };
     match result {

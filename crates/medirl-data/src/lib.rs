@@ -1,0 +1,23 @@
+//! From logs to training data: MCAP and rosbag2 ingestion, static maps, demonstrations
+//! and dataset shards. The modules follow the data flow:
+//! [`log`] → [`pointcloud`] / [`pose`] → [`static_map`] + [`demonstration`] → [`shard`].
+
+pub mod cdr;
+pub mod error;
+pub mod log;
+pub mod pointcloud;
+pub mod pose;
+pub mod protobuf;
+
+pub use error::{DecodeError, LogError};
+pub mod dataset;
+pub mod demonstration;
+pub mod export;
+pub mod ingest;
+pub mod sample;
+pub mod scan;
+pub mod shard;
+pub mod split;
+pub mod static_map;
+pub mod survey;
+pub mod testlog;
