@@ -1,0 +1,579 @@
+//! Ray casting against a world: a 2-D uniform grid of primitives over the height field.
+//! A ray walks the coarse grid (2 m cells) and only descends to the 0.1 m ground cells
+//! where it comes within reach of the ground, so most of a ray's length costs one bound
+//! check per coarse cell.
+
+use crate::rng::unit;
+use crate::world::{Material, Shape, World, GROUND_CELL_M};
+use std::collections::HashMap;
+
+/// Side of the coarse grid's cells.
+const COARSE_M: f64 = 2.0;
+
+/// Where a ray stopped: distance along the (unit) direction, surface normal and material.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Hit {
+    pub range_m: f64,
+    pub normal: [f64; 3],
+    pub material: Material,
+}
+
+/// Moving things (pedestrians) at one instant, bucketed in the coarse grid.
+#[derive(Default)]
+pub struct Movers {
+    shapes: Vec<Shape>,
+    cells: HashMap<usize, Vec<u32>>,
+}
+
+/// A world prepared for ray casting.
+pub struct Scene<'w> {
+    pub world: &'w World,
+    rows: usize,
+    cols: usize,
+    /// Highest ground in each coarse cell.
+    ground_max: Vec<f32>,
+    /// Highest ground or primitive top in each coarse cell.
+    top: Vec<f32>,
+    /// CSR lists of primitive indices per coarse cell.
+    starts: Vec<u32>,
+    items: Vec<u32>,
+    global_top: f64,
+}
+
+impl<'w> Scene<'w> {
+    /// Buckets the world's primitives and ground bounds into the coarse grid.
+    pub fn new(world: &'w World) -> Self {
+        let cols = (world.width_m / COARSE_M).ceil() as usize;
+        let rows = (world.height_m / COARSE_M).ceil() as usize;
+        let mut ground_max = vec![f32::NEG_INFINITY; rows * cols];
+        let g = &world.ground;
+        for row in 0..g.rows {
+            for col in 0..g.cols {
+                let c = coarse_index(cols, rows, g.centre(row, col));
+                ground_max[c] = ground_max[c].max(g.data[row * g.cols + col]);
+            }
+        }
+        let mut top = ground_max.clone();
+        let mut lists: Vec<Vec<u32>> = vec![Vec::new(); rows * cols];
+        for (k, p) in world.primitives.iter().enumerate() {
+            let (fp, [_, z1]) = p.shape.bounds();
+            for_coarse(cols, rows, fp, |c| {
+                lists[c].push(k as u32);
+                top[c] = top[c].max(z1 as f32);
+            });
+        }
+        let mut starts = Vec::with_capacity(rows * cols + 1);
+        let mut items = Vec::new();
+        for list in &lists {
+            starts.push(items.len() as u32);
+            items.extend_from_slice(list);
+        }
+        starts.push(items.len() as u32);
+        let global_top = top.iter().copied().fold(f32::NEG_INFINITY, f32::max) as f64;
+        Scene {
+            world,
+            rows,
+            cols,
+            ground_max,
+            top,
+            starts,
+            items,
+            global_top,
+        }
+    }
+
+    /// The pedestrians of the world at time `t_s`.
+    pub fn movers_at(&self, t_s: f64) -> Movers {
+        let mut movers = Movers::default();
+        for p in &self.world.pedestrians {
+            let [x, y] = p.position(t_s);
+            let z = self.world.ground_height(x, y);
+            let shape = Shape::Cylinder {
+                x,
+                y,
+                radius: p.radius_m,
+                z0: z - 0.1,
+                z1: z + p.height_m,
+            };
+            let k = movers.shapes.len() as u32;
+            let (fp, _) = shape.bounds();
+            for_coarse(self.cols, self.rows, fp, |c| {
+                movers.cells.entry(c).or_default().push(k)
+            });
+            movers.shapes.push(shape);
+        }
+        movers
+    }
+
+    /// Casts a ray from `origin` along the unit vector `dir` up to `max_range_m`.
+    /// `key` seeds the per-ray chance of passing through a porous canopy.
+    pub fn cast(
+        &self,
+        origin: [f64; 3],
+        dir: [f64; 3],
+        max_range_m: f64,
+        movers: &Movers,
+        key: u64,
+    ) -> Option<Hit> {
+        let (w, h) = (self.world.width_m, self.world.height_m);
+        // Clip to the world's footprint.
+        let (mut t0, mut t1) = (0.0f64, max_range_m);
+        for axis in 0..2 {
+            let extent = if axis == 0 { w } else { h };
+            if dir[axis].abs() < 1e-12 {
+                if origin[axis] < 0.0 || origin[axis] >= extent {
+                    return None;
+                }
+            } else {
+                let a = (0.0 - origin[axis]) / dir[axis];
+                let b = (extent - origin[axis]) / dir[axis];
+                t0 = t0.max(a.min(b));
+                t1 = t1.min(a.max(b));
+            }
+        }
+        if t0 >= t1 {
+            return None;
+        }
+        let mut t = t0;
+        let p = |t: f64| [origin[0] + t * dir[0], origin[1] + t * dir[1]];
+        let start = p(t0 + 1e-9);
+        let mut cx = ((start[0] / COARSE_M) as isize).clamp(0, self.cols as isize - 1);
+        let mut cy = ((start[1] / COARSE_M) as isize).clamp(0, self.rows as isize - 1);
+        let (step_x, step_y) = (sign(dir[0]), sign(dir[1]));
+        let next_boundary = |c: isize, s: isize| (c + isize::from(s > 0)) as f64 * COARSE_M;
+        let inv = |d: f64| {
+            if d.abs() < 1e-12 {
+                f64::INFINITY
+            } else {
+                1.0 / d
+            }
+        };
+        let (ix, iy) = (inv(dir[0]), inv(dir[1]));
+        let mut t_max_x = if step_x == 0 {
+            f64::INFINITY
+        } else {
+            (next_boundary(cx, step_x) - origin[0]) * ix
+        };
+        let mut t_max_y = if step_y == 0 {
+            f64::INFINITY
+        } else {
+            (next_boundary(cy, step_y) - origin[1]) * iy
+        };
+        let (t_delta_x, t_delta_y) = (COARSE_M * ix.abs(), COARSE_M * iy.abs());
+        let mut best: Option<Hit> = None;
+        loop {
+            let tb = t_max_x.min(t_max_y).min(t1);
+            let c = cy as usize * self.cols + cx as usize;
+            let (za, zb) = (origin[2] + t * dir[2], origin[2] + tb * dir[2]);
+            let zlo = za.min(zb);
+            if dir[2] >= 0.0 && za > self.global_top {
+                return best;
+            }
+            if zlo <= self.top[c] as f64 {
+                for &k in &self.items[self.starts[c] as usize..self.starts[c + 1] as usize] {
+                    let prim = &self.world.primitives[k as usize];
+                    if let Some((range, normal)) =
+                        intersect(&prim.shape, origin, dir, key ^ (k as u64) << 40)
+                    {
+                        if range >= t0 && best.is_none_or(|b| range < b.range_m) {
+                            best = Some(Hit {
+                                range_m: range,
+                                normal,
+                                material: prim.material,
+                            });
+                        }
+                    }
+                }
+            }
+            if zlo <= 2.5 + self.ground_max[c] as f64 {
+                if let Some(list) = movers.cells.get(&c) {
+                    for &k in list {
+                        if let Some((range, normal)) =
+                            intersect(&movers.shapes[k as usize], origin, dir, 0)
+                        {
+                            if range >= t0 && best.is_none_or(|b| range < b.range_m) {
+                                best = Some(Hit {
+                                    range_m: range,
+                                    normal,
+                                    material: Material::Person,
+                                });
+                            }
+                        }
+                    }
+                }
+            }
+            if zlo <= self.ground_max[c] as f64 {
+                let limit = best.map_or(tb, |b| b.range_m.min(tb));
+                if let Some(hit) = self.march_ground(origin, dir, t, limit, t0) {
+                    return Some(hit);
+                }
+            }
+            if let Some(b) = best {
+                if b.range_m <= tb {
+                    return best;
+                }
+            }
+            if tb >= t1 {
+                return best;
+            }
+            t = tb;
+            if t_max_x < t_max_y {
+                cx += step_x;
+                t_max_x += t_delta_x;
+            } else {
+                cy += step_y;
+                t_max_y += t_delta_y;
+            }
+            if cx < 0 || cy < 0 || cx >= self.cols as isize || cy >= self.rows as isize {
+                return best;
+            }
+        }
+    }
+
+    /// Walks the 0.1 m ground cells between `ta` and `tb`: the ray either enters a cell
+    /// below its surface (a vertical face: kerb, riser, terrace wall) or crosses the
+    /// surface inside the cell.
+    fn march_ground(
+        &self,
+        o: [f64; 3],
+        d: [f64; 3],
+        ta: f64,
+        tb: f64,
+        t_start: f64,
+    ) -> Option<Hit> {
+        let g = &self.world.ground;
+        let cell = GROUND_CELL_M;
+        let px = o[0] + ta * d[0];
+        let py = o[1] + ta * d[1];
+        let mut gx = ((px / cell) as isize).clamp(0, g.cols as isize - 1);
+        let mut gy = ((py / cell) as isize).clamp(0, g.rows as isize - 1);
+        let (sx, sy) = (sign(d[0]), sign(d[1]));
+        let inv = |v: f64| {
+            if v.abs() < 1e-12 {
+                f64::INFINITY
+            } else {
+                1.0 / v
+            }
+        };
+        let (ix, iy) = (inv(d[0]), inv(d[1]));
+        let nb = |c: isize, s: isize| (c + isize::from(s > 0)) as f64 * cell;
+        let mut tmx = if sx == 0 {
+            f64::INFINITY
+        } else {
+            (nb(gx, sx) - o[0]) * ix
+        };
+        let mut tmy = if sy == 0 {
+            f64::INFINITY
+        } else {
+            (nb(gy, sy) - o[1]) * iy
+        };
+        let (tdx, tdy) = (cell * ix.abs(), cell * iy.abs());
+        let mut t = ta;
+        let mut entered_face: [f64; 3] = [0.0, 0.0, 1.0];
+        loop {
+            let h = g.data[gy as usize * g.cols + gx as usize] as f64;
+            let z_in = o[2] + t * d[2];
+            let t_out = tmx.min(tmy).min(tb);
+            if z_in < h {
+                if t > t_start + 1e-6 {
+                    return Some(Hit {
+                        range_m: t,
+                        normal: entered_face,
+                        material: self.world.ground_material(o[0] + t * d[0], o[1] + t * d[1]),
+                    });
+                }
+            } else if d[2] < 0.0 {
+                let t_hit = (h - o[2]) / d[2];
+                if t_hit <= t_out {
+                    let (x, y) = (o[0] + t_hit * d[0], o[1] + t_hit * d[1]);
+                    return Some(Hit {
+                        range_m: t_hit,
+                        normal: [0.0, 0.0, 1.0],
+                        material: self.world.ground_material(x, y),
+                    });
+                }
+            }
+            if t_out >= tb {
+                return None;
+            }
+            t = t_out;
+            if tmx < tmy {
+                gx += sx;
+                tmx += tdx;
+                entered_face = [-(sx as f64), 0.0, 0.0];
+            } else {
+                gy += sy;
+                tmy += tdy;
+                entered_face = [0.0, -(sy as f64), 0.0];
+            }
+            if gx < 0 || gy < 0 || gx >= g.cols as isize || gy >= g.rows as isize {
+                return None;
+            }
+        }
+    }
+}
+
+fn sign(v: f64) -> isize {
+    if v > 1e-12 {
+        1
+    } else if v < -1e-12 {
+        -1
+    } else {
+        0
+    }
+}
+
+fn coarse_index(cols: usize, rows: usize, [x, y]: [f64; 2]) -> usize {
+    let c = ((x / COARSE_M) as usize).min(cols - 1);
+    let r = ((y / COARSE_M) as usize).min(rows - 1);
+    r * cols + c
+}
+
+fn for_coarse(cols: usize, rows: usize, fp: [f64; 4], mut f: impl FnMut(usize)) {
+    let c0 = (fp[0] / COARSE_M).floor().max(0.0) as usize;
+    let r0 = (fp[1] / COARSE_M).floor().max(0.0) as usize;
+    let c1 = ((fp[2] / COARSE_M).floor().max(0.0) as usize).min(cols - 1);
+    let r1 = ((fp[3] / COARSE_M).floor().max(0.0) as usize).min(rows - 1);
+    for r in r0..=r1.max(r0).min(rows - 1) {
+        for c in c0.min(cols - 1)..=c1 {
+            f(r * cols + c);
+        }
+    }
+}
+
+/// Nearest intersection of a ray with a shape: (range, outward normal).
+pub fn intersect(shape: &Shape, o: [f64; 3], d: [f64; 3], key: u64) -> Option<(f64, [f64; 3])> {
+    match *shape {
+        Shape::Cylinder {
+            x,
+            y,
+            radius,
+            z0,
+            z1,
+        } => {
+            let (ox, oy) = (o[0] - x, o[1] - y);
+            let a = d[0] * d[0] + d[1] * d[1];
+            let mut best: Option<(f64, [f64; 3])> = None;
+            if a > 1e-12 {
+                let b = ox * d[0] + oy * d[1];
+                let c = ox * ox + oy * oy - radius * radius;
+                let disc = b * b - a * c;
+                if disc >= 0.0 {
+                    let t = (-b - disc.sqrt()) / a;
+                    let z = o[2] + t * d[2];
+                    if t > 0.0 && z >= z0 && z <= z1 {
+                        let (nx, ny) = ((ox + t * d[0]) / radius, (oy + t * d[1]) / radius);
+                        best = Some((t, [nx, ny, 0.0]));
+                    }
+                }
+            }
+            if d[2].abs() > 1e-12 {
+                for (plane, nz) in [(z1, 1.0), (z0, -1.0)] {
+                    let t = (plane - o[2]) / d[2];
+                    if t > 0.0 && (d[2] * nz) < 0.0 && best.is_none_or(|b| t < b.0) {
+                        let (px, py) = (ox + t * d[0], oy + t * d[1]);
+                        if px * px + py * py <= radius * radius {
+                            best = Some((t, [0.0, 0.0, nz]));
+                        }
+                    }
+                }
+            }
+            best
+        }
+        Shape::Box {
+            x,
+            y,
+            half_length,
+            half_width,
+            yaw,
+            z0,
+            z1,
+        } => {
+            let (s, c) = yaw.sin_cos();
+            let (rx, ry) = (o[0] - x, o[1] - y);
+            let lo = [rx * c + ry * s, -rx * s + ry * c, o[2]];
+            let ld = [d[0] * c + d[1] * s, -d[0] * s + d[1] * c, d[2]];
+            let mins = [-half_length, -half_width, z0];
+            let maxs = [half_length, half_width, z1];
+            let (mut t_near, mut t_far) = (f64::NEG_INFINITY, f64::INFINITY);
+            let mut axis = 0;
+            let mut axis_sign = 1.0;
+            for k in 0..3 {
+                if ld[k].abs() < 1e-12 {
+                    if lo[k] < mins[k] || lo[k] > maxs[k] {
+                        return None;
+                    }
+                    continue;
+                }
+                let a = (mins[k] - lo[k]) / ld[k];
+                let b = (maxs[k] - lo[k]) / ld[k];
+                let (near, far) = if a < b { (a, b) } else { (b, a) };
+                if near > t_near {
+                    t_near = near;
+                    axis = k;
+                    axis_sign = -ld[k].signum();
+                }
+                t_far = t_far.min(far);
+            }
+            if t_near > t_far || t_near <= 0.0 {
+                return None;
+            }
+            let local = match axis {
+                0 => [axis_sign, 0.0],
+                1 => [0.0, axis_sign],
+                _ => [0.0, 0.0],
+            };
+            let normal = if axis == 2 {
+                [0.0, 0.0, axis_sign]
+            } else {
+                [
+                    local[0] * c - local[1] * s,
+                    local[0] * s + local[1] * c,
+                    0.0,
+                ]
+            };
+            Some((t_near, normal))
+        }
+        Shape::Spheroid {
+            x,
+            y,
+            z,
+            radius_xy,
+            radius_z,
+            density,
+        } => {
+            // Leaves stop only some rays: the rest pass through the crown.
+            if unit(key) >= density {
+                return None;
+            }
+            let k = radius_xy / radius_z;
+            let oc = [o[0] - x, o[1] - y, (o[2] - z) * k];
+            let dd = [d[0], d[1], d[2] * k];
+            let a = dd[0] * dd[0] + dd[1] * dd[1] + dd[2] * dd[2];
+            let b = oc[0] * dd[0] + oc[1] * dd[1] + oc[2] * dd[2];
+            let c = oc[0] * oc[0] + oc[1] * oc[1] + oc[2] * oc[2] - radius_xy * radius_xy;
+            let disc = b * b - a * c;
+            if disc < 0.0 {
+                return None;
+            }
+            // Rays starting inside a crown (never the cart's) hit nothing.
+            let t = (-b - disc.sqrt()) / a;
+            if t <= 0.0 {
+                return None;
+            }
+            let p = [oc[0] + t * dd[0], oc[1] + t * dd[1], oc[2] + t * dd[2]];
+            let n = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt().max(1e-9);
+            Some((t, [p[0] / n, p[1] / n, p[2] / n]))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::{Kind, Primitive, Raster};
+
+    fn flat_world() -> World {
+        World {
+            width_m: 40.0,
+            height_m: 40.0,
+            ground: Raster::new(40.0, 40.0, GROUND_CELL_M, 0.0),
+            structure: Raster::new(40.0, 40.0, GROUND_CELL_M, 0.0),
+            material: Raster::new(40.0, 40.0, GROUND_CELL_M, Material::Asphalt as u8),
+            primitives: vec![Primitive {
+                kind: Kind::Bollard,
+                material: Material::Metal,
+                shape: Shape::Cylinder {
+                    x: 30.0,
+                    y: 20.0,
+                    radius: 0.1,
+                    z0: 0.0,
+                    z1: 1.0,
+                },
+            }],
+            paths: vec![],
+            relief: vec![],
+            pedestrians: vec![],
+            destinations: vec![],
+        }
+    }
+
+    #[test]
+    fn a_downward_ray_meets_flat_ground_where_trigonometry_says() {
+        let w = flat_world();
+        let s = Scene::new(&w);
+        let el = (-10.67f64).to_radians();
+        let d = [el.cos(), 0.0, el.sin()];
+        let hit = s
+            .cast([10.0, 10.0, 1.9], d, 100.0, &Movers::default(), 1)
+            .unwrap();
+        assert!((hit.range_m - 1.9 / -el.sin()).abs() < 1e-6, "{hit:?}");
+        assert_eq!(hit.normal, [0.0, 0.0, 1.0]);
+    }
+
+    #[test]
+    fn a_horizontal_ray_hits_the_bollard_and_a_raised_step_face() {
+        let mut w = flat_world();
+        let s = Scene::new(&w);
+        let hit = s
+            .cast(
+                [10.0, 20.0, 0.5],
+                [1.0, 0.0, 0.0],
+                100.0,
+                &Movers::default(),
+                1,
+            )
+            .unwrap();
+        assert!((hit.range_m - 19.9).abs() < 1e-9 && hit.material == Material::Metal);
+        // A 0.15 m kerb starting at x = 15 m is hit on its vertical face.
+        for row in 0..w.ground.rows {
+            for col in 150..w.ground.cols {
+                w.ground.data[row * w.ground.cols + col] = 0.15;
+            }
+        }
+        let s = Scene::new(&w);
+        let hit = s
+            .cast(
+                [10.0, 5.0, 0.1],
+                [1.0, 0.0, 0.0],
+                100.0,
+                &Movers::default(),
+                1,
+            )
+            .unwrap();
+        assert!(
+            (hit.range_m - 5.0).abs() < 1e-6 && hit.normal == [-1.0, 0.0, 0.0],
+            "{hit:?}"
+        );
+    }
+
+    #[test]
+    fn upward_rays_escape() {
+        let w = flat_world();
+        let s = Scene::new(&w);
+        assert!(s
+            .cast(
+                [10.0, 10.0, 1.9],
+                [0.98, 0.0, 0.2],
+                100.0,
+                &Movers::default(),
+                1
+            )
+            .is_none());
+    }
+
+    #[test]
+    fn a_yawed_box_is_hit_on_its_face() {
+        let b = Shape::Box {
+            x: 5.0,
+            y: 0.0,
+            half_length: 1.0,
+            half_width: 1.0,
+            yaw: 0.3,
+            z0: 0.0,
+            z1: 2.0,
+        };
+        let (t, n) = intersect(&b, [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], 0).unwrap();
+        assert!(t > 3.5 && t < 4.2 && n[0] < -0.9, "{t} {n:?}");
+    }
+}

@@ -1,0 +1,735 @@
+//! The seeded layout generator: a Milton Keynes-like lattice of walkways and cycle paths
+//! through grass, raised plazas with kerbs and dropped kerbs, terraces reached by a steep
+//! ramp beside stairs, bollard lines and gates with ~1.8 m gaps, narrow underpasses, trees
+//! with high and low canopies over paths, racks, benches, walls, buildings, a car park and
+//! pedestrians. Each piece is placed where the drivers' routes will meet it.
+
+use super::*;
+use crate::config::WorldConfig;
+use crate::rng::{normal, stream, uniform};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
+/// Surface roughness (σ of the ground height, m) per material: grass rough, asphalt smooth.
+fn roughness_m(material: Material) -> f64 {
+    match material {
+        Material::Grass => 0.04,
+        Material::Asphalt => 0.003,
+        Material::Paving | Material::Stairs => 0.005,
+        _ => 0.01,
+    }
+}
+
+/// Bollard centres are 2 m apart: 0.2 m posts leave a 1.8 m clear gap.
+const BOLLARD_PITCH_M: f64 = 2.0;
+/// Canopies whose lowest point is below this block the 2.2 m tall cart.
+pub const LOW_CANOPY_MAX_M: f64 = 1.8;
+
+/// Builds the world for `seed` from `config`.
+pub fn generate(config: &WorldConfig, seed: u64) -> World {
+    let mut rng = stream(seed, "world");
+    let (w, h) = (config.width_m, config.height_m);
+    let mut b = Builder {
+        world: World {
+            width_m: w,
+            height_m: h,
+            ground: Raster::new(w, h, GROUND_CELL_M, 0.0),
+            structure: Raster::new(w, h, GROUND_CELL_M, 0.0),
+            material: Raster::new(w, h, GROUND_CELL_M, Material::Grass as u8),
+            primitives: Vec::new(),
+            paths: Vec::new(),
+            relief: Vec::new(),
+            pedestrians: Vec::new(),
+            destinations: Vec::new(),
+        },
+        undulation: [uniform(&mut rng, 0.0, 6.0), uniform(&mut rng, 0.0, 6.0)],
+    };
+    b.base_terrain();
+    let (xs, ys) = lattice(config, &mut rng);
+    b.paths(config, &xs, &ys, &mut rng);
+    b.plazas(&xs, &ys, &mut rng);
+    b.terraces(&mut rng);
+    b.underpasses_and_gates(&mut rng);
+    b.trees(config, &mut rng);
+    b.furniture(&mut rng);
+    b.buildings(&xs, &ys, &mut rng);
+    b.pedestrians(config.pedestrians, &mut rng);
+    b.roughen(seed);
+    b.world
+}
+
+/// Jittered lattice lines, kept inside a margin so every path lies wholly in the world.
+fn lattice(config: &WorldConfig, rng: &mut ChaCha8Rng) -> (Vec<f64>, Vec<f64>) {
+    let lines = |extent: f64, rng: &mut ChaCha8Rng| {
+        let margin = 8.0;
+        let n = (((extent - 2.0 * margin) / config.path_spacing_m).floor() as usize).max(1);
+        let step = (extent - 2.0 * margin) / n as f64;
+        (0..=n)
+            .map(|i| {
+                margin
+                    + i as f64 * step
+                    + uniform(rng, -0.12, 0.12) * step * f64::from(u8::from(i > 0 && i < n))
+            })
+            .collect::<Vec<_>>()
+    };
+    let xs = lines(config.width_m, rng);
+    let ys = lines(config.height_m, rng);
+    (xs, ys)
+}
+
+struct Builder {
+    world: World,
+    undulation: [f64; 2],
+}
+
+impl Builder {
+    /// Gentle undulation of the land (±0.2 m over tens of metres).
+    fn base_height(&self, x: f64, y: f64) -> f64 {
+        0.2 * (x / 23.0 + self.undulation[0]).sin() * (y / 31.0 + self.undulation[1]).cos()
+    }
+
+    fn base_terrain(&mut self) {
+        let g = &mut self.world.structure;
+        for row in 0..g.rows {
+            for col in 0..g.cols {
+                let [x, y] = g.centre(row, col);
+                g.data[row * g.cols + col] =
+                    (0.2 * (x / 23.0 + self.undulation[0]).sin()
+                        * (y / 31.0 + self.undulation[1]).cos()) as f32;
+            }
+        }
+    }
+
+    /// Visits the ground cells whose centres lie in the axis-aligned box.
+    fn for_cells(&mut self, rect: [f64; 4], mut f: impl FnMut(&mut World, usize, f64, f64)) {
+        let cell = GROUND_CELL_M;
+        let (cols, rows) = (self.world.ground.cols, self.world.ground.rows);
+        let c0 = ((rect[0] / cell).floor().max(0.0)) as usize;
+        let r0 = ((rect[1] / cell).floor().max(0.0)) as usize;
+        let c1 = ((rect[2] / cell).ceil().max(0.0) as usize).min(cols);
+        let r1 = ((rect[3] / cell).ceil().max(0.0) as usize).min(rows);
+        for row in r0..r1 {
+            for col in c0..c1 {
+                let x = (col as f64 + 0.5) * cell;
+                let y = (row as f64 + 0.5) * cell;
+                f(&mut self.world, row * cols + col, x, y);
+            }
+        }
+    }
+
+    fn paths(&mut self, config: &WorldConfig, xs: &[f64], ys: &[f64], rng: &mut ChaCha8Rng) {
+        let mut segments = Vec::new();
+        for (i, &x) in xs.iter().enumerate() {
+            for j in 0..ys.len() - 1 {
+                segments.push(([x, ys[j]], [x, ys[j + 1]], (i, j, true)));
+            }
+        }
+        for (j, &y) in ys.iter().enumerate() {
+            for i in 0..xs.len() - 1 {
+                segments.push(([xs[i], y], [xs[i + 1], y], (i, j, false)));
+            }
+        }
+        // A diagonal through some blocks, as the redways cut across parkland.
+        for i in 0..xs.len() - 1 {
+            for j in 0..ys.len() - 1 {
+                if rng.random::<f64>() < 0.3 {
+                    let flip = rng.random::<bool>();
+                    let (a, b) = if flip {
+                        ([xs[i], ys[j]], [xs[i + 1], ys[j + 1]])
+                    } else {
+                        ([xs[i + 1], ys[j]], [xs[i], ys[j + 1]])
+                    };
+                    segments.push((a, b, (i, j, true)));
+                }
+            }
+        }
+        for (from, to, _) in segments {
+            let width_m = uniform(rng, config.path_width_min_m, config.path_width_max_m);
+            let material = if rng.random::<f64>() < 0.5 {
+                Material::Asphalt
+            } else {
+                Material::Paving
+            };
+            self.paint_path(PathSegment {
+                from,
+                to,
+                width_m,
+                material,
+            });
+        }
+        for &x in xs {
+            for &y in ys {
+                self.world.destinations.push([x, y]);
+            }
+        }
+    }
+
+    fn paint_path(&mut self, seg: PathSegment) {
+        let half = seg.width_m / 2.0;
+        let rect = [
+            seg.from[0].min(seg.to[0]) - half,
+            seg.from[1].min(seg.to[1]) - half,
+            seg.from[0].max(seg.to[0]) + half,
+            seg.from[1].max(seg.to[1]) + half,
+        ];
+        let und = self.undulation;
+        self.for_cells(rect, |world, i, x, y| {
+            if distance_to_segment([x, y], seg.from, seg.to) <= half {
+                world.material.data[i] = seg.material as u8;
+                world.structure.data[i] =
+                    (0.2 * (x / 23.0 + und[0]).sin() * (y / 31.0 + und[1]).cos()) as f32;
+            }
+        });
+        self.world.paths.push(seg);
+    }
+
+    /// Raised paved plazas at some junctions: a 0.10–0.15 m kerb all round, dropped where
+    /// paths arrive (often narrower than the path, so kerb remains either side), bollard
+    /// lines across some entries, and a bike rack.
+    fn plazas(&mut self, xs: &[f64], ys: &[f64], rng: &mut ChaCha8Rng) {
+        let widths: Vec<(PathSegment, f64)> =
+            self.world.paths.iter().map(|p| (*p, p.width_m)).collect();
+        for &x in xs {
+            for &y in ys {
+                if rng.random::<f64>() > 0.4 {
+                    continue;
+                }
+                let half = uniform(rng, 4.0, 7.0);
+                let kerb = uniform(rng, 0.10, 0.15);
+                let base = self.base_height(x, y);
+                let rect = [x - half, y - half, x + half, y + half];
+                self.for_cells(rect, |world, i, _, _| {
+                    world.material.data[i] = Material::Paving as u8;
+                    world.structure.data[i] = (base + kerb) as f32;
+                });
+                self.world.relief.push(ReliefArea {
+                    relief: Relief::Kerb,
+                    rect,
+                });
+                // Entries: one per lattice path leaving the junction.
+                for (seg, width) in &widths {
+                    let touches = |p: [f64; 2]| (p[0] - x).abs() < 1e-6 && (p[1] - y).abs() < 1e-6;
+                    let away = if touches(seg.from) {
+                        seg.to
+                    } else if touches(seg.to) {
+                        seg.from
+                    } else {
+                        continue;
+                    };
+                    let (dx, dy) = (away[0] - x, away[1] - y);
+                    let len = dx.hypot(dy);
+                    let (ux, uy) = (dx / len, dy / len);
+                    if ux.abs() > 0.01 && uy.abs() > 0.01 {
+                        continue; // diagonals meet the plaza at a corner; no entry there
+                    }
+                    let dropped = uniform(rng, 1.8, 2.6).min(*width);
+                    let (ex, ey) = (x + ux * half, y + uy * half);
+                    // The ramp runs 1 m into the plaza from its edge.
+                    let ramp_rect = if ux.abs() > 0.5 {
+                        let x_in = ex - ux * 1.0;
+                        [
+                            ex.min(x_in),
+                            ey - dropped / 2.0,
+                            ex.max(x_in),
+                            ey + dropped / 2.0,
+                        ]
+                    } else {
+                        let y_in = ey - uy * 1.0;
+                        [
+                            ex - dropped / 2.0,
+                            ey.min(y_in),
+                            ex + dropped / 2.0,
+                            ey.max(y_in),
+                        ]
+                    };
+                    self.for_cells(ramp_rect, |world, i, cx, cy| {
+                        let into = ((cx - ex) * -ux + (cy - ey) * -uy).clamp(0.0, 1.0);
+                        world.structure.data[i] = (base + kerb * into) as f32;
+                    });
+                    self.world.relief.push(ReliefArea {
+                        relief: Relief::DroppedKerb,
+                        rect: ramp_rect,
+                    });
+                    if rng.random::<f64>() < 0.6 {
+                        // A bollard line across the path, 1.5 m outside the plaza.
+                        let (bx, by) = (ex + ux * 1.5, ey + uy * 1.5);
+                        let n = ((*width + 1.0) / BOLLARD_PITCH_M).floor() as usize + 1;
+                        let span = (n - 1) as f64 * BOLLARD_PITCH_M;
+                        for k in 0..n {
+                            let off = -span / 2.0 + k as f64 * BOLLARD_PITCH_M;
+                            let (px, py) = (bx - uy * off, by + ux * off);
+                            let z = self.base_height(px, py);
+                            self.world.primitives.push(Primitive {
+                                kind: Kind::Bollard,
+                                material: Material::Metal,
+                                shape: Shape::Cylinder {
+                                    x: px,
+                                    y: py,
+                                    radius: 0.1,
+                                    z0: z - 0.2,
+                                    z1: z + 1.0,
+                                },
+                            });
+                        }
+                    }
+                }
+                // A bike rack: inverted-U stands along one inner edge of the plaza.
+                let stands = rng.random_range(3..8);
+                for k in 0..stands {
+                    let px = x - half + 1.5 + k as f64 * 0.8;
+                    let py = y + half - 1.2;
+                    self.world.primitives.push(Primitive {
+                        kind: Kind::BikeRack,
+                        material: Material::Metal,
+                        shape: Shape::Box {
+                            x: px,
+                            y: py,
+                            half_length: 0.03,
+                            half_width: 0.35,
+                            yaw: 0.0,
+                            z0: base + kerb - 0.1,
+                            z1: base + kerb + 0.8,
+                        },
+                    });
+                }
+                self.world
+                    .destinations
+                    .push([x + 0.3 * half, y - 0.3 * half]);
+            }
+        }
+    }
+
+    /// Terraces 0.75 m up beside some paths, reached by a steep but drivable ramp (about
+    /// 1:4.5) and, a few metres along, by stairs of 0.15 m risers that no cart can climb.
+    /// Their other sides are retaining walls.
+    fn terraces(&mut self, rng: &mut ChaCha8Rng) {
+        let candidates: Vec<PathSegment> = self
+            .world
+            .paths
+            .iter()
+            .copied()
+            .filter(|p| (p.from[0] - p.to[0]).abs() < 1e-6 && (p.to[1] - p.from[1]).abs() > 20.0)
+            .collect();
+        for seg in candidates {
+            if rng.random::<f64>() > 0.35 {
+                continue;
+            }
+            let side = if rng.random::<bool>() { 1.0 } else { -1.0 };
+            let rise = 0.75;
+            let run = rise * 4.5;
+            let x_edge = seg.from[0] + side * seg.width_m / 2.0;
+            let x_near = x_edge + side * run;
+            let x_far = x_near + side * 9.0;
+            let (y_lo, y_hi) = (seg.from[1].min(seg.to[1]), seg.from[1].max(seg.to[1]));
+            let y0 = y_lo + uniform(rng, 3.0, (y_hi - y_lo - 17.0).max(3.5));
+            let y1 = y0 + 12.0;
+            if y1 > y_hi - 3.0 {
+                continue;
+            }
+            let base = self.base_height(seg.from[0], (y0 + y1) / 2.0);
+            let top = base + rise;
+            let terrace = [x_near.min(x_far), y0, x_near.max(x_far), y1];
+            self.for_cells(terrace, |world, i, _, _| {
+                world.material.data[i] = Material::Paving as u8;
+                world.structure.data[i] = top as f32;
+            });
+            let ramp = [x_edge.min(x_near), y0 + 1.0, x_edge.max(x_near), y0 + 3.6];
+            self.for_cells(ramp, |world, i, cx, _| {
+                let t = ((cx - x_edge) * side / run).clamp(0.0, 1.0);
+                world.material.data[i] = Material::Concrete as u8;
+                world.structure.data[i] = (base + rise * t) as f32;
+            });
+            let stairs = [x_edge.min(x_near), y1 - 3.6, x_edge.max(x_near), y1 - 1.0];
+            let risers = (rise / 0.15).round();
+            self.for_cells(stairs, |world, i, cx, _| {
+                let t = ((cx - x_edge) * side / run).clamp(0.0, 0.999);
+                world.material.data[i] = Material::Stairs as u8;
+                world.structure.data[i] =
+                    (base + 0.15 * (t * (risers + 1.0)).floor().min(risers)) as f32;
+            });
+            self.world.relief.push(ReliefArea {
+                relief: Relief::SteepRamp,
+                rect: ramp,
+            });
+            self.world.relief.push(ReliefArea {
+                relief: Relief::Stairs,
+                rect: stairs,
+            });
+            self.world
+                .destinations
+                .push([(x_near + x_far) / 2.0, (y0 + y1) / 2.0]);
+            // Benches on the terrace, facing the path.
+            for k in 0..2 {
+                self.push_bench((x_near + x_far) / 2.0, y0 + 3.5 + 5.0 * k as f64, 0.0, top);
+            }
+        }
+    }
+
+    fn push_bench(&mut self, x: f64, y: f64, yaw: f64, ground: f64) {
+        self.world.primitives.push(Primitive {
+            kind: Kind::Bench,
+            material: Material::Wood,
+            shape: Shape::Box {
+                x,
+                y,
+                half_length: 0.9,
+                half_width: 0.25,
+                yaw,
+                z0: ground - 0.05,
+                z1: ground + 0.48,
+            },
+        });
+    }
+
+    /// Narrow underpasses (deck 2.6 m up, walls leaving 2.6–3.0 m clear) and gates (two
+    /// posts 1.8 m apart, fences to the sides) on some straight path segments.
+    fn underpasses_and_gates(&mut self, rng: &mut ChaCha8Rng) {
+        let segments: Vec<PathSegment> = self.world.paths.clone();
+        for seg in segments {
+            let (dx, dy) = (seg.to[0] - seg.from[0], seg.to[1] - seg.from[1]);
+            let len = dx.hypot(dy);
+            let axis = dx.abs() < 1e-6 || dy.abs() < 1e-6;
+            if !axis || len < 20.0 {
+                continue;
+            }
+            let (ux, uy) = (dx / len, dy / len);
+            let yaw = uy.atan2(ux);
+            let roll: f64 = rng.random();
+            let along = uniform(rng, 0.35, 0.65) * len;
+            let (cx, cy) = (seg.from[0] + ux * along, seg.from[1] + uy * along);
+            let ground = self.base_height(cx, cy);
+            let mut push = |kind, material, half_length, half_width, off: f64, z0, z1| {
+                self.world.primitives.push(Primitive {
+                    kind,
+                    material,
+                    shape: Shape::Box {
+                        x: cx - uy * off,
+                        y: cy + ux * off,
+                        half_length,
+                        half_width,
+                        yaw,
+                        z0,
+                        z1,
+                    },
+                });
+            };
+            if roll < 0.18 {
+                let clear = uniform(rng, 2.6, 3.0).min(seg.width_m + 0.4);
+                push(
+                    Kind::UnderpassDeck,
+                    Material::Concrete,
+                    3.0,
+                    clear / 2.0 + 4.0,
+                    0.0,
+                    ground + 2.6,
+                    ground + 3.4,
+                );
+                for s in [-1.0, 1.0] {
+                    push(
+                        Kind::UnderpassWall,
+                        Material::Concrete,
+                        3.0,
+                        1.5,
+                        s * (clear / 2.0 + 1.5),
+                        ground - 0.2,
+                        ground + 2.6,
+                    );
+                }
+            } else if roll < 0.3 {
+                let gap = 1.8;
+                for s in [-1.0, 1.0] {
+                    let off = s * (gap / 2.0 + 0.15);
+                    push(
+                        Kind::GatePost,
+                        Material::Metal,
+                        0.15,
+                        0.15,
+                        off,
+                        ground - 0.2,
+                        ground + 1.2,
+                    );
+                    let fence_half = (seg.width_m / 2.0 + 1.5 - gap / 2.0 - 0.3) / 2.0;
+                    push(
+                        Kind::Wall,
+                        Material::Wood,
+                        0.04,
+                        fence_half,
+                        s * (gap / 2.0 + 0.3 + fence_half),
+                        ground - 0.2,
+                        ground + 1.1,
+                    );
+                }
+            } else if roll < 0.45 {
+                // A garden wall along the path edge.
+                let off = seg.width_m / 2.0 + uniform(rng, 0.8, 2.0);
+                let side = if rng.random::<bool>() { 1.0 } else { -1.0 };
+                let half = uniform(rng, 4.0, 10.0);
+                let z1 = ground + uniform(rng, 1.0, 2.2);
+                self.world.primitives.push(Primitive {
+                    kind: Kind::Wall,
+                    material: Material::Concrete,
+                    shape: Shape::Box {
+                        x: cx - uy * off * side,
+                        y: cy + ux * off * side,
+                        half_length: half,
+                        half_width: 0.15,
+                        yaw,
+                        z0: ground - 0.2,
+                        z1,
+                    },
+                });
+            }
+        }
+    }
+
+    /// Trees: about half beside paths with canopies overhanging them — most high enough to
+    /// drive under (3–5 m), a quarter hanging low (≤ 1.8 m) — the rest on open grass.
+    fn trees(&mut self, config: &WorldConfig, rng: &mut ChaCha8Rng) {
+        let count =
+            (config.trees_per_ha * config.width_m * config.height_m / 1.0e4).round() as usize;
+        let paths = self.world.paths.clone();
+        for k in 0..count {
+            let (x, y) = if k % 2 == 0 && !paths.is_empty() {
+                let seg = paths[rng.random_range(0..paths.len())];
+                let t: f64 = rng.random();
+                let (dx, dy) = (seg.to[0] - seg.from[0], seg.to[1] - seg.from[1]);
+                let len = dx.hypot(dy);
+                let side = if rng.random::<bool>() { 1.0 } else { -1.0 };
+                let off = side * (seg.width_m / 2.0 + uniform(rng, 0.8, 2.0));
+                (
+                    seg.from[0] + t * dx - dy / len * off,
+                    seg.from[1] + t * dy + dx / len * off,
+                )
+            } else {
+                (
+                    uniform(rng, 2.0, config.width_m - 2.0),
+                    uniform(rng, 2.0, config.height_m - 2.0),
+                )
+            };
+            let material = self.world.material.at(x, y, 0);
+            if material != Material::Grass as u8 {
+                continue; // trunks stand in grass, never in a path
+            }
+            let ground = self.world.structure.at(x, y, 0.0) as f64;
+            let low = k % 2 == 0 && rng.random::<f64>() < 0.25;
+            let canopy_base = if low {
+                uniform(rng, 0.9, LOW_CANOPY_MAX_M)
+            } else {
+                uniform(rng, 3.0, 5.0)
+            };
+            let radius_z = uniform(rng, 1.5, 2.5);
+            let radius_xy = uniform(rng, 2.5, 4.0);
+            self.world.primitives.push(Primitive {
+                kind: Kind::Trunk,
+                material: Material::Bark,
+                shape: Shape::Cylinder {
+                    x,
+                    y,
+                    radius: uniform(rng, 0.12, 0.3),
+                    z0: ground - 0.2,
+                    z1: ground + canopy_base + radius_z,
+                },
+            });
+            self.world.primitives.push(Primitive {
+                kind: Kind::Canopy,
+                material: Material::Leaves,
+                shape: Shape::Spheroid {
+                    x,
+                    y,
+                    z: ground + canopy_base + radius_z,
+                    radius_xy,
+                    radius_z,
+                    density: uniform(rng, 0.5, 0.8),
+                },
+            });
+        }
+    }
+
+    /// Benches along paths.
+    fn furniture(&mut self, rng: &mut ChaCha8Rng) {
+        let paths = self.world.paths.clone();
+        for seg in paths {
+            if rng.random::<f64>() > 0.3 {
+                continue;
+            }
+            let (dx, dy) = (seg.to[0] - seg.from[0], seg.to[1] - seg.from[1]);
+            let len = dx.hypot(dy);
+            let t = uniform(rng, 0.2, 0.8);
+            let off = seg.width_m / 2.0 + 0.7;
+            let (x, y) = (
+                seg.from[0] + t * dx - dy / len * off,
+                seg.from[1] + t * dy + dx / len * off,
+            );
+            if self.world.material.at(x, y, 0) == Material::Grass as u8 {
+                let ground = self.world.structure.at(x, y, 0.0) as f64;
+                self.push_bench(x, y, dy.atan2(dx), ground);
+            }
+        }
+    }
+
+    /// Buildings in some blocks, and one block given over to a car park of parked cars.
+    fn buildings(&mut self, xs: &[f64], ys: &[f64], rng: &mut ChaCha8Rng) {
+        let mut car_park_done = false;
+        for i in 0..xs.len() - 1 {
+            for j in 0..ys.len() - 1 {
+                let block = [xs[i] + 6.0, ys[j] + 6.0, xs[i + 1] - 6.0, ys[j + 1] - 6.0];
+                if block[2] - block[0] < 6.0 || block[3] - block[1] < 6.0 {
+                    continue;
+                }
+                let roll: f64 = rng.random();
+                if !car_park_done && roll < 0.5 {
+                    car_park_done = true;
+                    let und = self.undulation;
+                    self.for_cells(block, |world, k, x, y| {
+                        world.material.data[k] = Material::Asphalt as u8;
+                        world.structure.data[k] =
+                            (0.2 * (x / 23.0 + und[0]).sin() * (y / 31.0 + und[1]).cos()) as f32;
+                    });
+                    let mut x = block[0] + 1.5;
+                    while x < block[2] - 1.5 {
+                        for y in [block[1] + 2.5, block[3] - 2.5] {
+                            if rng.random::<f64>() < 0.75 {
+                                let g = self.base_height(x, y);
+                                self.world.primitives.push(Primitive {
+                                    kind: Kind::ParkedCar,
+                                    material: Material::Car,
+                                    shape: Shape::Box {
+                                        x,
+                                        y,
+                                        half_length: 0.9,
+                                        half_width: 2.25,
+                                        yaw: 0.0,
+                                        z0: g + 0.2,
+                                        z1: g + uniform(rng, 1.4, 1.7),
+                                    },
+                                });
+                            }
+                        }
+                        x += 2.6;
+                    }
+                } else if roll < 0.45 + 0.3 * f64::from(u8::from(car_park_done)) {
+                    let cx = (block[0] + block[2]) / 2.0;
+                    let cy = (block[1] + block[3]) / 2.0;
+                    let hx = uniform(rng, 0.25, 0.45) * (block[2] - block[0]);
+                    let hy = uniform(rng, 0.25, 0.45) * (block[3] - block[1]);
+                    let g = self.base_height(cx, cy);
+                    self.world.primitives.push(Primitive {
+                        kind: Kind::Building,
+                        material: Material::Concrete,
+                        shape: Shape::Box {
+                            x: cx,
+                            y: cy,
+                            half_length: hx,
+                            half_width: hy,
+                            yaw: 0.0,
+                            z0: g - 0.5,
+                            z1: g + uniform(rng, 4.0, 15.0),
+                        },
+                    });
+                }
+            }
+        }
+    }
+
+    /// Pedestrians walking to and fro along stretches of path, keeping to one side.
+    fn pedestrians(&mut self, count: usize, rng: &mut ChaCha8Rng) {
+        let paths = self.world.paths.clone();
+        if paths.is_empty() {
+            return;
+        }
+        for _ in 0..count {
+            let seg = paths[rng.random_range(0..paths.len())];
+            let (dx, dy) = (seg.to[0] - seg.from[0], seg.to[1] - seg.from[1]);
+            let len = dx.hypot(dy);
+            let off = uniform(rng, -0.3, 0.3) * seg.width_m;
+            let (nx, ny) = (-dy / len * off, dx / len * off);
+            let t0 = uniform(rng, 0.0, 0.5);
+            let t1 = (t0 + uniform(rng, 10.0, 30.0) / len).min(1.0);
+            self.world.pedestrians.push(Pedestrian {
+                from: [seg.from[0] + t0 * dx + nx, seg.from[1] + t0 * dy + ny],
+                to: [seg.from[0] + t1 * dx + nx, seg.from[1] + t1 * dy + ny],
+                speed_m_s: uniform(rng, 1.1, 1.6),
+                phase_s: uniform(rng, 0.0, 60.0),
+                radius_m: 0.25,
+                height_m: uniform(rng, 1.55, 1.9),
+            });
+        }
+    }
+
+    /// The measured ground: the structure plus per-cell roughness of its material.
+    fn roughen(&mut self, seed: u64) {
+        let mut rng = stream(seed, "roughness");
+        let w = &mut self.world;
+        w.ground.data = w
+            .structure
+            .data
+            .iter()
+            .zip(&w.material.data)
+            .map(|(&z, &m)| z + (roughness_m(Material::from_u8(m)) * normal(&mut rng)) as f32)
+            .collect();
+    }
+}
+
+/// Distance from `p` to the segment `a`–`b`.
+pub fn distance_to_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let len2 = dx * dx + dy * dy;
+    let t = if len2 > 0.0 {
+        (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (p[0] - a[0] - t * dx).hypot(p[1] - a[1] - t * dy)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{SimConfig, SMALL_TEST_CONFIG};
+
+    fn world() -> World {
+        let c = SimConfig::parse(SMALL_TEST_CONFIG, "t").unwrap();
+        generate(&c.world, c.seed)
+    }
+
+    #[test]
+    fn generation_is_deterministic() {
+        let (a, b) = (world(), world());
+        assert_eq!(a.primitives, b.primitives);
+        assert_eq!(a.ground.data, b.ground.data);
+    }
+
+    #[test]
+    fn the_world_holds_what_the_paper_names() {
+        let w = world();
+        let has = |k: Kind| w.primitives.iter().any(|p| p.kind == k);
+        assert!(has(Kind::Trunk) && has(Kind::Canopy) && has(Kind::Bench));
+        assert!(!w.paths.is_empty() && !w.pedestrians.is_empty());
+        let kerbs = w.relief.iter().filter(|r| r.relief == Relief::Kerb).count();
+        let dropped = w
+            .relief
+            .iter()
+            .filter(|r| r.relief == Relief::DroppedKerb)
+            .count();
+        assert!(kerbs > 0 && dropped > 0, "{kerbs} kerbs, {dropped} dropped");
+    }
+
+    #[test]
+    fn grass_is_rougher_than_asphalt() {
+        let w = world();
+        let spread = |m: Material| {
+            let d: Vec<f64> = w
+                .ground
+                .data
+                .iter()
+                .zip(&w.structure.data)
+                .zip(&w.material.data)
+                .filter(|(_, &mm)| mm == m as u8)
+                .map(|((&g, &s), _)| (g - s) as f64)
+                .collect();
+            (d.iter().map(|x| x * x).sum::<f64>() / d.len() as f64).sqrt()
+        };
+        let (grass, asphalt) = (spread(Material::Grass), spread(Material::Asphalt));
+        assert!(grass > 0.03 && asphalt < 0.005, "{grass} {asphalt}");
+    }
+}
