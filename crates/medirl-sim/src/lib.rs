@@ -8,6 +8,11 @@
 //! a real one.
 
 pub mod config;
+pub mod drivers;
+pub mod lidar;
+pub mod odometry;
+pub mod pose;
 pub mod rng;
 pub mod scene;
+pub mod vehicle;
 pub mod world;

@@ -1,0 +1,180 @@
+//! The Velodyne HDL-32E: 32 lasers from −30.67° to +10.67° in 4/3° steps, fired in turn
+//! every 46.08 µs while the head spins clockwise (about 2170 firings a revolution at
+//! 10 Hz), ranges 1–100 m with σ ≈ 2 cm noise, returns lost on dark or grazing surfaces,
+//! returns from the cart itself masked. Points are in the sensor frame at their firing
+//! time (not deskewed), each with its time since the sweep's start, as the driver emits.
+
+use crate::config::LidarConfig;
+use crate::pose::Pose3;
+use crate::rng::{mix, unit, unit_normal};
+use crate::scene::{intersect, Movers, Scene};
+use crate::world::Shape;
+use rayon::prelude::*;
+
+/// Lasers of the HDL-32E.
+pub const LASERS: usize = 32;
+/// Time between firings of the whole laser column.
+pub const FIRING_CYCLE_S: f64 = 46.08e-6;
+/// Time between two lasers of one firing.
+pub const LASER_INTERVAL_S: f64 = 1.152e-6;
+pub const MIN_RANGE_M: f64 = 1.0;
+pub const MAX_RANGE_M: f64 = 100.0;
+
+/// Elevation of laser (ring) `ring`, lowest first, in degrees: the datasheet's ends
+/// (−30.67°, +10.67°) joined by 31 steps of ≈ 4/3°.
+pub fn elevation_deg(ring: usize) -> f64 {
+    -30.67 + ring as f64 * (41.34 / 31.0)
+}
+
+/// One return, as the Velodyne ROS 2 driver lays it out (x, y, z, intensity, ring, time).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Point {
+    pub x: f32,
+    pub y: f32,
+    pub z: f32,
+    pub intensity: f32,
+    pub ring: u16,
+    /// Seconds since the sweep's first firing.
+    pub time: f32,
+}
+
+/// The cart's own body in base_link, for masking self-returns: lower body and roof.
+pub fn cart_body() -> [Shape; 2] {
+    let body = |z0, z1| Shape::Box {
+        x: 0.0,
+        y: 0.0,
+        half_length: 1.3,
+        half_width: 0.7,
+        yaw: 0.0,
+        z0,
+        z1,
+    };
+    [body(0.25, 1.1), body(1.95, 2.15)]
+}
+
+/// Firings in one revolution at `rotation_hz`.
+pub fn firings_per_revolution(rotation_hz: f64) -> usize {
+    (1.0 / (rotation_hz * FIRING_CYCLE_S)).round() as usize
+}
+
+/// Casts one full revolution. `base_pose(t)` is the true base_link pose in the world at
+/// `t` seconds after the sweep's start; `mount` is the sensor's true pose in base_link.
+/// `key` makes noise and dropouts reproducible whatever the thread count.
+pub fn sweep(
+    scene: &Scene,
+    movers: &Movers,
+    config: &LidarConfig,
+    mount: &Pose3,
+    base_pose: &(dyn Fn(f64) -> Pose3 + Sync),
+    key: u64,
+) -> Vec<Point> {
+    let firings = firings_per_revolution(config.rotation_hz);
+    let body = cart_body();
+    let elevations: Vec<(f64, f64)> = (0..LASERS)
+        .map(|r| elevation_deg(r).to_radians().sin_cos())
+        .collect();
+    // Chunks of firings share one interpolated pose: 16 firings last 0.74 ms, in which the
+    // cart moves under 3 mm.
+    const CHUNK: usize = 16;
+    (0..firings.div_ceil(CHUNK))
+        .into_par_iter()
+        .flat_map_iter(|chunk| {
+            let first = chunk * CHUNK;
+            let last = (first + CHUNK).min(firings);
+            let t_mid = (first + last) as f64 / 2.0 * FIRING_CYCLE_S;
+            let sensor = base_pose(t_mid).compose(mount);
+            let origin = sensor.xyz;
+            let mut out = Vec::with_capacity((last - first) * LASERS);
+            for j in first..last {
+                let t_fire = j as f64 * FIRING_CYCLE_S;
+                // Clockwise spin seen from above: azimuth decreases with time.
+                let azimuth = -std::f64::consts::TAU * j as f64 / firings as f64;
+                let (sa, ca) = azimuth.sin_cos();
+                for (ring, &(se, ce)) in elevations.iter().enumerate() {
+                    let k = mix(key ^ ((j as u64) << 8) ^ ring as u64);
+                    let d_sensor = [ce * ca, ce * sa, se];
+                    // Returns from the cart's own body never leave the driver.
+                    let d_body = mount.rotate(d_sensor);
+                    if body
+                        .iter()
+                        .any(|b| intersect(b, mount.xyz, d_body, 0).is_some())
+                    {
+                        continue;
+                    }
+                    let dir = sensor.rotate(d_sensor);
+                    let Some(hit) = scene.cast(origin, dir, MAX_RANGE_M, movers, k) else {
+                        continue;
+                    };
+                    let range = hit.range_m + config.range_noise_m * unit_normal(k ^ 0xA5);
+                    if !(MIN_RANGE_M..=MAX_RANGE_M).contains(&range) {
+                        continue;
+                    }
+                    let cos_incidence =
+                        -(dir[0] * hit.normal[0] + dir[1] * hit.normal[1] + dir[2] * hit.normal[2]);
+                    let cos_incidence = cos_incidence.clamp(0.0, 1.0);
+                    let reflectivity = hit.material.reflectivity();
+                    // Received signal relative to a bright target seen head-on at 20 m.
+                    let signal = reflectivity * cos_incidence * (20.0 / range).powi(2).min(4.0);
+                    let p_drop = config.dropout + 0.6 * (1.0 - signal / 0.03).max(0.0);
+                    if unit(k ^ 0x5A) < p_drop {
+                        continue;
+                    }
+                    let intensity = (255.0 * reflectivity * (0.35 + 0.65 * cos_incidence)
+                        + 3.0 * unit_normal(k ^ 0x77))
+                    .clamp(0.0, 255.0);
+                    out.push(Point {
+                        x: (d_sensor[0] * range) as f32,
+                        y: (d_sensor[1] * range) as f32,
+                        z: (d_sensor[2] * range) as f32,
+                        intensity: intensity.round() as f32,
+                        ring: ring as u16,
+                        time: (t_fire + ring as f64 * LASER_INTERVAL_S) as f32,
+                    });
+                }
+            }
+            out
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{SimConfig, SMALL_TEST_CONFIG};
+    use crate::world::generate::generate;
+
+    #[test]
+    fn the_ring_table_spans_the_datasheet() {
+        assert!((elevation_deg(0) + 30.67).abs() < 1e-9);
+        assert!((elevation_deg(31) - 10.67).abs() < 1e-9);
+        assert_eq!(firings_per_revolution(10.0), 2170);
+    }
+
+    #[test]
+    fn a_sweep_sees_the_ground_near_minus_two_metres_and_never_the_cart() {
+        let c = SimConfig::parse(SMALL_TEST_CONFIG, "t").unwrap();
+        let w = generate(&c.world, c.seed);
+        let scene = Scene::new(&w);
+        let [x, y] = w.destinations[0];
+        let g = w.ground_height(x, y);
+        let mount = Pose3::new([0.9, 0.8, 1.9], 0.0, 0.0, 0.0);
+        let pose = move |_t: f64| Pose3::new([x, y, g], 0.0, 0.0, 0.3);
+        let points = sweep(&scene, &scene.movers_at(0.0), &c.lidar, &mount, &pose, 9);
+        assert!(points.len() > 20_000, "{}", points.len());
+        assert!(points
+            .iter()
+            .all(|p| p.time >= 0.0 && p.time < 0.1 && (p.ring as usize) < LASERS));
+        // Nothing inside the cart's body survives the self mask.
+        let inside = points.iter().filter(|p| {
+            let b = mount.apply([p.x as f64, p.y as f64, p.z as f64]);
+            b[0].abs() < 1.25 && b[1].abs() < 0.65 && b[2] > 0.3 && b[2] < 1.05
+        });
+        assert_eq!(inside.count(), 0);
+        // The lowest ring meets the ground near the cart at about −1.9 m in the sensor frame.
+        let low: Vec<f32> = points.iter().filter(|p| p.ring == 0).map(|p| p.z).collect();
+        let mut sorted = low.clone();
+        sorted.sort_by(f32::total_cmp);
+        let median = sorted[sorted.len() / 2];
+        assert!((-2.3..-1.5).contains(&median), "{median}");
+    }
+}

@@ -1,0 +1,185 @@
+//! The GEM-like cart (2.6 × 1.4 m, 2.2 m tall) and the kinematic controller a driver
+//! steers it with: pure pursuit under curvature, steering-rate, speed and acceleration
+//! limits. Its smoothing is why demonstrations are not exact samples of the grid MDP.
+
+use crate::pose::{wrap, Pose3};
+use crate::world::World;
+use serde::Serialize;
+
+pub const CART_LENGTH_M: f64 = 2.6;
+pub const CART_WIDTH_M: f64 = 1.4;
+/// A golf cart turns no tighter than this.
+pub const MIN_TURN_RADIUS_M: f64 = 3.5;
+pub const MAX_ACCEL_M_S2: f64 = 1.0;
+pub const MAX_DECEL_M_S2: f64 = 1.5;
+pub const MAX_LATERAL_ACCEL_M_S2: f64 = 1.2;
+/// Control and integration step.
+pub const CONTROL_DT_S: f64 = 0.01;
+
+/// The cart's planar state.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct State {
+    pub t_s: f64,
+    pub x: f64,
+    pub y: f64,
+    pub yaw: f64,
+    pub v_m_s: f64,
+}
+
+/// A driver's way of steering.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Controller {
+    pub speed_m_s: f64,
+    pub lookahead_m: f64,
+    /// Largest change of curvature per metre driven (1/m²): low values steer smoothly.
+    pub steer_rate: f64,
+}
+
+/// Drives along `path` from `start` until within 0.3 m of its end or `max_time_s` has
+/// passed; returns every state at [`CONTROL_DT_S`], the start included.
+pub fn follow(path: &[[f64; 2]], start: State, c: &Controller, max_time_s: f64) -> Vec<State> {
+    let mut states = vec![start];
+    if path.is_empty() {
+        return states;
+    }
+    let goal = path[path.len() - 1];
+    let mut s = start;
+    let mut curvature = 0.0f64;
+    let mut near = 0usize;
+    let max_k = 1.0 / MIN_TURN_RADIUS_M;
+    while s.t_s - start.t_s < max_time_s {
+        if (goal[0] - s.x).hypot(goal[1] - s.y) < 0.3 {
+            break;
+        }
+        // Progress along the path only moves forward, so loops in it are driven in order.
+        let window = (near + 12).min(path.len());
+        near = (near..window)
+            .min_by(|&a, &b| dist(path[a], s).total_cmp(&dist(path[b], s)))
+            .unwrap_or(near);
+        let target = (near..path.len())
+            .find(|&k| dist(path[k], s) >= c.lookahead_m)
+            .unwrap_or(path.len() - 1);
+        let p = path[target];
+        let alpha = wrap((p[1] - s.y).atan2(p[0] - s.x) - s.yaw);
+        let ld = dist(p, s).max(0.3);
+        let wanted = (2.0 * alpha.sin() / ld).clamp(-max_k, max_k);
+        let step = c.steer_rate * s.v_m_s.max(0.3) * CONTROL_DT_S;
+        curvature += (wanted - curvature).clamp(-step, step);
+        let remaining: f64 = dist(path[near], s)
+            + path[near..]
+                .windows(2)
+                .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+                .sum::<f64>();
+        let v_target = c
+            .speed_m_s
+            .min((MAX_LATERAL_ACCEL_M_S2 / curvature.abs().max(1e-6)).sqrt())
+            .min((2.0 * MAX_DECEL_M_S2 * remaining).sqrt() + 0.2);
+        let dv = (v_target - s.v_m_s).clamp(
+            -MAX_DECEL_M_S2 * CONTROL_DT_S,
+            MAX_ACCEL_M_S2 * CONTROL_DT_S,
+        );
+        s.v_m_s = (s.v_m_s + dv).max(0.0);
+        s.x += s.v_m_s * s.yaw.cos() * CONTROL_DT_S;
+        s.y += s.v_m_s * s.yaw.sin() * CONTROL_DT_S;
+        s.yaw = wrap(s.yaw + s.v_m_s * curvature * CONTROL_DT_S);
+        s.t_s += CONTROL_DT_S;
+        states.push(s);
+    }
+    states
+}
+
+fn dist(p: [f64; 2], s: State) -> f64 {
+    (p[0] - s.x).hypot(p[1] - s.y)
+}
+
+/// The cart's 3-D pose on the ground: height under its centre, pitch and roll from the
+/// ground under its axles and sides (the smooth structure, not per-cell roughness).
+pub fn pose_on_ground(world: &World, s: &State) -> Pose3 {
+    let h = |x: f64, y: f64| world.structure.at(x, y, 0.0) as f64;
+    let (sy, cy) = s.yaw.sin_cos();
+    let half_base = 0.9;
+    let half_track = 0.6;
+    let front = h(s.x + cy * half_base, s.y + sy * half_base);
+    let rear = h(s.x - cy * half_base, s.y - sy * half_base);
+    let left = h(s.x - sy * half_track, s.y + cy * half_track);
+    let right = h(s.x + sy * half_track, s.y - cy * half_track);
+    // ROS pitch is positive nose-down; roll positive with the left side up.
+    let pitch = -((front - rear) / (2.0 * half_base)).atan();
+    let roll = ((left - right) / (2.0 * half_track)).atan();
+    Pose3::new(
+        [s.x, s.y, (front + rear + left + right) / 4.0],
+        roll,
+        pitch,
+        s.yaw,
+    )
+}
+
+/// True base_link poses sampled at [`CONTROL_DT_S`], interpolated between.
+#[derive(Clone, Debug)]
+pub struct Track {
+    pub t0_s: f64,
+    pub poses: Vec<Pose3>,
+}
+
+impl Track {
+    /// The pose at `t_s`, held at the ends.
+    pub fn at(&self, t_s: f64) -> Pose3 {
+        let u = ((t_s - self.t0_s) / CONTROL_DT_S).max(0.0);
+        let i = (u.floor() as usize).min(self.poses.len().saturating_sub(1));
+        let j = (i + 1).min(self.poses.len() - 1);
+        Pose3::lerp(&self.poses[i], &self.poses[j], (u - i as f64).min(1.0))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_cart_reaches_the_end_of_a_straight_path_within_its_limits() {
+        let path: Vec<[f64; 2]> = (0..=40).map(|k| [k as f64 * 0.25, 0.0]).collect();
+        let start = State {
+            t_s: 0.0,
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+            v_m_s: 0.0,
+        };
+        let c = Controller {
+            speed_m_s: 2.5,
+            lookahead_m: 2.0,
+            steer_rate: 0.5,
+        };
+        let states = follow(&path, start, &c, 30.0);
+        let end = states.last().unwrap();
+        assert!((end.x - 10.0).abs() < 0.35 && end.y.abs() < 0.05, "{end:?}");
+        assert!(states.iter().all(|s| s.v_m_s <= 2.5 + 1e-9));
+    }
+
+    #[test]
+    fn a_right_angle_is_driven_no_tighter_than_the_turning_radius() {
+        let mut path: Vec<[f64; 2]> = (0..=40).map(|k| [k as f64 * 0.25, 0.0]).collect();
+        path.extend((1..=40).map(|k| [10.0, k as f64 * 0.25]));
+        let start = State {
+            t_s: 0.0,
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+            v_m_s: 0.0,
+        };
+        let c = Controller {
+            speed_m_s: 3.0,
+            lookahead_m: 2.0,
+            steer_rate: 2.0,
+        };
+        let states = follow(&path, start, &c, 60.0);
+        for w in states.windows(2) {
+            let ds = (w[1].x - w[0].x).hypot(w[1].y - w[0].y);
+            if ds > 1e-6 {
+                assert!(wrap(w[1].yaw - w[0].yaw).abs() / ds <= 1.0 / MIN_TURN_RADIUS_M + 1e-6);
+            }
+        }
+        let end = states.last().unwrap();
+        assert!((end.x - 10.0).hypot(end.y - 10.0) < 0.35, "{end:?}");
+    }
+}
