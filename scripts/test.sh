@@ -23,4 +23,10 @@ if ! have_vulkan_icd; then
   fi
 fi
 
+# The simulator's end-to-end test decodes its logs with the official MCAP tooling.
+if ! python3 -c "import mcap, mcap_ros2" 2>/dev/null; then
+  echo "test.sh: installing the Python MCAP tooling (mcap, mcap-ros2-support)" >&2
+  python3 -m pip install -q mcap mcap-ros2-support || python3 -m pip install -q --break-system-packages mcap mcap-ros2-support
+fi
+
 cargo test --workspace --all-targets "$@"

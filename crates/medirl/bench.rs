@@ -14,6 +14,8 @@ use std::time::Instant;
 pub enum BenchCommand {
     /// Soft value iteration + policy + forward pass on a batch of random square maps.
     Mdp(MdpBenchArgs),
+    /// Ray casting throughput of the simulator's HDL-32E sweeps.
+    Sim(crate::sim::SimBenchArgs),
 }
 
 #[derive(Args, Debug)]
@@ -105,6 +107,7 @@ fn gpu_figures(
 pub fn run(command: BenchCommand) -> Result<()> {
     match command {
         BenchCommand::Mdp(args) => mdp(args),
+        BenchCommand::Sim(args) => crate::sim::bench_sim(args),
     }
 }
 

@@ -6,6 +6,7 @@ mod input_error;
 mod npy;
 mod output;
 mod select;
+mod sim;
 mod solve;
 
 use clap::{Parser, Subcommand};
@@ -29,6 +30,11 @@ enum Command {
     /// Benchmarks, printed as one JSON line each.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Simulate a dataset of ROS 2 MCAP logs from a config in datasets/.
+    Simulate(sim::SimulateArgs),
+    /// Simulator tools.
+    #[command(subcommand)]
+    Sim(sim::SimCommand),
 }
 
 fn main() -> ExitCode {
@@ -55,6 +61,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Solve(args) => solve::run(args),
         Command::Bench(command) => bench::run(command),
+        Command::Simulate(args) => sim::run_simulate(args),
+        Command::Sim(command) => sim::run_sim(command),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -9,10 +9,16 @@
 
 pub mod config;
 pub mod drivers;
+pub mod ground_truth;
 pub mod lidar;
+pub mod log;
+pub mod mechanisms;
 pub mod odometry;
 pub mod pose;
+pub mod realism;
 pub mod rng;
+pub mod ros;
 pub mod scene;
+pub mod simulate;
 pub mod vehicle;
 pub mod world;

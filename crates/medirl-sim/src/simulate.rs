@@ -1,0 +1,433 @@
+//! The whole chain for a dataset: per log, a world, one driver, a continuous drive of
+//! route segments, VO and /tf at 20 Hz, both lidars ray cast in the scan window after
+//! each demonstration start, and the ground truth — streamed into one MCAP file per log.
+//! Logs run in parallel; each holds only its own world and the current segment in memory.
+
+use crate::config::SimConfig;
+use crate::drivers::{self, DriverStyle};
+use crate::ground_truth::{Layout, MountTruth, SegmentTruth, WorldTruth};
+use crate::lidar;
+use crate::log::{Channel, LogWriter};
+use crate::mechanisms::{self, MechanismCounts};
+use crate::odometry::VisualOdometry;
+use crate::pose::Pose3;
+use crate::rng::{mix, stream, uniform};
+use crate::ros::msgs::{self, Transform};
+use crate::scene::Scene;
+use crate::vehicle::{self, State, Track};
+use crate::world::features::Features;
+use crate::world::{generate::generate, World};
+use rand::Rng;
+use rayon::prelude::*;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// Stamps start here (2024-01-01T00:00:00Z), one hour apart per log.
+pub const EPOCH_NS: u64 = 1_704_067_200_000_000_000;
+/// VO and /tf rate.
+pub const ODOM_HZ: f64 = 20.0;
+/// Sensor frames and their nominal mounts in base_link: on roof posts either side, 1.9 m up.
+pub const LIDAR_FRAMES: [&str; 2] = ["velodyne_left", "velodyne_right"];
+
+/// Nominal mount of lidar `k` (0 left, 1 right) in base_link.
+pub fn nominal_mount(k: usize) -> Pose3 {
+    let side = if k == 0 { 1.0 } else { -1.0 };
+    Pose3::new([0.9, 0.8 * side, 1.9], 0.0, 0.0, 0.0)
+}
+
+/// A failure while simulating.
+#[derive(Debug, Error)]
+pub enum SimError {
+    #[error("writing {path}: {source}")]
+    Write {
+        path: PathBuf,
+        source: mcap::McapError,
+    },
+    #[error("serialising ground truth: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+/// What one log holds.
+#[derive(Clone, Debug, Serialize)]
+pub struct LogSummary {
+    pub file: String,
+    pub driver_id: usize,
+    pub segments: usize,
+    pub segments_reaching_goal: usize,
+    pub sweeps: usize,
+    pub points: u64,
+    pub driven_m: f64,
+    pub mechanisms: MechanismCounts,
+}
+
+/// What a dataset holds.
+#[derive(Clone, Debug, Serialize)]
+pub struct Summary {
+    pub logs: Vec<LogSummary>,
+    pub trajectories: usize,
+    pub sweeps: usize,
+    pub points: u64,
+    pub driven_m: f64,
+    pub mechanisms: MechanismCounts,
+}
+
+/// Simulates every log of `config` into `out_dir`; `progress` is called once per finished
+/// trajectory (from any thread).
+pub fn simulate(
+    config: &SimConfig,
+    out_dir: &Path,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Summary, SimError> {
+    let styles = drivers::styles(config.drivers.count, config.seed);
+    let logs: Vec<LogSummary> = (0..config.recording.logs)
+        .into_par_iter()
+        .map(|k| simulate_log(config, &styles[k % styles.len()], k, out_dir, progress))
+        .collect::<Result<_, _>>()?;
+    let mut mechanisms = MechanismCounts::default();
+    for l in &logs {
+        mechanisms += l.mechanisms;
+    }
+    Ok(Summary {
+        trajectories: logs.iter().map(|l| l.segments).sum(),
+        sweeps: logs.iter().map(|l| l.sweeps).sum(),
+        points: logs.iter().map(|l| l.points).sum(),
+        driven_m: logs.iter().map(|l| l.driven_m).sum(),
+        mechanisms,
+        logs,
+    })
+}
+
+/// The mounts lidars really have: nominal, except the faulty one's pitch.
+pub fn true_mounts(config: &SimConfig) -> [Pose3; 2] {
+    let mut mounts = [nominal_mount(0), nominal_mount(1)];
+    if let Some(fault) = &config.calibration_fault {
+        let k = usize::from(fault.lidar == "right");
+        mounts[k].pitch += fault.pitch_error_deg.to_radians();
+    }
+    mounts
+}
+
+fn simulate_log(
+    config: &SimConfig,
+    style: &DriverStyle,
+    log_index: usize,
+    out_dir: &Path,
+    progress: &(dyn Fn() + Sync),
+) -> Result<LogSummary, SimError> {
+    let log_seed = mix(config.seed ^ (log_index as u64).wrapping_mul(0x9e37_79b9));
+    let world = generate(&config.world, log_seed);
+    let features = Features::of(&world, config.world.cell_m);
+    let cost = drivers::cost_map(&features, style);
+    let scene = Scene::new(&world);
+    let file = format!("log-{log_index:04}.mcap");
+    let path = out_dir.join(&file);
+    let wrap_err = |source| SimError::Write {
+        path: path.clone(),
+        source,
+    };
+    let mut log = LogWriter::create(&path).map_err(wrap_err)?;
+    let t0_ns = EPOCH_NS + log_index as u64 * 3_600_000_000_000;
+    let stamp = |t_s: f64| t0_ns + (t_s * 1e9).round() as u64;
+    let mounts = true_mounts(config);
+    let miscalibrated = config.calibration_fault.is_some();
+
+    // Static transforms and the world's ground truth open the log.
+    let statics: Vec<Transform> = (0..2)
+        .map(|k| Transform {
+            stamp_ns: t0_ns,
+            parent: "base_link",
+            child: LIDAR_FRAMES[k],
+            pose: nominal_mount(k),
+        })
+        .collect();
+    log.write(Channel::TfStatic, t0_ns, t0_ns, &msgs::tf_message(&statics))
+        .map_err(wrap_err)?;
+    let mut truth = WorldTruth::new(
+        log_index,
+        style,
+        &features,
+        &cost,
+        [world.width_m, world.height_m],
+        Layout {
+            paths: &world.paths,
+            primitives: &world.primitives,
+            relief: &world.relief,
+            pedestrians: &world.pedestrians,
+            destinations: &world.destinations,
+        },
+    );
+    truth.mounts = serde_json::json!({
+        LIDAR_FRAMES[0]: MountTruth { nominal: nominal_mount(0), actual: mounts[0] },
+        LIDAR_FRAMES[1]: MountTruth { nominal: nominal_mount(1), actual: mounts[1] },
+    });
+    truth.calibration_fault = config.calibration_fault.as_ref().map(|f| serde_json::json!({"lidar": LIDAR_FRAMES[usize::from(f.lidar == "right")], "pitch_error_deg": f.pitch_error_deg}));
+    log.write(
+        Channel::GroundTruthWorld,
+        t0_ns,
+        t0_ns,
+        &serde_json::to_vec(&truth)?,
+    )
+    .map_err(wrap_err)?;
+    drop(truth);
+
+    let mut rng = stream(log_seed, "drive");
+    let mut state = start_state(&world, &features, &mut rng);
+    let start_pose = vehicle::pose_on_ground(&world, &state);
+    let mut vo = VisualOdometry::new(log_seed, start_pose);
+    let mut destination = pick_destination(&world, &state, &mut rng);
+    let mut dist = drivers::distance_to(
+        &features,
+        &cost,
+        features.cell_of(destination[0], destination[1]),
+    );
+    let mut next_odom_s = 0.0;
+    let mut summary = LogSummary {
+        file,
+        driver_id: style.id,
+        segments: 0,
+        segments_reaching_goal: 0,
+        sweeps: 0,
+        points: 0,
+        driven_m: 0.0,
+        mechanisms: MechanismCounts::default(),
+    };
+    let length = config.recording.trajectory_length_m;
+    let sweep_s = 1.0 / config.lidar.rotation_hz;
+    let sweeps_per_segment = (config.recording.scan_window_s / sweep_s).ceil() as usize;
+
+    for segment_index in 0..config.recording.trajectories_per_log {
+        let start = features.cell_of(state.x, state.y);
+        let mut goal = drivers::route_goal(&features, &dist, start, length);
+        for _ in 0..8 {
+            if cell_distance_m(&features, start, goal) >= 0.5 * length {
+                break;
+            }
+            // The destination is (nearly) reached: choose the next one.
+            destination = pick_destination(&world, &state, &mut rng);
+            dist = drivers::distance_to(
+                &features,
+                &cost,
+                features.cell_of(destination[0], destination[1]),
+            );
+            goal = drivers::route_goal(&features, &dist, start, length);
+        }
+        let plan = drivers::plan(&features, &cost, style, start, goal, &mut rng);
+        let waypoints = drivers::smoothed_waypoints(&features, &plan.cells, style.smoothing_cells);
+        let max_time = 4.0 * length / style.controller.speed_m_s + 10.0;
+        let states = vehicle::follow(&waypoints, state, &style.controller, max_time);
+        let track = Track {
+            t0_s: state.t_s,
+            poses: states
+                .iter()
+                .map(|s| vehicle::pose_on_ground(&world, s))
+                .collect(),
+        };
+        let t_start = state.t_s;
+        let end = *states
+            .last()
+            .expect("follow returns the start state at least");
+        let t_end = end.t_s.max(t_start + sweep_s * sweeps_per_segment as f64);
+
+        // Sweeps in the scan window after the start, both lidars, in time order with VO.
+        let mut scan_stamps = Vec::new();
+        let mut pedestrians_seen = Vec::new();
+        let mut sweep_times: Vec<f64> = (0..sweeps_per_segment)
+            .map(|k| t_start + k as f64 * sweep_s)
+            .collect();
+        sweep_times.reverse();
+        let mut t_odom = next_odom_s;
+        // Clouds are published when their revolution completes; they wait here so the
+        // log stays in log-time order.
+        let mut pending: Vec<(u64, u64, Channel, Vec<u8>)> = Vec::new();
+        while t_odom < t_end || !sweep_times.is_empty() {
+            let next_sweep = sweep_times.last().copied().unwrap_or(f64::INFINITY);
+            if t_odom <= next_sweep && t_odom < t_end {
+                let ns = stamp(t_odom);
+                flush(&mut log, &mut pending, ns).map_err(wrap_err)?;
+                let truth = track.at(t_odom);
+                let est = vo.update(truth);
+                let tf = msgs::tf_message(&[Transform {
+                    stamp_ns: ns,
+                    parent: "odom",
+                    child: "base_link",
+                    pose: est,
+                }]);
+                log.write(Channel::Tf, ns, ns, &tf).map_err(wrap_err)?;
+                let s = nearest_state(&states, t_odom);
+                log.write(
+                    Channel::Odom,
+                    ns,
+                    ns,
+                    &msgs::odometry(ns, "odom", "base_link", &est, s.v_m_s, 0.0),
+                )
+                .map_err(wrap_err)?;
+                t_odom += 1.0 / ODOM_HZ;
+                continue;
+            }
+            let t = sweep_times.pop().unwrap_or(t_end);
+            let movers = scene.movers_at(t + sweep_s / 2.0);
+            pedestrians_seen.extend(
+                world
+                    .pedestrians
+                    .iter()
+                    .map(|p| p.position(t + sweep_s / 2.0)),
+            );
+            let pose_at = |dt: f64| track.at(t + dt);
+            let ns = stamp(t);
+            for (k, channel) in [Channel::LidarLeft, Channel::LidarRight]
+                .into_iter()
+                .enumerate()
+            {
+                let key = mix(log_seed
+                    ^ ((segment_index as u64) << 20)
+                    ^ ((scan_stamps.len() as u64) << 4)
+                    ^ k as u64);
+                let points =
+                    lidar::sweep(&scene, &movers, &config.lidar, &mounts[k], &pose_at, key);
+                summary.points += points.len() as u64;
+                // Stamped at its first firing, logged when the revolution completes.
+                pending.push((
+                    stamp(t + sweep_s),
+                    ns,
+                    channel,
+                    msgs::point_cloud2(ns, LIDAR_FRAMES[k], &points),
+                ));
+            }
+            summary.sweeps += 1;
+            scan_stamps.push(ns);
+        }
+        flush(&mut log, &mut pending, u64::MAX).map_err(wrap_err)?;
+        next_odom_s = t_odom;
+
+        let demonstration_cells = dedup_cells(states.iter().map(|s| features.cell_of(s.x, s.y)));
+        summary.mechanisms += mechanisms::count(
+            &features,
+            &demonstration_cells,
+            [state.x, state.y],
+            &pedestrians_seen,
+            miscalibrated,
+        );
+        summary.driven_m += states
+            .windows(2)
+            .map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y))
+            .sum::<f64>();
+        summary.segments += 1;
+        summary.segments_reaching_goal += usize::from(plan.reached_goal);
+        let segment = SegmentTruth {
+            schema: "medirl-sim/ground_truth/segment/v1",
+            log_index,
+            segment_index,
+            driver_id: style.id,
+            t_start_ns: stamp(t_start),
+            t_end_ns: stamp(end.t_s),
+            start_cell: start,
+            goal_cell: goal,
+            reached_goal: plan.reached_goal,
+            planned_cells: plan.cells,
+            demonstration_cells,
+            true_poses: states
+                .iter()
+                .step_by(10)
+                .map(|s| [s.t_s, s.x, s.y, s.yaw])
+                .collect(),
+            scan_stamps_ns: scan_stamps,
+        };
+        let ns = stamp(t_end);
+        log.write(
+            Channel::GroundTruthSegment,
+            ns,
+            ns,
+            &serde_json::to_vec(&segment)?,
+        )
+        .map_err(wrap_err)?;
+        // The next segment starts where this one ended (the clock may have run past the
+        // cart's arrival while the scan window finished).
+        state = State { t_s: t_end, ..end };
+        if t_end > end.t_s {
+            state.v_m_s = 0.0;
+        }
+        progress();
+    }
+    log.finish().map_err(wrap_err)?;
+    Ok(summary)
+}
+
+/// Writes the pending clouds logged no later than `until_ns`, oldest first.
+fn flush(
+    log: &mut LogWriter,
+    pending: &mut Vec<(u64, u64, Channel, Vec<u8>)>,
+    until_ns: u64,
+) -> Result<(), mcap::McapError> {
+    pending.sort_by_key(|p| p.0);
+    let ready = pending.iter().take_while(|p| p.0 <= until_ns).count();
+    for (log_time, stamp, channel, data) in pending.drain(..ready) {
+        log.write(channel, log_time, stamp, &data)?;
+    }
+    Ok(())
+}
+
+fn nearest_state(states: &[State], t: f64) -> State {
+    let i = ((t - states[0].t_s) / vehicle::CONTROL_DT_S)
+        .round()
+        .max(0.0) as usize;
+    states[i.min(states.len() - 1)]
+}
+
+fn cell_distance_m(f: &Features, a: (usize, usize), b: (usize, usize)) -> f64 {
+    let (pa, pb) = (f.centre(a.0, a.1), f.centre(b.0, b.1));
+    (pa[0] - pb[0]).hypot(pa[1] - pb[1])
+}
+
+fn dedup_cells(cells: impl Iterator<Item = (usize, usize)>) -> Vec<(usize, usize)> {
+    let mut out: Vec<(usize, usize)> = Vec::new();
+    for c in cells {
+        if out.last() != Some(&c) {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// A traversable destination cell to start at, heading along a random direction.
+fn start_state<R: Rng>(world: &World, features: &Features, rng: &mut R) -> State {
+    for _ in 0..1000 {
+        let [x, y] = world.destinations[rng.random_range(0..world.destinations.len())];
+        let (r, c) = features.cell_of(x, y);
+        if features.traversable[r * features.cols + c] {
+            return State {
+                t_s: 0.0,
+                x,
+                y,
+                yaw: uniform(rng, -3.14, 3.14),
+                v_m_s: 0.0,
+            };
+        }
+    }
+    let [x, y] = world.destinations[0];
+    State {
+        t_s: 0.0,
+        x,
+        y,
+        yaw: 0.0,
+        v_m_s: 0.0,
+    }
+}
+
+/// A destination at least 25 m away, preferably ahead of the cart.
+fn pick_destination<R: Rng>(world: &World, s: &State, rng: &mut R) -> [f64; 2] {
+    let mut fallback = world.destinations[0];
+    for attempt in 0..200 {
+        let d = world.destinations[rng.random_range(0..world.destinations.len())];
+        let (dx, dy) = (d[0] - s.x, d[1] - s.y);
+        let far = dx.hypot(dy) >= 25.0;
+        let ahead = dx * s.yaw.cos() + dy * s.yaw.sin() > 0.0;
+        if far {
+            fallback = d;
+            if ahead || attempt > 100 {
+                return d;
+            }
+        }
+    }
+    fallback
+}

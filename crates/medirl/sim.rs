@@ -1,0 +1,150 @@
+//! `medirl simulate`, `medirl sim compare-real` and `medirl bench sim`: the simulator's
+//! commands. The work lives in medirl-sim; this module handles files, progress and errors.
+
+use crate::input_error::{input, InputError};
+use crate::output::StagedDir;
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use medirl_sim::config::SimConfig;
+use medirl_sim::{realism, simulate};
+use serde::Serialize;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Args, Debug)]
+pub struct SimulateArgs {
+    /// Dataset configuration (e.g. datasets/sim-small.toml).
+    #[arg(long)]
+    config: PathBuf,
+    /// Output directory: one MCAP log per driver session, summary.json, config.toml.
+    #[arg(long)]
+    out: PathBuf,
+    /// Replace a non-empty output directory.
+    #[arg(long)]
+    force: bool,
+}
+
+/// Runs `medirl simulate`.
+pub fn run_simulate(args: SimulateArgs) -> Result<()> {
+    let config =
+        SimConfig::load(&args.config).map_err(|e| anyhow::Error::new(InputError(e.to_string())))?;
+    let staged = StagedDir::new(&args.out, args.force)?;
+    let total = (config.recording.logs * config.recording.trajectories_per_log) as u64;
+    let bar = ProgressBar::new(total).with_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} trajectories, eta {eta}",
+        )
+        .expect("the template is valid")
+        .progress_chars("=> "),
+    );
+    let started = Instant::now();
+    let summary =
+        simulate::simulate(&config, &staged.path(""), &|| bar.inc(1)).context("simulating")?;
+    bar.finish_and_clear();
+    staged.write_json("summary.json", &summary)?;
+    let text = std::fs::read_to_string(&args.config).map_err(input(args.config.display()))?;
+    std::fs::write(staged.path("config.toml"), text).context("writing config.toml")?;
+    let out = staged.commit()?;
+    let m = &summary.mechanisms;
+    println!(
+        "{}: {} logs, {} trajectories, {:.0} m driven, {} sweeps, {} points in {:.1} s",
+        out.display(),
+        summary.logs.len(),
+        summary.trajectories,
+        summary.driven_m,
+        summary.sweeps,
+        summary.points,
+        started.elapsed().as_secs_f64()
+    );
+    println!(
+        "demonstration cells under each mechanism (of {}):",
+        m.demonstration_cells
+    );
+    println!("{}", serde_json::to_string_pretty(m)?);
+    Ok(())
+}
+
+#[derive(Subcommand, Debug)]
+pub enum SimCommand {
+    /// Compare a simulated HDL-32E sweep with a real one (points per ring, ranges, ground).
+    CompareReal(CompareArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct CompareArgs {
+    /// An MCAP file holding a ROS 2 sensor_msgs/PointCloud2 sweep.
+    #[arg(long)]
+    real: PathBuf,
+    /// Directory for comparison.json and the two top-down pictures.
+    #[arg(long)]
+    out: PathBuf,
+    /// Spin rate of the simulated sweep (the real file's sensor spins at 20 Hz).
+    #[arg(long, default_value_t = 20.0)]
+    rotation_hz: f64,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    #[arg(long)]
+    force: bool,
+}
+
+/// Runs `medirl sim …`.
+pub fn run_sim(command: SimCommand) -> Result<()> {
+    match command {
+        SimCommand::CompareReal(args) => compare_real(args),
+    }
+}
+
+fn compare_real(args: CompareArgs) -> Result<()> {
+    let bytes = std::fs::read(&args.real).map_err(input(args.real.display()))?;
+    let real = realism::read_first_cloud(&bytes).map_err(input(args.real.display()))?;
+    let simulated = realism::simulated_sweep(args.seed, args.rotation_hz);
+    let staged = StagedDir::new(&args.out, args.force)?;
+    let comparison = realism::compare(&real, &simulated);
+    realism::top_down(&real.points, 100.0, 0.25)
+        .write_png(&staged.path("real_sweep.png"))
+        .context("writing real_sweep.png")?;
+    realism::top_down(&simulated, 100.0, 0.25)
+        .write_png(&staged.path("simulated_sweep.png"))
+        .context("writing simulated_sweep.png")?;
+    staged.write_json("comparison.json", &comparison)?;
+    staged.commit()?;
+    println!("{}", serde_json::to_string_pretty(&comparison)?);
+    Ok(())
+}
+
+#[derive(Args, Debug)]
+pub struct SimBenchArgs {
+    /// Sweeps per lidar to time (two lidars each).
+    #[arg(long, default_value_t = 10)]
+    sweeps: usize,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+#[derive(Serialize)]
+struct SimBenchReport {
+    threads: usize,
+    sweeps: usize,
+    rays: u64,
+    points: u64,
+    seconds: f64,
+    rays_per_s: f64,
+    points_per_s: f64,
+}
+
+/// Runs `medirl bench sim`: ray casting throughput of full sweeps in the small world.
+pub fn bench_sim(args: SimBenchArgs) -> Result<()> {
+    let (rays, points, seconds) = realism::time_sweeps(args.seed, args.sweeps.max(1));
+    let report = SimBenchReport {
+        threads: rayon::current_num_threads(),
+        sweeps: 2 * args.sweeps.max(1),
+        rays,
+        points,
+        seconds,
+        rays_per_s: rays as f64 / seconds,
+        points_per_s: points as f64 / seconds,
+    };
+    println!("{}", serde_json::to_string(&report)?);
+    Ok(())
+}

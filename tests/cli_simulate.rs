@@ -1,0 +1,151 @@
+//! `medirl simulate` end to end: a tiny dataset decoded message by message by the official
+//! MCAP tooling (Python `mcap` + `mcap-ros2-support`), bad configs rejected with exit code
+//! 2 naming the key, and a non-empty output directory left alone without --force.
+
+use std::path::Path;
+use std::process::Command;
+
+const TINY: &str = r#"
+seed = 5
+[world]
+width_m = 50.0
+height_m = 50.0
+cell_m = 0.25
+path_spacing_m = 20.0
+path_width_min_m = 2.4
+path_width_max_m = 4.0
+trees_per_ha = 40.0
+pedestrians = 4
+[drivers]
+count = 13
+[lidar]
+rotation_hz = 10.0
+range_noise_m = 0.02
+dropout = 0.02
+[recording]
+logs = 2
+trajectories_per_log = 2
+trajectory_length_m = 8.0
+scan_window_s = 0.1
+"#;
+
+fn medirl() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_medirl"))
+}
+
+fn write_config(dir: &Path, text: &str) -> std::path::PathBuf {
+    let path = dir.join("tiny.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn the_official_python_tooling_decodes_every_message() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = write_config(dir.path(), TINY);
+    let out = dir.path().join("out");
+    let run = medirl()
+        .args(["simulate", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let logs: Vec<_> = ["log-0000.mcap", "log-0001.mcap"]
+        .iter()
+        .map(|f| out.join(f))
+        .collect();
+    assert!(logs.iter().all(|l| l.exists()) && out.join("summary.json").exists());
+
+    // The test fails, never skips, without the tooling: scripts/test.sh installs it.
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/decode_all.py");
+    let decoded = Command::new("python3")
+        .arg(&script)
+        .args(&logs)
+        .output()
+        .unwrap_or_else(|e| panic!("python3 is needed for this test: {e}"));
+    assert!(
+        decoded.status.success(),
+        "python decode failed (pip install mcap mcap-ros2-support; scripts/test.sh does):\n{}",
+        String::from_utf8_lossy(&decoded.stderr)
+    );
+    let counts: serde_json::Value = serde_json::from_slice(&decoded.stdout).unwrap();
+    assert_eq!(counts["/velodyne_left/velodyne_points"], 4);
+    assert_eq!(counts["/velodyne_right/velodyne_points"], 4);
+    assert_eq!(counts["/tf_static"], 2);
+    assert_eq!(counts["/ground_truth/world"], 2);
+    assert_eq!(counts["/ground_truth/segments"], 4);
+    assert!(counts["/odom"].as_u64().unwrap() > 10);
+}
+
+#[test]
+fn bad_configs_exit_2_naming_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    for (from, to, key) in [
+        (
+            "path_width_min_m = 2.4",
+            "path_width_min_m = -1.0",
+            "world.path_width_min_m",
+        ),
+        ("count = 13", "count = 0", "drivers.count"),
+        ("pedestrians = 4", "pedestrians = 4\ncolour = 3", "colour"),
+    ] {
+        let config = write_config(dir.path(), &TINY.replace(from, to));
+        let out = dir.path().join("never");
+        let run = medirl()
+            .args(["simulate", "--config"])
+            .arg(&config)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert_eq!(run.status.code(), Some(2), "{stderr}");
+        assert!(
+            stderr.contains(key) && stderr.lines().count() == 1,
+            "{stderr}"
+        );
+        assert!(!out.exists(), "nothing is written for a bad config");
+    }
+}
+
+#[test]
+fn a_non_empty_output_is_kept_without_force() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = write_config(
+        dir.path(),
+        &TINY
+            .replace("logs = 2", "logs = 1")
+            .replace("trajectories_per_log = 2", "trajectories_per_log = 1"),
+    );
+    let out = dir.path().join("out");
+    std::fs::create_dir(&out).unwrap();
+    std::fs::write(out.join("keep.txt"), "mine").unwrap();
+    let run = medirl()
+        .args(["simulate", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(run.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&run.stderr).contains("--force"));
+    assert_eq!(
+        std::fs::read_to_string(out.join("keep.txt")).unwrap(),
+        "mine"
+    );
+    let forced = medirl()
+        .args(["simulate", "--force", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(forced.status.success());
+    assert!(!out.join("keep.txt").exists() && out.join("log-0000.mcap").exists());
+}
