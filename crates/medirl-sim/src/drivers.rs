@@ -294,7 +294,7 @@ mod tests {
         let grass = mean(&|i| f.traversable[i] && f.flags[i] & flag::GRASS != 0);
         let centre = mean(&|i| f.traversable[i] && f.path_offset[i] < 0.2);
         assert!(grass > centre, "{grass} {centre}");
-        assert!(cost.iter().all(|&c| c <= BLOCKED_COST && c >= 1.0));
+        assert!(cost.iter().all(|&c| (1.0..=BLOCKED_COST).contains(&c)));
     }
 
     #[test]

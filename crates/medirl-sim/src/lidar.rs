@@ -5,7 +5,7 @@
 //! time (not deskewed), each with its time since the sweep's start, as the driver emits.
 
 use crate::config::LidarConfig;
-use crate::pose::Pose3;
+use crate::pose::{mat_vec, Pose3};
 use crate::rng::{mix, unit, unit_normal};
 use crate::scene::{intersect, Movers, Scene};
 use crate::world::Shape;
@@ -70,6 +70,9 @@ pub fn sweep(
 ) -> Vec<Point> {
     let firings = firings_per_revolution(config.rotation_hz);
     let body = cart_body();
+    // Rotations are taken once per sweep and chunk: trigonometry per ray would cost more
+    // than the ray itself.
+    let mount_rotation = mount.rotation();
     let elevations: Vec<(f64, f64)> = (0..LASERS)
         .map(|r| elevation_deg(r).to_radians().sin_cos())
         .collect();
@@ -84,6 +87,7 @@ pub fn sweep(
             let t_mid = (first + last) as f64 / 2.0 * FIRING_CYCLE_S;
             let sensor = base_pose(t_mid).compose(mount);
             let origin = sensor.xyz;
+            let sensor_rotation = sensor.rotation();
             let mut out = Vec::with_capacity((last - first) * LASERS);
             for j in first..last {
                 let t_fire = j as f64 * FIRING_CYCLE_S;
@@ -94,14 +98,14 @@ pub fn sweep(
                     let k = mix(key ^ ((j as u64) << 8) ^ ring as u64);
                     let d_sensor = [ce * ca, ce * sa, se];
                     // Returns from the cart's own body never leave the driver.
-                    let d_body = mount.rotate(d_sensor);
+                    let d_body = mat_vec(&mount_rotation, d_sensor);
                     if body
                         .iter()
                         .any(|b| intersect(b, mount.xyz, d_body, 0).is_some())
                     {
                         continue;
                     }
-                    let dir = sensor.rotate(d_sensor);
+                    let dir = mat_vec(&sensor_rotation, d_sensor);
                     let Some(hit) = scene.cast(origin, dir, MAX_RANGE_M, movers, k) else {
                         continue;
                     };

@@ -399,7 +399,7 @@ fn start_state<R: Rng>(world: &World, features: &Features, rng: &mut R) -> State
                 t_s: 0.0,
                 x,
                 y,
-                yaw: uniform(rng, -3.14, 3.14),
+                yaw: uniform(rng, -std::f64::consts::PI, std::f64::consts::PI),
                 v_m_s: 0.0,
             };
         }

@@ -113,3 +113,20 @@ fn the_same_config_gives_the_same_logs() {
     let read = |d: &tempfile::TempDir| std::fs::read(d.path().join("log-0000.mcap")).unwrap();
     assert_eq!(read(&a), read(&b));
 }
+
+#[test]
+fn the_shipped_dataset_configs_are_valid() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../datasets");
+    let mut seen = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let c = SimConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(c.drivers.count, 13, "{}", path.display());
+            seen += 1;
+        }
+    }
+    assert!(seen >= 3);
+    let paper = SimConfig::load(&dir.join("sim-paper.toml")).unwrap();
+    assert!(paper.recording.logs * paper.recording.trajectories_per_log >= 25_000);
+}
