@@ -149,3 +149,64 @@ fn a_non_empty_output_is_kept_without_force() {
     assert!(forced.status.success());
     assert!(!out.join("keep.txt").exists() && out.join("log-0000.mcap").exists());
 }
+
+#[test]
+fn compare_real_reads_the_real_hdl32e_sweep() {
+    let real =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/real/nus_hdl32e_pc2_ros2.mcap");
+    if !real.exists() {
+        eprintln!(
+            "notice: {} is absent; skipping the realism check against a real sweep",
+            real.display()
+        );
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("cmp");
+    let run = medirl()
+        .args(["sim", "compare-real", "--real"])
+        .arg(&real)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let c: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("comparison.json")).unwrap()).unwrap();
+    assert_eq!(c["real"]["points"], 34688);
+    assert_eq!(
+        c["real_fields"],
+        serde_json::json!(["x", "y", "z", "intensity", "ring", "time"])
+    );
+    let ground = c["real"]["ground_height_m"].as_f64().unwrap();
+    assert!(
+        (-2.0..-1.6).contains(&ground),
+        "the README puts the real ground near −1.8 m: {ground}"
+    );
+    assert!(out.join("real_sweep.png").exists() && out.join("simulated_sweep.png").exists());
+}
+
+#[test]
+fn compare_real_rejects_a_file_that_is_not_mcap() {
+    let dir = tempfile::tempdir().unwrap();
+    let bogus = dir.path().join("bogus.mcap");
+    std::fs::write(&bogus, b"not an mcap file").unwrap();
+    let run = medirl()
+        .args(["sim", "compare-real", "--real"])
+        .arg(&bogus)
+        .arg("--out")
+        .arg(dir.path().join("o"))
+        .output()
+        .unwrap();
+    assert_eq!(
+        run.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    assert!(String::from_utf8_lossy(&run.stderr).contains("bogus.mcap"));
+}

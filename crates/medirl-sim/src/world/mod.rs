@@ -5,6 +5,7 @@
 
 pub mod features;
 pub mod generate;
+mod objects;
 
 use serde::Serialize;
 
