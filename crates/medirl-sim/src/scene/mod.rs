@@ -7,7 +7,6 @@ mod intersect;
 
 use crate::world::{Material, Shape, World, GROUND_CELL_M};
 pub use intersect::intersect;
-use std::collections::HashMap;
 
 /// Side of the coarse grid's cells.
 const COARSE_M: f64 = 2.0;
@@ -20,11 +19,12 @@ pub struct Hit {
     pub material: Material,
 }
 
-/// Moving things (pedestrians) at one instant, bucketed in the coarse grid.
+/// Moving things (pedestrians) at one instant, bucketed in the coarse grid (a dense
+/// table: a hash lookup per coarse cell would cost more than the cylinder tests).
 #[derive(Default)]
 pub struct Movers {
     shapes: Vec<Shape>,
-    cells: HashMap<usize, Vec<u32>>,
+    cells: Vec<Vec<u32>>,
 }
 
 /// A world prepared for ray casting.
@@ -86,7 +86,10 @@ impl<'w> Scene<'w> {
 
     /// The pedestrians of the world at time `t_s`.
     pub fn movers_at(&self, t_s: f64) -> Movers {
-        let mut movers = Movers::default();
+        let mut movers = Movers {
+            shapes: Vec::new(),
+            cells: vec![Vec::new(); self.rows * self.cols],
+        };
         for p in &self.world.pedestrians {
             let [x, y] = p.position(t_s);
             let z = self.world.ground_height(x, y);
@@ -99,9 +102,7 @@ impl<'w> Scene<'w> {
             };
             let k = movers.shapes.len() as u32;
             let (fp, _) = shape.bounds();
-            for_coarse(self.cols, self.rows, fp, |c| {
-                movers.cells.entry(c).or_default().push(k)
-            });
+            for_coarse(self.cols, self.rows, fp, |c| movers.cells[c].push(k));
             movers.shapes.push(shape);
         }
         movers
@@ -188,7 +189,7 @@ impl<'w> Scene<'w> {
                 }
             }
             if zlo <= 2.5 + self.ground_max[c] as f64 {
-                if let Some(list) = movers.cells.get(&c) {
+                if let Some(list) = movers.cells.get(c) {
                     for &k in list {
                         if let Some((range, normal)) =
                             intersect(&movers.shapes[k as usize], origin, dir, 0)
