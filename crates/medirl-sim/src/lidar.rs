@@ -181,4 +181,35 @@ mod tests {
         let median = sorted[sorted.len() / 2];
         assert!((-2.3..-1.5).contains(&median), "{median}");
     }
+
+    #[test]
+    fn a_pitched_lidar_read_with_its_nominal_mount_tilts_the_ground_by_d_tan_the_error() {
+        let c = SimConfig::parse(SMALL_TEST_CONFIG, "t").unwrap();
+        let w = generate(&c.world, c.seed);
+        let scene = Scene::new(&w);
+        let [x, y] = w.destinations[0];
+        let g = w.ground_height(x, y);
+        let pose = move |_t: f64| Pose3::new([x, y, g], 0.0, 0.0, 0.0);
+        let nominal = Pose3::new([0.9, 0.8, 1.9], 0.0, 0.0, 0.0);
+        let mut pitched = nominal;
+        pitched.pitch += 1f64.to_radians();
+        // Median height, in base_link through the nominal mount, of returns 9.5–10.5 m ahead.
+        let median_z_ahead = |mount: &Pose3| {
+            let points = sweep(&scene, &scene.movers_at(0.0), &c.lidar, mount, &pose, 4);
+            let mut z: Vec<f64> = points
+                .iter()
+                .map(|p| nominal.apply([p.x as f64, p.y as f64, p.z as f64]))
+                .filter(|b| (9.5..10.5).contains(&b[0]) && (b[1] - 0.8).abs() < 1.5 && b[2] < 0.5)
+                .map(|b| b[2])
+                .collect();
+            z.sort_by(f64::total_cmp);
+            z[z.len() / 2]
+        };
+        let error = median_z_ahead(&pitched) - median_z_ahead(&nominal);
+        let expected = 9.1 * 1f64.to_radians().tan();
+        assert!(
+            (error.abs() - expected).abs() < 0.06,
+            "ground moved {error} m, expected ±{expected}"
+        );
+    }
 }
