@@ -254,12 +254,12 @@ fn simulate_log(
                     pose: est,
                 }]);
                 log.write(Channel::Tf, ns, ns, &tf).map_err(wrap_err)?;
-                let s = nearest_state(&states, t_odom);
+                let (speed, yaw_rate) = rates_at(&states, t_odom);
                 log.write(
                     Channel::Odom,
                     ns,
                     ns,
-                    &msgs::odometry(ns, "odom", "base_link", &est, s.v_m_s, 0.0),
+                    &msgs::odometry(ns, "odom", "base_link", &est, speed, yaw_rate),
                 )
                 .map_err(wrap_err)?;
                 t_odom += 1.0 / ODOM_HZ;
@@ -367,11 +367,16 @@ fn flush(
     Ok(())
 }
 
-fn nearest_state(states: &[State], t: f64) -> State {
+/// Forward speed and yaw rate of the cart at `t` (zero once it has stopped).
+fn rates_at(states: &[State], t: f64) -> (f64, f64) {
     let i = ((t - states[0].t_s) / vehicle::CONTROL_DT_S)
         .round()
         .max(0.0) as usize;
-    states[i.min(states.len() - 1)]
+    if i + 1 >= states.len() {
+        return (0.0, 0.0);
+    }
+    let (a, b) = (states[i], states[i + 1]);
+    (a.v_m_s, crate::pose::wrap(b.yaw - a.yaw) / (b.t_s - a.t_s))
 }
 
 fn cell_distance_m(f: &Features, a: (usize, usize), b: (usize, usize)) -> f64 {
