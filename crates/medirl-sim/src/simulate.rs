@@ -17,6 +17,7 @@ use crate::scene::Scene;
 use crate::vehicle::{self, State, Track};
 use crate::world::features::Features;
 use crate::world::{generate::generate, World};
+use medirl_core::picture::Image;
 use rand::Rng;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -46,6 +47,11 @@ pub enum SimError {
     },
     #[error("serialising ground truth: {0}")]
     Json(#[from] serde_json::Error),
+    #[error("writing {path}: {source}")]
+    Picture {
+        path: PathBuf,
+        source: std::io::Error,
+    },
 }
 
 /// What one log holds.
@@ -182,6 +188,7 @@ fn simulate_log(
         features.cell_of(destination[0], destination[1]),
     );
     let mut next_odom_s = 0.0;
+    let mut driven_cells: Vec<(usize, usize)> = Vec::new();
     let mut summary = LogSummary {
         file,
         driver_id: style.id,
@@ -301,6 +308,7 @@ fn simulate_log(
         next_odom_s = t_odom;
 
         let demonstration_cells = dedup_cells(states.iter().map(|s| features.cell_of(s.x, s.y)));
+        driven_cells.extend_from_slice(&demonstration_cells);
         summary.mechanisms += mechanisms::count(
             &features,
             &demonstration_cells,
@@ -350,7 +358,30 @@ fn simulate_log(
         progress();
     }
     log.finish().map_err(wrap_err)?;
+    let picture = out_dir.join(format!("log-{log_index:04}.png"));
+    cost_picture(&features, &cost, &driven_cells)
+        .write_png(&picture)
+        .map_err(|source| SimError::Picture {
+            path: picture.clone(),
+            source,
+        })?;
     Ok(summary)
+}
+
+/// The driver's hidden cost (log scale, viridis) with the demonstrations in red, north up.
+pub fn cost_picture(features: &Features, cost: &[f32], cells: &[(usize, usize)]) -> Image {
+    let (rows, cols) = (features.rows, features.cols);
+    // Rows run south to north; pictures run top to bottom.
+    let flipped: Vec<f32> = (0..rows)
+        .flat_map(|r| {
+            cost[(rows - 1 - r) * cols..(rows - r) * cols]
+                .iter()
+                .map(|c| c.ln())
+        })
+        .collect();
+    let mut image = Image::from_field(&flipped, rows, cols);
+    image.draw_cells(cells.iter().map(|&(r, c)| (rows - 1 - r, c)), [230, 30, 30]);
+    image
 }
 
 /// Writes the pending clouds logged no later than `until_ns`, oldest first.

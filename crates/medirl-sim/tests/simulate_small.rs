@@ -52,6 +52,7 @@ fn a_small_dataset_holds_every_topic_and_its_ground_truth() {
         summary.mechanisms.demonstration_cells
     );
 
+    assert!(dir.path().join("log-0000.png").exists() && dir.path().join("log-0001.png").exists());
     let bytes = std::fs::read(dir.path().join("log-0001.mcap")).unwrap();
     let mut per_topic: BTreeMap<String, usize> = BTreeMap::new();
     let mut last_time = 0u64;
