@@ -13,6 +13,11 @@ pub const MIN_TURN_RADIUS_M: f64 = 3.5;
 pub const MAX_ACCEL_M_S2: f64 = 1.0;
 pub const MAX_DECEL_M_S2: f64 = 1.5;
 pub const MAX_LATERAL_ACCEL_M_S2: f64 = 1.2;
+/// Backing up starts when the path lies more than this far off the heading…
+const REVERSE_ABOVE_RAD: f64 = 1.75;
+/// …and ends once it lies within this.
+const FORWARD_BELOW_RAD: f64 = 0.6;
+const REVERSE_SPEED_M_S: f64 = 0.8;
 /// Control and integration step.
 pub const CONTROL_DT_S: f64 = 0.01;
 
@@ -46,6 +51,7 @@ pub fn follow(path: &[[f64; 2]], start: State, c: &Controller, max_time_s: f64) 
     let mut s = start;
     let mut curvature = 0.0f64;
     let mut near = 0usize;
+    let mut reversing = false;
     let max_k = 1.0 / MIN_TURN_RADIUS_M;
     while s.t_s - start.t_s < max_time_s {
         if (goal[0] - s.x).hypot(goal[1] - s.y) < 0.3 {
@@ -61,24 +67,41 @@ pub fn follow(path: &[[f64; 2]], start: State, c: &Controller, max_time_s: f64) 
             .unwrap_or(path.len() - 1);
         let p = path[target];
         let alpha = wrap((p[1] - s.y).atan2(p[0] - s.x) - s.yaw);
+        // A driver whose path lies behind does not loop round at full lock: they stop,
+        // back up on opposite lock until the path is roughly ahead, then drive on (a
+        // three-point turn).
+        if !reversing && alpha.abs() > REVERSE_ABOVE_RAD && s.v_m_s.abs() < 0.2 {
+            reversing = true;
+        } else if reversing && alpha.abs() < FORWARD_BELOW_RAD {
+            reversing = false;
+        }
         let ld = dist(p, s).max(0.3);
-        let wanted = (2.0 * alpha.sin() / ld).clamp(-max_k, max_k);
-        let step = c.steer_rate * s.v_m_s.max(0.3) * CONTROL_DT_S;
+        let wanted = if reversing {
+            -alpha.signum() * max_k
+        } else {
+            (2.0 * alpha.sin() / ld).clamp(-max_k, max_k)
+        };
+        let step = c.steer_rate * s.v_m_s.abs().max(0.3) * CONTROL_DT_S;
         curvature += (wanted - curvature).clamp(-step, step);
         let remaining: f64 = dist(path[near], s)
             + path[near..]
                 .windows(2)
                 .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
                 .sum::<f64>();
-        let v_target = c
-            .speed_m_s
-            .min((MAX_LATERAL_ACCEL_M_S2 / curvature.abs().max(1e-6)).sqrt())
-            .min((2.0 * MAX_DECEL_M_S2 * remaining).sqrt() + 0.2);
+        let v_target = if reversing {
+            -REVERSE_SPEED_M_S
+        } else if alpha.abs() > REVERSE_ABOVE_RAD {
+            0.0 // brake first
+        } else {
+            c.speed_m_s
+                .min((MAX_LATERAL_ACCEL_M_S2 / curvature.abs().max(1e-6)).sqrt())
+                .min((2.0 * MAX_DECEL_M_S2 * remaining).sqrt() + 0.2)
+        };
         let dv = (v_target - s.v_m_s).clamp(
             -MAX_DECEL_M_S2 * CONTROL_DT_S,
             MAX_ACCEL_M_S2 * CONTROL_DT_S,
         );
-        s.v_m_s = (s.v_m_s + dv).max(0.0);
+        s.v_m_s += dv;
         s.x += s.v_m_s * s.yaw.cos() * CONTROL_DT_S;
         s.y += s.v_m_s * s.yaw.sin() * CONTROL_DT_S;
         s.yaw = wrap(s.yaw + s.v_m_s * curvature * CONTROL_DT_S);
@@ -154,6 +177,29 @@ mod tests {
         let end = states.last().unwrap();
         assert!((end.x - 10.0).abs() < 0.35 && end.y.abs() < 0.05, "{end:?}");
         assert!(states.iter().all(|s| s.v_m_s <= 2.5 + 1e-9));
+    }
+
+    #[test]
+    fn a_path_behind_the_cart_is_reached_by_backing_up_not_by_a_wide_loop() {
+        let path: Vec<[f64; 2]> = (0..=40).map(|k| [-(k as f64) * 0.25, 0.0]).collect();
+        let start = State {
+            t_s: 0.0,
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+            v_m_s: 0.0,
+        };
+        let c = Controller {
+            speed_m_s: 2.5,
+            lookahead_m: 2.0,
+            steer_rate: 1.0,
+        };
+        let states = follow(&path, start, &c, 60.0);
+        assert!(states.iter().any(|s| s.v_m_s < 0.0), "it reversed");
+        let widest = states.iter().map(|s| s.y.abs()).fold(0.0, f64::max);
+        assert!(widest < 2.0 * MIN_TURN_RADIUS_M, "strayed {widest} m");
+        let end = states.last().unwrap();
+        assert!((end.x + 10.0).hypot(end.y) < 0.35, "{end:?}");
     }
 
     #[test]
