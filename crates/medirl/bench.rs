@@ -14,6 +14,8 @@ use std::time::Instant;
 pub enum BenchCommand {
     /// Soft value iteration + policy + forward pass on a batch of random square maps.
     Mdp(MdpBenchArgs),
+    /// One full training step of a network preset (see bench_train.rs).
+    TrainStep(crate::bench_train::TrainStepArgs),
     /// Ray casting throughput of the simulator's HDL-32E sweeps.
     Sim(crate::sim::SimBenchArgs),
 }
@@ -107,6 +109,7 @@ fn gpu_figures(
 pub fn run(command: BenchCommand) -> Result<()> {
     match command {
         BenchCommand::Mdp(args) => mdp(args),
+        BenchCommand::TrainStep(args) => crate::bench_train::run(args),
         BenchCommand::Sim(args) => crate::sim::bench_sim(args),
     }
 }

@@ -1,6 +1,6 @@
 // Soft value iteration (K sweeps of V ← logsumexp_a Q) and the policy π from V_K.
-// Host: crates/medirl-gpu/src/mdp/soft_value_iteration.rs. One invocation per cell;
-// x = column, y = row, z = map.
+// Host: crates/medirl-gpu/src/mdp/soft_value_iteration.rs. `initialise` and `policy`: one
+// invocation per cell, x = column, y = row, z = map; `sweep`: one per strip of a row.
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<storage, read> tasks: array<Task>;
@@ -9,44 +9,57 @@
 @group(0) @binding(4) var<storage, read_write> values_out: array<f32>;
 @group(0) @binding(5) var<storage, read_write> policy_out: array<f32>;
 
-// Q(s, a) = len(a)·r(s) + γ·V(T(s, a)); UNREACHABLE for moves off the grid or into
-// unreachable states. Returns the maximum in `q_max`.
+// Q(s, a) = len(a)·r(s) + γ·V(T(s, a)) for one move, UNREACHABLE when the move leaves the
+// grid or enters an unreachable state. The load index is clamped so that every lane loads
+// in bounds and the select discards what it must: branch-free, which is what lets a SIMD
+// software adapter (lavapipe) keep all lanes busy.
+fn move_q(base: u32, row: i32, col: i32, dr: i32, dc: i32, earned: f32, discount: f32) -> f32 {
+    let r = row + dr;
+    let c = col + dc;
+    let inside = r >= 0 && c >= 0 && r < i32(params.height) && c < i32(params.width);
+    let t = u32(clamp(r, 0, i32(params.height) - 1)) * params.width
+        + u32(clamp(c, 0, i32(params.width) - 1));
+    let v = values_in[base + t];
+    return select(UNREACHABLE, earned + discount * v, inside && v > REACHABLE_ABOVE);
+}
+
+// The eight Q values of a cell, in the canonical move order.
 struct SoftQ {
-    q: array<f32, 8>,
+    q0: f32, q1: f32, q2: f32, q3: f32, q4: f32, q5: f32, q6: f32, q7: f32,
     q_max: f32,
 }
 
 fn soft_q(map: u32, row: u32, col: u32, discount: f32) -> SoftQ {
     let base = map * params.cells;
-    let r = reward[base + row * params.width + col];
-    var out: SoftQ;
-    out.q_max = UNREACHABLE;
-    for (var a = 0u; a < 8u; a++) {
-        out.q[a] = UNREACHABLE;
-        let t = neighbour(row, col, a);
-        if (t >= 0) {
-            let v = values_in[base + u32(t)];
-            if (v > REACHABLE_ABOVE) {
-                out.q[a] = MOVE_LENGTH[a] * r + discount * v;
-                out.q_max = max(out.q_max, out.q[a]);
-            }
-        }
-    }
-    return out;
+    let straight = reward[base + row * params.width + col];
+    let diagonal = straight * 1.41421356;
+    let r = i32(row);
+    let c = i32(col);
+    var o: SoftQ;
+    o.q0 = move_q(base, r, c, -1, 0, straight, discount);
+    o.q1 = move_q(base, r, c, -1, 1, diagonal, discount);
+    o.q2 = move_q(base, r, c, 0, 1, straight, discount);
+    o.q3 = move_q(base, r, c, 1, 1, diagonal, discount);
+    o.q4 = move_q(base, r, c, 1, 0, straight, discount);
+    o.q5 = move_q(base, r, c, 1, -1, diagonal, discount);
+    o.q6 = move_q(base, r, c, 0, -1, straight, discount);
+    o.q7 = move_q(base, r, c, -1, -1, diagonal, discount);
+    o.q_max = max(max(max(o.q0, o.q1), max(o.q2, o.q3)), max(max(o.q4, o.q5), max(o.q6, o.q7)));
+    return o;
 }
 
-// Stable max-shifted logsumexp over the reachable entries; UNREACHABLE if there are none.
+// Stable max-shifted logsumexp; UNREACHABLE when no move is reachable. Unreachable terms
+// are −1e30 below a finite maximum, so their exp is exactly 0.
 fn soft_max(sq: SoftQ) -> f32 {
-    if (sq.q_max <= REACHABLE_ABOVE) {
-        return UNREACHABLE;
-    }
-    var total = 0.0;
-    for (var a = 0u; a < 8u; a++) {
-        if (sq.q[a] > REACHABLE_ABOVE) {
-            total += exp(sq.q[a] - sq.q_max);
-        }
-    }
-    return sq.q_max + log(total);
+    let m = sq.q_max;
+    let total = exp(sq.q0 - m) + exp(sq.q1 - m) + exp(sq.q2 - m) + exp(sq.q3 - m)
+        + exp(sq.q4 - m) + exp(sq.q5 - m) + exp(sq.q6 - m) + exp(sq.q7 - m);
+    return select(UNREACHABLE, m + log(total), m > REACHABLE_ABOVE);
+}
+
+// The policy entry of one move: exp(Q − V) where the move is reachable.
+fn move_probability(q: f32, v: f32) -> f32 {
+    return select(0.0, exp(q - v), q > REACHABLE_ABOVE);
 }
 
 // V_0: 0 at the goal, unreachable elsewhere.
@@ -59,19 +72,66 @@ fn initialise(@builtin(global_invocation_id) id: vec3<u32>) {
     values_out[id.z * params.cells + s] = select(UNREACHABLE, 0.0, s == tasks[id.z].goal);
 }
 
-// One sweep V_k → V_{k+1}; the goal stays 0.
-@compute @workgroup_size(16, 16, 1)
+// V(row, c) as a Q term needs it: UNREACHABLE when the cell lies off the grid. The load
+// index is clamped so that every lane loads in bounds.
+fn neighbour_value(row_base: u32, row_inside: bool, c: i32) -> f32 {
+    let inside = row_inside && c >= 0 && c < i32(params.width);
+    let v = values_in[row_base + u32(clamp(c, 0, i32(params.width) - 1))];
+    return select(UNREACHABLE, v, inside);
+}
+
+// Q of one move from the value of its target.
+fn q_from(earned: f32, discount: f32, v: f32) -> f32 {
+    return select(UNREACHABLE, earned + discount * v, v > REACHABLE_ABOVE);
+}
+
+// One sweep V_k → V_{k+1}; the goal stays 0. x = strip index over [row][strip], y = map.
+@compute @workgroup_size(64, 1, 1)
 fn sweep(@builtin(global_invocation_id) id: vec3<u32>) {
-    if (id.x >= params.width || id.y >= params.height || id.z >= params.maps) {
+    let strips = (params.width + STRIP - 1u) / STRIP;
+    if (id.x >= params.height * strips || id.y >= params.maps) {
         return;
     }
-    let task = tasks[id.z];
-    let s = id.y * params.width + id.x;
-    var v = 0.0;
-    if (s != task.goal) {
-        v = soft_max(soft_q(id.z, id.y, id.x, task.discount));
+    let map = id.y;
+    let row = id.x / strips;
+    let col0 = (id.x - row * strips) * STRIP;
+    let task = tasks[map];
+    let base = map * params.cells;
+    let r = i32(row);
+    let last_row = i32(params.height) - 1;
+    let up_base = base + u32(max(r - 1, 0)) * params.width;
+    let mid_base = base + row * params.width;
+    let down_base = base + u32(min(r + 1, last_row)) * params.width;
+    // Columns col0 − 1 … col0 + STRIP of the rows above, at and below the strip.
+    var up: array<f32, STRIP_WINDOW>;
+    var mid: array<f32, STRIP_WINDOW>;
+    var down: array<f32, STRIP_WINDOW>;
+    for (var k = 0; k < i32(STRIP_WINDOW); k++) {
+        let c = i32(col0) - 1 + k;
+        up[k] = neighbour_value(up_base, r > 0, c);
+        mid[k] = neighbour_value(mid_base, true, c);
+        down[k] = neighbour_value(down_base, r < last_row, c);
     }
-    values_out[id.z * params.cells + s] = v;
+    let discount = task.discount;
+    for (var k = 0u; k < STRIP; k++) {
+        let col = col0 + k;
+        if (col < params.width) {
+            let s = row * params.width + col;
+            let straight = reward[base + s];
+            let diagonal = straight * 1.41421356;
+            var o: SoftQ;
+            o.q0 = q_from(straight, discount, up[k + 1u]);
+            o.q1 = q_from(diagonal, discount, up[k + 2u]);
+            o.q2 = q_from(straight, discount, mid[k + 2u]);
+            o.q3 = q_from(diagonal, discount, down[k + 2u]);
+            o.q4 = q_from(straight, discount, down[k + 1u]);
+            o.q5 = q_from(diagonal, discount, down[k]);
+            o.q6 = q_from(straight, discount, mid[k]);
+            o.q7 = q_from(diagonal, discount, up[k]);
+            o.q_max = max(max(max(o.q0, o.q1), max(o.q2, o.q3)), max(max(o.q4, o.q5), max(o.q6, o.q7)));
+            values_out[base + s] = select(soft_max(o), 0.0, s == task.goal);
+        }
+    }
 }
 
 // π(a|s) = exp(Q_K(s,a) − logsumexp Q_K(s,·)); uniform over existing moves where no Q is
@@ -102,7 +162,12 @@ fn policy(@builtin(global_invocation_id) id: vec3<u32>) {
         }
         return;
     }
-    for (var a = 0u; a < 8u; a++) {
-        policy_out[out + a] = select(0.0, exp(sq.q[a] - v), sq.q[a] > REACHABLE_ABOVE);
-    }
+    policy_out[out] = move_probability(sq.q0, v);
+    policy_out[out + 1u] = move_probability(sq.q1, v);
+    policy_out[out + 2u] = move_probability(sq.q2, v);
+    policy_out[out + 3u] = move_probability(sq.q3, v);
+    policy_out[out + 4u] = move_probability(sq.q4, v);
+    policy_out[out + 5u] = move_probability(sq.q5, v);
+    policy_out[out + 6u] = move_probability(sq.q6, v);
+    policy_out[out + 7u] = move_probability(sq.q7, v);
 }

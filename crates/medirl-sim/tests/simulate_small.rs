@@ -121,7 +121,9 @@ fn the_shipped_dataset_configs_are_valid() {
     let mut seen = 0;
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
-        if path.extension().is_some_and(|e| e == "toml") {
+        // Simulator configs are datasets/sim-*.toml; other tools keep theirs beside them.
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        if name.starts_with("sim-") && name.ends_with(".toml") {
             let c = SimConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
             assert_eq!(c.drivers.count, 13, "{}", path.display());
             seen += 1;
