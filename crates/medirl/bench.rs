@@ -18,6 +18,8 @@ pub enum BenchCommand {
     TrainStep(crate::bench_train::TrainStepArgs),
     /// Log ingestion: points/s and peak memory (see crates/medirl/ingest_bench.rs).
     Ingest(crate::ingest_bench::IngestBenchArgs),
+    /// Ray casting throughput of the simulator's HDL-32E sweeps.
+    Sim(crate::sim::SimBenchArgs),
 }
 
 #[derive(Args, Debug)]
@@ -111,6 +113,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
         BenchCommand::Mdp(args) => mdp(args),
         BenchCommand::TrainStep(args) => crate::bench_train::run(args),
         BenchCommand::Ingest(args) => crate::ingest_bench::run(args),
+        BenchCommand::Sim(args) => crate::sim::bench_sim(args),
     }
 }
 

@@ -3,9 +3,9 @@
 
 mod bench;
 mod bench_train;
-mod infer;
 mod data_args;
 mod dataset_cmd;
+mod infer;
 mod ingest_bench;
 mod input_error;
 mod log_cmd;
@@ -13,6 +13,7 @@ mod map_cmd;
 mod npy;
 mod output;
 mod select;
+mod sim;
 mod solve;
 mod train;
 
@@ -49,6 +50,11 @@ enum Command {
     /// Benchmarks, printed as one JSON line each.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Simulate a dataset of ROS 2 MCAP logs from a config in datasets/.
+    Simulate(sim::SimulateArgs),
+    /// Simulator tools.
+    #[command(subcommand)]
+    Sim(sim::SimCommand),
 }
 
 fn main() -> ExitCode {
@@ -80,6 +86,8 @@ fn main() -> ExitCode {
         Command::Map(args) => map_cmd::run(args),
         Command::Dataset(command) => dataset_cmd::run(command),
         Command::Bench(command) => bench::run(command),
+        Command::Simulate(args) => sim::run_simulate(args),
+        Command::Sim(command) => sim::run_sim(command),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -466,6 +466,7 @@ proptest! {
             let v = values(shape, &reward, goal, gamma, k);
             prop_assert!(v.iter().all(|x| !x.is_nan()));
             let pi = policy(shape, &reward, goal, gamma, k);
+            let largest = v.iter().filter(|x| x.is_finite()).fold(0.0f64, |m, x| m.max(x.abs()));
             for s in 0..shape.cells() {
                 let row = &pi[s * 8..(s + 1) * 8];
                 prop_assert!(row.iter().all(|&p| p.is_finite() && p >= 0.0));
@@ -473,7 +474,16 @@ proptest! {
                 if s == shape.state(goal) {
                     prop_assert_eq!(sum, 0.0);
                 } else {
-                    prop_assert!((sum - 1.0).abs() < 1e-12, "π row {} sums to {}", s, sum);
+                    // exp(Q − logsumexp Q) carries the rounding of that difference, about
+                    // 4ε·|V| (ε = 2.2e-16), into each of the 8 terms, where |V| is the size
+                    // of the neighbours' values (also for states whose own V_K is −∞ but
+                    // whose neighbours are reachable). With |V| up to ~1e5 (costs of 1e4 a
+                    // cell), 1e-13·(1 + max |V|) bounds the row sum's error with a margin.
+                    let tolerance = 1e-13 * (1.0 + largest);
+                    prop_assert!(
+                        (sum - 1.0).abs() < tolerance,
+                        "π row {} sums to {} (max |V| = {})", s, sum, largest
+                    );
                 }
                 for m in Move::ALL {
                     if shape.step(shape.cell(s), m).is_none() {
@@ -484,8 +494,11 @@ proptest! {
             let (ev, mass) = visitation(shape, &pi, start, goal, gamma, k);
             prop_assert!(ev.iter().all(|x| x.is_finite() && *x >= 0.0));
             if gamma == 1.0 {
+                // Each step moves the mass through rows of π that sum to 1 within the
+                // tolerance above, so K steps conserve it within K times that.
+                let tolerance = 1e-13 * (1.0 + largest) * k as f64;
                 let total = mass.absorbed + mass.remaining;
-                prop_assert!((total - 1.0).abs() < 1e-12, "mass {}", total);
+                prop_assert!((total - 1.0).abs() < tolerance, "mass {} (tolerance {:e})", total, tolerance);
             }
         }
     }
