@@ -10,7 +10,8 @@ use medirl_gpu::{AdapterChoice, GpuBackend};
 pub enum BackendKind {
     Cpu,
     Gpu,
-    /// The fastest available here: a hardware GPU, else the CPU reference (see docs/benchmarks.md).
+    /// The fastest available here: a hardware GPU, else a software adapter (lavapipe), else
+    /// the CPU reference (see docs/benchmarks.md).
     Auto,
 }
 
@@ -34,19 +35,22 @@ macro_rules! with_backend {
     };
 }
 
-/// Opens the requested backend. `auto` takes a hardware GPU when there is one, and the CPU
-/// reference otherwise (on this project's 2-core CI machine the CPU reference and lavapipe
-/// are measured in docs/benchmarks.md).
+/// Opens the requested backend. `auto` takes a GPU adapter when one opens — a hardware GPU
+/// first, else a software one such as lavapipe — and the CPU reference only when no
+/// adapter opens at all. On this project's 2-core machine lavapipe runs the MDP benchmark
+/// (8 maps of 100×100, K = 150) in 230–330 ms against the CPU reference's 320 ms
+/// (docs/benchmarks.md), so it is the faster path there too.
 pub fn open(kind: BackendKind, adapter: Option<&str>) -> Result<AnyBackend> {
     let choice = AdapterChoice::from_flag_or_env(adapter);
     match kind {
         BackendKind::Cpu => Ok(AnyBackend::Cpu(CpuBackend::new())),
         BackendKind::Gpu => Ok(AnyBackend::Gpu(Box::new(GpuBackend::new(&choice)?))),
         BackendKind::Auto => match GpuBackend::new(&choice) {
-            Ok(gpu) if !gpu.is_software() || choice.is_explicit() => {
-                Ok(AnyBackend::Gpu(Box::new(gpu)))
+            Ok(gpu) => Ok(AnyBackend::Gpu(Box::new(gpu))),
+            Err(e) => {
+                eprintln!("note: no GPU adapter opened ({e}); using the CPU reference");
+                Ok(AnyBackend::Cpu(CpuBackend::new()))
             }
-            _ => Ok(AnyBackend::Cpu(CpuBackend::new())),
         },
     }
 }
