@@ -242,7 +242,7 @@ fn bench_train_step_prints_its_figures_and_refuses_unknown_architectures() {
 }
 
 const SMALL_TRAINING: &str = r#"
-held_out_maps = 4
+held_out_maps = 2
 [training]
 epochs = 1
 batch_size = 4

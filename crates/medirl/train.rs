@@ -10,7 +10,7 @@ use medirl_core::nn::weights;
 use medirl_core::train::config::describe_toml_error;
 use medirl_core::train::synthetic::{generate, SyntheticConfig};
 use medirl_core::train::{evaluate, mean_nll_under_reward, Dataset, TrainConfig, Trainer};
-use medirl_core::CpuBackend;
+use medirl_core::{Backend, CpuBackend};
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::PathBuf;
@@ -34,12 +34,16 @@ pub struct TrainArgs {
 pub struct TrainFile {
     pub training: TrainConfig,
     pub synthetic: SyntheticConfig,
-    /// Maps from this index on are held out for evaluation.
+    /// How many of the synthetic maps (the last ones) are held out for evaluation; default
+    /// a fifth.
     pub held_out_maps: Option<usize>,
 }
 
 #[derive(Serialize)]
 struct Summary {
+    /// Training runs on the CPU reference (network and MDP) so far.
+    backend: String,
+    adapter: String,
     architecture: String,
     train_demonstrations: usize,
     held_out_demonstrations: usize,
@@ -67,7 +71,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let file: TrainFile = toml::from_str(&text)
         .map_err(|e| InputError(format!("{name}: {}", describe_toml_error(&text, &e))))?;
     file.training.check().map_err(input(&name))?;
-    let held_out = file.held_out_maps.unwrap_or(file.synthetic.maps * 3 / 4);
+    let held_out = file
+        .held_out_maps
+        .unwrap_or((file.synthetic.maps / 5).max(1));
     if held_out == 0 || held_out >= file.synthetic.maps {
         return Err(InputError(format!(
             "{name}: held_out_maps = {held_out} must be between 1 and synthetic.maps − 1 = {}",
@@ -77,8 +83,10 @@ pub fn run(args: TrainArgs) -> Result<()> {
     }
     let out = StagedDir::new(&args.out, args.force)?;
     let world = generate(&file.synthetic).map_err(input(format!("{name}: [synthetic]")))?;
-    let train = subset(&world.dataset, |m| m < held_out);
-    let test = subset(&world.dataset, |m| m >= held_out);
+    // The last `held_out` maps are never trained on.
+    let first_held_out = file.synthetic.maps - held_out;
+    let train = subset(&world.dataset, |m| m < first_held_out);
+    let test = subset(&world.dataset, |m| m >= first_held_out);
     let config = file.training;
     let cpu = CpuBackend::new();
     let mut trainer = Trainer::new(&cpu, config.clone(), train.channels).map_err(input(&name))?;
@@ -119,7 +127,10 @@ pub fn run(args: TrainArgs) -> Result<()> {
     w.flush().context("writing weights.safetensors")?;
     drop(w);
     out.write_json("history.json", &history)?;
+    let info = cpu.info();
     let summary = Summary {
+        backend: info.backend,
+        adapter: info.adapter,
         architecture: trainer.network.architecture().name.clone(),
         train_demonstrations: train.samples.len(),
         held_out_demonstrations: test.samples.len(),
