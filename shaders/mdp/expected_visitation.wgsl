@@ -64,13 +64,13 @@ fn mass_window(base: u32, r: i32, col0: u32) -> array<f32, STRIP_WINDOW> {
 // above-right, right and below-right.
 @compute @workgroup_size(64, 1, 1)
 fn step(@builtin(global_invocation_id) id: vec3<u32>) {
-    let strips = (params.width + STRIP - 1u) / STRIP;
-    if (id.x >= params.height * strips || id.y >= params.maps) {
+    let at = strip_at(id);
+    if (!at.inside) {
         return;
     }
-    let map = id.y;
-    let row = id.x / strips;
-    let col0 = (id.x - row * strips) * STRIP;
+    let map = at.map;
+    let row = at.row;
+    let col0 = at.col0;
     let task = tasks[map];
     let base = map * params.cells;
     let r = i32(row);

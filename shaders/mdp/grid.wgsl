@@ -60,3 +60,23 @@ fn predecessor(row: u32, col: u32, a: u32) -> i32 {
 const STRIP: u32 = 4u;
 // The columns a strip reads: one more on each side.
 const STRIP_WINDOW: u32 = 6u;
+
+// Which strip an invocation of a strip kernel updates: x runs over [row][strip], y over maps.
+struct StripAt {
+    map: u32,
+    row: u32,
+    // The strip's first column.
+    col0: u32,
+    // False for the invocations past the last strip of the last row.
+    inside: bool,
+}
+
+fn strip_at(id: vec3<u32>) -> StripAt {
+    let strips = (params.width + STRIP - 1u) / STRIP;
+    var at: StripAt;
+    at.map = id.y;
+    at.row = id.x / strips;
+    at.col0 = (id.x - at.row * strips) * STRIP;
+    at.inside = id.x < params.height * strips && id.y < params.maps;
+    return at;
+}

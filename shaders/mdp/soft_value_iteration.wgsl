@@ -88,13 +88,13 @@ fn q_from(earned: f32, discount: f32, v: f32) -> f32 {
 // One sweep V_k → V_{k+1}; the goal stays 0. x = strip index over [row][strip], y = map.
 @compute @workgroup_size(64, 1, 1)
 fn sweep(@builtin(global_invocation_id) id: vec3<u32>) {
-    let strips = (params.width + STRIP - 1u) / STRIP;
-    if (id.x >= params.height * strips || id.y >= params.maps) {
+    let at = strip_at(id);
+    if (!at.inside) {
         return;
     }
-    let map = id.y;
-    let row = id.x / strips;
-    let col0 = (id.x - row * strips) * STRIP;
+    let map = at.map;
+    let row = at.row;
+    let col0 = at.col0;
     let task = tasks[map];
     let base = map * params.cells;
     let r = i32(row);
