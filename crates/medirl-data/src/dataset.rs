@@ -2,6 +2,7 @@
 //! number of logs. Each log is read twice (survey, then samples), streamed both times.
 
 use crate::error::LogError;
+use crate::ground_truth::PoseSource;
 use crate::log::Log;
 use crate::pose::Transform;
 use crate::sample::{build_samples, SampleConfig, SampleCounts};
@@ -28,7 +29,8 @@ pub struct DatasetConfig {
     pub extrinsic_overrides: Vec<(String, Transform)>,
     pub seed: u64,
     pub test_percent: u32,
-    /// Recorded with every sample; logs do not name their driver.
+    /// Recorded with every sample; when empty, the driver the log's ground truth names
+    /// (if any) is recorded instead.
     pub driver_id: String,
 }
 
@@ -65,7 +67,18 @@ pub struct LogReport {
     pub log: String,
     pub pose_topic: Option<String>,
     pub samples: SampleCounts,
+    /// What the log's ground truth gave, when it has any.
+    pub ground_truth: Option<TruthReport>,
     pub warnings: Warnings,
+}
+
+/// Ground truth carried into one log's samples.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct TruthReport {
+    pub driver_id: Option<u64>,
+    /// Samples whose crop was placed with the true pose, and with the odometry pose.
+    pub placed_true_pose: u64,
+    pub placed_odometry_pose: u64,
 }
 
 /// What a build wrote; also the body of `manifest.json`.
@@ -122,6 +135,15 @@ pub fn build_dataset(
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_else(|| path.display().to_string());
         progress(Progress::Sampling(path));
+        let truth = found.ground_truth.as_ref();
+        let mut truth_report = truth.map(|t| TruthReport {
+            driver_id: t.driver_id,
+            ..TruthReport::default()
+        });
+        let driver_id = match truth.and_then(|t| t.driver_id) {
+            Some(id) if config.driver_id.is_empty() => id.to_string(),
+            _ => config.driver_id.clone(),
+        };
         let mut shard_error = None;
         let counts = build_samples(
             &log,
@@ -133,13 +155,24 @@ pub fn build_dataset(
                 let Some(demonstration) = s.demonstration else {
                     return Ok(());
                 };
+                let odometry = found.trajectory.as_ref().and_then(|t| t.at(s.start_ns));
+                let crop = truth
+                    .zip(odometry)
+                    .and_then(|(t, odometry)| t.crop_at(s.start_ns, &odometry, &config.sample.map));
+                if let (Some((_, source)), Some(r)) = (&crop, truth_report.as_mut()) {
+                    match source {
+                        PoseSource::True => r.placed_true_pose += 1,
+                        PoseSource::Odometry => r.placed_odometry_pose += 1,
+                    }
+                }
                 let stored = ShardSample {
                     start_ns: s.start_ns,
                     features: s.map.channels,
                     cells: demonstration.cells().to_vec(),
                     source_log: source_log.clone(),
-                    driver_id: config.driver_id.clone(),
+                    driver_id: driver_id.clone(),
                     cut: s.cut,
+                    ground_truth: crop.map(|(t, _)| t),
                 };
                 let to_test =
                     is_test_sample(config.seed, &source_log, s.start_ns, config.test_percent);
@@ -170,6 +203,7 @@ pub fn build_dataset(
             log: path.display().to_string(),
             pose_topic: found.pose_topic.clone(),
             samples: counts?,
+            ground_truth: truth_report,
             warnings,
         });
     }
@@ -215,6 +249,21 @@ pub struct ShardStats {
     pub cut: u64,
     pub mean_demo_cells: f64,
     pub channels: Vec<ChannelStats>,
+    /// Ground truth, over the samples that carry it.
+    pub truth: TruthStats,
+}
+
+/// Statistics of the ground-truth channels of a shard.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct TruthStats {
+    pub samples: u64,
+    /// Hidden cost over cells inside the world (finite values).
+    pub hidden_cost_min: f32,
+    pub hidden_cost_max: f32,
+    pub hidden_cost_mean: f64,
+    pub traversable_fraction: f64,
+    /// Demonstration cells lying on traversable ground truth.
+    pub demo_on_traversable_fraction: f64,
 }
 
 /// Reads a shard once and summarises it.
@@ -236,8 +285,31 @@ pub fn shard_stats(path: &Path) -> Result<ShardStats, ShardError> {
     let (mut sums, mut visible_sums) = (vec![0f64; stats.len()], vec![0f64; stats.len()]);
     let (mut cells, mut visible_cells, mut demo_cells) = (0u64, 0u64, 0u64);
     let mut out = ShardStats::default();
+    let mut truth = TruthStats {
+        hidden_cost_min: f32::INFINITY,
+        hidden_cost_max: f32::NEG_INFINITY,
+        ..TruthStats::default()
+    };
+    let (mut cost_sum, mut cost_cells, mut traversable) = (0f64, 0u64, 0u64);
+    let (mut truth_demo_cells, mut demo_on_traversable) = (0u64, 0u64);
     for sample in reader.samples() {
         let sample = sample?;
+        if let Some(t) = &sample.ground_truth {
+            truth.samples += 1;
+            for &c in t.hidden_cost.iter().filter(|c| c.is_finite()) {
+                truth.hidden_cost_min = truth.hidden_cost_min.min(c);
+                truth.hidden_cost_max = truth.hidden_cost_max.max(c);
+                cost_sum += f64::from(c);
+                cost_cells += 1;
+            }
+            traversable += t.traversable.iter().map(|&v| u64::from(v)).sum::<u64>();
+            truth_demo_cells += sample.cells.len() as u64;
+            demo_on_traversable += sample
+                .cells
+                .iter()
+                .filter(|c| t.traversable.get(c.row * header.cols + c.col) == Some(&1))
+                .count() as u64;
+        }
         out.samples += 1;
         out.cut += u64::from(sample.cut);
         demo_cells += sample.cells.len() as u64;
@@ -264,6 +336,14 @@ pub fn shard_stats(path: &Path) -> Result<ShardStats, ShardError> {
         }
     }
     out.mean_demo_cells = demo_cells as f64 / out.samples.max(1) as f64;
+    if cost_cells == 0 {
+        (truth.hidden_cost_min, truth.hidden_cost_max) = (0.0, 0.0);
+    }
+    truth.hidden_cost_mean = cost_sum / cost_cells.max(1) as f64;
+    truth.traversable_fraction = traversable as f64 / (truth.samples * n as u64).max(1) as f64;
+    truth.demo_on_traversable_fraction =
+        demo_on_traversable as f64 / truth_demo_cells.max(1) as f64;
+    out.truth = truth;
     out.channels = stats;
     Ok(out)
 }

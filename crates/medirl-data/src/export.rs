@@ -6,7 +6,7 @@ use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
-/// The arrays of an exported shard, in the `.npz`.
+/// The arrays of an exported shard, in the `.npz`; [`TRUTH_ARRAYS`] follow when present.
 pub const NPZ_ARRAYS: [&str; 7] = [
     "features",
     "starts",
@@ -16,6 +16,11 @@ pub const NPZ_ARRAYS: [&str; 7] = [
     "cell_offsets",
     "cells",
 ];
+
+/// Ground-truth arrays, written only when at least one sample of the shard carries ground
+/// truth: `hidden_cost f4[N, H, W]` and `traversable u1[N, H, W]`. Samples without it have
+/// NaN costs and traversability 255 (unknown).
+pub const TRUTH_ARRAYS: [&str; 2] = ["hidden_cost", "traversable"];
 
 fn npy_header(descr: &str, shape: &[usize]) -> Vec<u8> {
     let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
@@ -167,7 +172,8 @@ impl ZipWriter {
 
 /// Writes `shard` as `out` (`.npz`): features `f4[N, C, H, W]`, starts and goals
 /// `i4[N, 2]` (row, col), start_ns `i8[N]`, cut `u1[N]`, and the demonstrations as
-/// `cells i4[M, 2]` with `cell_offsets i8[N + 1]` (sample i is `cells[off[i]:off[i+1]]`).
+/// `cells i4[M, 2]` with `cell_offsets i8[N + 1]` (sample i is `cells[off[i]:off[i+1]]`),
+/// then [`TRUTH_ARRAYS`] when the shard has ground truth (each a further pass over it).
 pub fn export_npz(shard: &Path, out: &Path) -> Result<(), ShardError> {
     let mut reader = ShardReader::open(shard)?;
     let h = reader.header.clone();
@@ -192,8 +198,10 @@ pub fn export_npz(shard: &Path, out: &Path) -> Result<(), ShardError> {
         let (mut starts, mut goals, mut stamps, mut cuts) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let (mut offsets, mut cells) = (vec![0i64], Vec::new());
+        let mut any_truth = false;
         for sample in reader.samples() {
             let s = sample?;
+            any_truth |= s.ground_truth.is_some();
             let bytes: Vec<u8> = s.features.iter().flat_map(|v| v.to_le_bytes()).collect();
             zip.write(&bytes)?;
             let (first, last) = (s.cells[0], s.cells[s.cells.len() - 1]);
@@ -220,6 +228,29 @@ pub fn export_npz(shard: &Path, out: &Path) -> Result<(), ShardError> {
             zip.start(&format!("{name}.npy"))?;
             zip.write(&npy_header(descr, &shape))?;
             zip.write(&data)?;
+        }
+        if any_truth {
+            let grid = h.rows * h.cols;
+            for (k, (name, descr)) in [("hidden_cost", "<f4"), ("traversable", "|u1")]
+                .into_iter()
+                .enumerate()
+            {
+                zip.finish_entry()?;
+                zip.start(&format!("{name}.npy"))?;
+                zip.write(&npy_header(descr, &[n, h.rows, h.cols]))?;
+                for sample in reader.samples() {
+                    let t = sample?.ground_truth;
+                    let bytes: Vec<u8> = match (k, t) {
+                        (0, Some(t)) => {
+                            t.hidden_cost.iter().flat_map(|v| v.to_le_bytes()).collect()
+                        }
+                        (0, None) => f32::NAN.to_le_bytes().repeat(grid),
+                        (_, Some(t)) => t.traversable,
+                        (_, None) => vec![255; grid],
+                    };
+                    zip.write(&bytes)?;
+                }
+            }
         }
         let file = zip.finish()?;
         file.sync_all().map_err(|source| ShardError::Io {

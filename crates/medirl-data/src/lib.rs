@@ -13,6 +13,7 @@ pub use error::{DecodeError, LogError};
 pub mod dataset;
 pub mod demonstration;
 pub mod export;
+pub mod ground_truth;
 pub mod ingest;
 pub mod sample;
 pub mod scan;

@@ -22,7 +22,10 @@ pub enum ChannelKind {
     PoseStamped,
     TfMessage,
     FoxgloveFrameTransform,
-    /// Not something the pipeline reads (ground truth, images, unknown schemas).
+    /// The simulator's ground truth (JSON), carried along for evaluation only.
+    GroundTruthWorld,
+    GroundTruthSegment,
+    /// Not something the pipeline reads (images, unknown schemas).
     Unrecognised,
 }
 
@@ -35,6 +38,12 @@ impl ChannelKind {
             "cdr" if ros("nav_msgs/msg/Odometry") => ChannelKind::Odometry,
             "cdr" if ros("geometry_msgs/msg/PoseStamped") => ChannelKind::PoseStamped,
             "cdr" if ros("tf2_msgs/msg/TFMessage") => ChannelKind::TfMessage,
+            "json" if schema_name == crate::ground_truth::WORLD_SCHEMA_NAME => {
+                ChannelKind::GroundTruthWorld
+            }
+            "json" if schema_name == crate::ground_truth::SEGMENT_SCHEMA_NAME => {
+                ChannelKind::GroundTruthSegment
+            }
             "protobuf" if schema_name == "foxglove.PointCloud" => ChannelKind::FoxglovePointCloud,
             "protobuf" if schema_name == "foxglove.FrameTransform" => {
                 ChannelKind::FoxgloveFrameTransform

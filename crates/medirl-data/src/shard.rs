@@ -3,6 +3,7 @@
 //! stream the file front to back or seek (or memory-map) straight to sample `i`.
 //! Shards are written under a temporary name and renamed when complete.
 
+use crate::ground_truth::SampleTruth;
 use medirl_core::Cell;
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom, Write};
@@ -11,8 +12,11 @@ use thiserror::Error;
 
 /// The first 8 bytes of every shard.
 pub const MAGIC: [u8; 8] = *b"MEDIRLSH";
-/// Format version; bumped on any change to the layout.
-pub const VERSION: u32 = 1;
+/// Format version; bumped on any change to the layout. Version 2 added the optional
+/// ground-truth section of each record; version 1 shards (never holding one) still read.
+pub const VERSION: u32 = 2;
+/// The oldest version this build reads.
+pub const OLDEST_READABLE_VERSION: u32 = 1;
 const FIXED_HEADER_LEN: usize = 48;
 
 /// Why a shard could not be read or written.
@@ -60,6 +64,8 @@ pub struct ShardSample {
     pub driver_id: String,
     /// Whether the demonstration was cut at the grid's edge.
     pub cut: bool,
+    /// Hidden cost and traversability cropped to the grid, when the log had ground truth.
+    pub ground_truth: Option<SampleTruth>,
 }
 
 fn io(file: &Path) -> impl Fn(std::io::Error) -> ShardError + '_ {
@@ -132,14 +138,20 @@ impl ShardWriter {
 
     /// Appends one sample.
     pub fn push(&mut self, sample: &ShardSample) -> Result<(), ShardError> {
-        if sample.features.len() != self.header.feature_len() || sample.cells.is_empty() {
+        let grid = self.header.rows * self.header.cols;
+        let truth_fits = sample.ground_truth.as_ref().is_none_or(|t| t.len_is(grid));
+        if sample.features.len() != self.header.feature_len()
+            || sample.cells.is_empty()
+            || !truth_fits
+        {
             return Err(ShardError::Format {
                 file: self.partial.clone(),
                 offset: self.position,
                 problem: format!(
-                    "sample has {} feature values and {} cells; the header needs {} values and ≥ 1 cell",
+                    "sample has {} feature values and {} cells{}; the header needs {} values and ≥ 1 cell",
                     sample.features.len(),
                     sample.cells.len(),
+                    if truth_fits { "" } else { " and ground truth of another size" },
                     self.header.feature_len()
                 ),
             });
@@ -153,7 +165,11 @@ impl ShardWriter {
             b.extend_from_slice(&(c.col as u16).to_le_bytes());
         }
         b.extend_from_slice(&(sample.cells.len() as u32).to_le_bytes());
-        b.extend_from_slice(&[u8::from(sample.cut), 0, 0, 0]);
+        let flags = [
+            u8::from(sample.cut),
+            u8::from(sample.ground_truth.is_some()),
+        ];
+        b.extend_from_slice(&[flags[0], flags[1], 0, 0]);
         put_str(&mut b, &sample.source_log);
         put_str(&mut b, &sample.driver_id);
         pad4(&mut b);
@@ -163,6 +179,10 @@ impl ShardWriter {
         for c in &sample.cells {
             b.extend_from_slice(&(c.row as u16).to_le_bytes());
             b.extend_from_slice(&(c.col as u16).to_le_bytes());
+        }
+        if let Some(truth) = &sample.ground_truth {
+            truth.append_to(&mut b);
+            pad4(&mut b);
         }
         let len = (b.len() - 4) as u32;
         b[..4].copy_from_slice(&len.to_le_bytes());
@@ -254,10 +274,12 @@ impl ShardReader {
             return Err(bad(0, "not a medirl shard (bad magic)".into()));
         }
         let version = u32_at(&fixed, 8);
-        if version != VERSION {
+        if !(OLDEST_READABLE_VERSION..=VERSION).contains(&version) {
             return Err(bad(
                 8,
-                format!("format version {version}, this build reads {VERSION}"),
+                format!(
+                    "format version {version}, this build reads {OLDEST_READABLE_VERSION} to {VERSION}"
+                ),
             ));
         }
         let header_len = u32_at(&fixed, 12) as usize;
@@ -363,6 +385,7 @@ impl ShardReader {
         let start_ns = i64::from_le_bytes(b[0..8].try_into().unwrap_or([0; 8]));
         let n_cells = u32_at(&b, 16) as usize;
         let cut = b[20] != 0;
+        let has_truth = b[21] != 0;
         let mut at = 24;
         let source_log = str_at(&b, &mut at).ok_or_else(short)?;
         let driver_id = str_at(&b, &mut at).ok_or_else(short)?;
@@ -372,7 +395,14 @@ impl ShardReader {
         }
         let n_features = self.header.feature_len();
         let features_end = at + 4 * n_features;
-        if features_end + 4 * n_cells != b.len() {
+        let cells_end = features_end + 4 * n_cells;
+        let grid = self.header.rows * self.header.cols;
+        let truth_len = if has_truth {
+            (5 * grid).next_multiple_of(4)
+        } else {
+            0
+        };
+        if cells_end + truth_len != b.len() {
             return Err(bad(
                 "record size does not match its feature and cell counts",
             ));
@@ -381,7 +411,7 @@ impl ShardReader {
             .chunks_exact(4)
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect();
-        let cells = b[features_end..]
+        let cells = b[features_end..cells_end]
             .chunks_exact(4)
             .map(|c| {
                 Cell::new(
@@ -397,6 +427,7 @@ impl ShardReader {
             source_log,
             driver_id,
             cut,
+            ground_truth: has_truth.then(|| SampleTruth::read_from(&b[cells_end..], grid)),
         })
     }
 
@@ -431,6 +462,10 @@ mod tests {
                 String::new()
             },
             cut: i == 1,
+            ground_truth: (i == 2).then(|| SampleTruth {
+                hidden_cost: vec![1.0, 2.5, f32::MAX, 0.0, 3.0, 4.0],
+                traversable: vec![1, 1, 0, 1, 0, 1],
+            }),
         }
     }
 
@@ -449,6 +484,24 @@ mod tests {
         let all: Vec<_> = r.samples().collect::<Result<_, _>>().unwrap();
         assert_eq!(all, (0..3).map(sample).collect::<Vec<_>>());
         assert_eq!(r.get(1).unwrap(), sample(1));
+    }
+
+    #[test]
+    fn version_1_shards_still_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("v1.shard");
+        let mut w = ShardWriter::create(&path, header()).unwrap();
+        w.push(&sample(0)).unwrap();
+        w.finish().unwrap();
+        // A record without ground truth is laid out as in version 1.
+        let mut bytes = std::fs::read(&path).unwrap();
+        bytes[8..12].copy_from_slice(&1u32.to_le_bytes());
+        std::fs::write(&path, &bytes).unwrap();
+        assert_eq!(ShardReader::open(&path).unwrap().get(0).unwrap(), sample(0));
+        bytes[8..12].copy_from_slice(&3u32.to_le_bytes());
+        std::fs::write(&path, &bytes).unwrap();
+        let err = ShardReader::open(&path).err().unwrap().to_string();
+        assert!(err.contains("reads 1 to 2"), "{err}");
     }
 
     #[test]

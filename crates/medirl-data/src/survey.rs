@@ -2,6 +2,7 @@
 //! sensors' extrinsics. Clouds are only counted here, never decoded.
 
 use crate::error::LogError;
+use crate::ground_truth::GroundTruth;
 use crate::log::{ChannelKind, Log};
 use crate::pose::{StampedTransform, Trajectory};
 use crate::scan::{Extrinsics, Warnings};
@@ -59,6 +60,8 @@ pub struct Survey {
     /// The first selected cloud's header stamp, frame and point count (the only cloud
     /// decoded in this pass): `medirl map --at` counts from this stamp.
     pub first_cloud: Option<(i64, String, usize)>,
+    /// The simulator's ground truth, when the log has `/ground_truth/*` channels.
+    pub ground_truth: Option<GroundTruth>,
     pub warnings: Warnings,
 }
 
@@ -77,6 +80,7 @@ pub fn survey(log: &Log, selection: &TopicSelection) -> Result<Survey, LogError>
     let mut tf_parent: Option<String> = None;
     let mut cloud_span_ns: Option<(u64, u64)> = None;
     let mut first_cloud = None;
+    let mut ground_truth: Option<GroundTruth> = None;
     log.for_each_message(|m| {
         let summary = channels
             .entry(m.topic.to_string())
@@ -107,6 +111,12 @@ pub fn survey(log: &Log, selection: &TopicSelection) -> Result<Survey, LogError>
                     trajectory.push(t.stamp_ns, t.transform);
                 }
             }
+        } else if m.kind == ChannelKind::GroundTruthWorld {
+            let gt = ground_truth.get_or_insert_with(GroundTruth::default);
+            gt.add_world(m.file, m.offset, m.log_time_ns, m.data)?;
+        } else if m.kind == ChannelKind::GroundTruthSegment {
+            let gt = ground_truth.get_or_insert_with(GroundTruth::default);
+            gt.add_segment(m.file, m.offset, m.data)?;
         } else if m.kind.is_transform() {
             let transforms = m.transforms()?;
             if is_static_topic(m.topic) {
@@ -165,6 +175,7 @@ pub fn survey(log: &Log, selection: &TopicSelection) -> Result<Survey, LogError>
         extrinsics,
         cloud_span_ns,
         first_cloud,
+        ground_truth,
         warnings,
     })
 }

@@ -78,6 +78,10 @@ fn valid_shard() -> Vec<u8> {
             source_log: "log.mcap".into(),
             driver_id: String::new(),
             cut: false,
+            ground_truth: (i == 1).then(|| medirl_data::ground_truth::SampleTruth {
+                hidden_cost: vec![1.5; 16],
+                traversable: vec![1; 16],
+            }),
         })
         .unwrap();
     }
