@@ -39,7 +39,8 @@ pub struct BuildArgs {
     /// Percentage of samples in the test split.
     #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(0..=100))]
     test_percent: u32,
-    /// Driver id stored with every sample (logs do not say who drove).
+    /// Driver id stored with every sample; default: the driver the log's ground truth
+    /// names, else none (real logs do not say who drove).
     #[arg(long, default_value = "")]
     driver: String,
     /// Distance driven between sample starts (m).
@@ -143,6 +144,14 @@ fn build(args: BuildArgs) -> Result<()> {
             log.samples.dropped_no_scans,
             serde_json::to_string(&log.warnings)?
         );
+        if let Some(t) = &log.ground_truth {
+            println!(
+                "    ground truth: driver {}, crops placed with the true pose {} / odometry {}",
+                t.driver_id.map_or("unknown".into(), |d| d.to_string()),
+                t.placed_true_pose,
+                t.placed_odometry_pose
+            );
+        }
     }
     Ok(())
 }
@@ -174,14 +183,33 @@ fn inspect(args: InspectArgs) -> Result<()> {
                 c.name, c.min, c.max, c.mean, c.mean_visible
             );
         }
+        let t = &stats.truth;
+        if t.samples > 0 {
+            println!(
+                "  ground truth on {} samples: hidden cost min {:.3} max {:.3} mean {:.4}, {:.1} % traversable, {:.1} % of demonstration cells traversable (inside the world; {:.1} % of cells outside)",
+                t.samples,
+                t.hidden_cost_min,
+                t.hidden_cost_max,
+                t.hidden_cost_mean,
+                100.0 * t.traversable_fraction,
+                100.0 * t.demo_on_traversable_fraction,
+                100.0 * t.outside_fraction
+            );
+        }
     }
     // The grid: one row per sample, one image per channel with the demonstration in red.
     let mut reader = ShardReader::open(&paths[0]).map_err(user_error)?;
     let h = reader.header.clone();
     let n = h.rows * h.cols;
     let mut images = Vec::new();
-    for i in 0..args.samples.min(reader.len()) {
-        let s = reader.get(i).map_err(user_error)?;
+    let drawn: Vec<_> = (0..args.samples.min(reader.len()))
+        .map(|i| reader.get(i))
+        .collect::<Result<_, _>>()
+        .map_err(user_error)?;
+    // One more column, the hidden cost on traversable cells, when there is ground truth.
+    let truth_column = drawn.iter().any(|s| s.ground_truth.is_some());
+    let columns = h.channel_names.len() + usize::from(truth_column);
+    for s in drawn {
         let map = medirl_data::static_map::StaticMap {
             rows: h.rows,
             cols: h.cols,
@@ -196,20 +224,39 @@ fn inspect(args: InspectArgs) -> Result<()> {
             image.set(s.cells[0].row, s.cells[0].col, [255, 255, 255]);
             images.push(image.upscale(2));
         }
+        if truth_column {
+            let cost: Vec<f32> = match &s.ground_truth {
+                Some(t) => t
+                    .hidden_cost
+                    .iter()
+                    .zip(&t.traversable)
+                    .map(|(&c, &ok)| if ok == 1 { c } else { f32::NAN })
+                    .collect(),
+                None => vec![f32::NAN; n],
+            };
+            let mut image = Image::from_field(&cost, h.rows, h.cols);
+            image.draw_cells(s.cells.iter().map(|c| (c.row, c.col)), [230, 30, 30]);
+            images.push(image.upscale(2));
+        }
     }
     if images.is_empty() {
         println!("no samples to draw");
         return Ok(());
     }
     let png = args.png.unwrap_or_else(|| args.dir.join("inspect.png"));
-    Image::tile(&images, h.channel_names.len(), 4, [255, 255, 255])
+    Image::tile(&images, columns, 4, [255, 255, 255])
         .write_png(&png)
         .with_context(|| format!("writing {}", png.display()))?;
     println!(
         "{}: {} samples × [{}], demonstrations in red (start white)",
         png.display(),
-        images.len() / h.channel_names.len().max(1),
+        images.len() / columns.max(1),
         h.channel_names.join(", ")
+            + if truth_column {
+                ", hidden cost (true)"
+            } else {
+                ""
+            }
     );
     Ok(())
 }

@@ -2,7 +2,7 @@
 //! number of logs. Each log is read twice (survey, then samples), streamed both times.
 
 use crate::error::LogError;
-use crate::ground_truth::PoseSource;
+use crate::ground_truth::{PoseSource, UNKNOWN};
 use crate::log::Log;
 use crate::pose::Transform;
 use crate::sample::{build_samples, SampleConfig, SampleCounts};
@@ -261,8 +261,11 @@ pub struct TruthStats {
     pub hidden_cost_min: f32,
     pub hidden_cost_max: f32,
     pub hidden_cost_mean: f64,
+    /// Traversable cells among those inside the world.
     pub traversable_fraction: f64,
-    /// Demonstration cells lying on traversable ground truth.
+    /// Grid cells outside the world (unknown ground truth).
+    pub outside_fraction: f64,
+    /// Demonstration cells lying on traversable ground truth, among those inside the world.
     pub demo_on_traversable_fraction: f64,
 }
 
@@ -291,6 +294,7 @@ pub fn shard_stats(path: &Path) -> Result<ShardStats, ShardError> {
         ..TruthStats::default()
     };
     let (mut cost_sum, mut cost_cells, mut traversable) = (0f64, 0u64, 0u64);
+    let mut known_cells = 0u64;
     let (mut truth_demo_cells, mut demo_on_traversable) = (0u64, 0u64);
     for sample in reader.samples() {
         let sample = sample?;
@@ -302,13 +306,13 @@ pub fn shard_stats(path: &Path) -> Result<ShardStats, ShardError> {
                 cost_sum += f64::from(c);
                 cost_cells += 1;
             }
-            traversable += t.traversable.iter().map(|&v| u64::from(v)).sum::<u64>();
-            truth_demo_cells += sample.cells.len() as u64;
-            demo_on_traversable += sample
-                .cells
-                .iter()
-                .filter(|c| t.traversable.get(c.row * header.cols + c.col) == Some(&1))
-                .count() as u64;
+            traversable += t.traversable.iter().filter(|&&v| v == 1).count() as u64;
+            known_cells += t.traversable.iter().filter(|&&v| v != UNKNOWN).count() as u64;
+            for c in &sample.cells {
+                let v = t.traversable.get(c.row * header.cols + c.col);
+                truth_demo_cells += u64::from(v.is_some_and(|&v| v != UNKNOWN));
+                demo_on_traversable += u64::from(v == Some(&1));
+            }
         }
         out.samples += 1;
         out.cut += u64::from(sample.cut);
@@ -340,7 +344,9 @@ pub fn shard_stats(path: &Path) -> Result<ShardStats, ShardError> {
         (truth.hidden_cost_min, truth.hidden_cost_max) = (0.0, 0.0);
     }
     truth.hidden_cost_mean = cost_sum / cost_cells.max(1) as f64;
-    truth.traversable_fraction = traversable as f64 / (truth.samples * n as u64).max(1) as f64;
+    truth.traversable_fraction = traversable as f64 / known_cells.max(1) as f64;
+    let all_cells = truth.samples * n as u64;
+    truth.outside_fraction = (all_cells - known_cells) as f64 / all_cells.max(1) as f64;
     truth.demo_on_traversable_fraction =
         demo_on_traversable as f64 / truth_demo_cells.max(1) as f64;
     out.truth = truth;

@@ -6,14 +6,17 @@
 //! Placement: a sample's grid is placed with the vehicle's *true* pose at the sample start
 //! (interpolated between the segments' 10 Hz true poses), and with the odometry pose when
 //! no true pose covers that time. Sampling is nearest-cell: each grid cell takes the value
-//! of the world cell holding its centre. Cells outside the world get a NaN cost and are
-//! not traversable.
+//! of the world cell holding its centre. Cells outside the world are unknown: a NaN cost
+//! and traversability [`UNKNOWN`].
 
 use crate::error::LogError;
 use crate::pose::{Trajectory, Transform};
 use crate::static_map::MapConfig;
 use serde::Deserialize;
 use std::path::Path;
+
+/// Traversability of a grid cell outside the world's raster (inside: 0 or 1).
+pub const UNKNOWN: u8 = 255;
 
 /// Schema name of `/ground_truth/world` channels (JSON encoding).
 pub const WORLD_SCHEMA_NAME: &str = "medirl_sim/GroundTruthWorld";
@@ -67,7 +70,7 @@ pub enum PoseSource {
 pub struct SampleTruth {
     /// The driver's hidden cost per metre; NaN outside the world.
     pub hidden_cost: Vec<f32>,
-    /// 1 where the cart can drive, 0 elsewhere (and outside the world).
+    /// 1 where the cart can drive, 0 where it cannot, [`UNKNOWN`] outside the world.
     pub traversable: Vec<u8>,
 }
 
@@ -207,7 +210,7 @@ pub fn crop(world: &WorldRaster, [px, py, yaw]: [f64; 3], map: &MapConfig) -> Sa
     let n = map.rows * map.cols;
     let mut truth = SampleTruth {
         hidden_cost: vec![f32::NAN; n],
-        traversable: vec![0; n],
+        traversable: vec![UNKNOWN; n],
     };
     let (sin, cos) = yaw.sin_cos();
     for row in 0..map.rows {
@@ -278,7 +281,8 @@ mod tests {
         for (got, want) in t.hidden_cost.iter().zip(expect) {
             assert!(got == &want || got.is_nan() && want.is_nan(), "{t:?}");
         }
-        assert_eq!(t.traversable, [0, 0, 0, 1, 1, 0, 0, 0, 0]);
+        let u = UNKNOWN;
+        assert_eq!(t.traversable, [0, 0, u, 1, 1, u, u, u, u]);
     }
 
     #[test]
