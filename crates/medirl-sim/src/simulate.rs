@@ -223,6 +223,7 @@ fn simulate_log(
         let waypoints = drivers::smoothed_waypoints(&features, &plan.cells, style.smoothing_cells);
         let max_time = 4.0 * length / style.controller.speed_m_s + 10.0;
         let states = vehicle::follow(&waypoints, state, &style.controller, max_time);
+        let states = within_world(&world, states);
         let track = Track {
             t0_s: state.t_s,
             poses: states
@@ -466,4 +467,25 @@ fn pick_destination<R: Rng>(world: &World, s: &State, rng: &mut R) -> [f64; 2] {
         }
     }
     fallback
+}
+
+/// The cart's states up to the first that would put its body (half its length from the
+/// reference point) outside the world: a back-up manoeuvre near the edge must not drive the
+/// cart off the map, where the scene has no ground and the ground truth no cells.
+fn within_world(world: &World, states: Vec<State>) -> Vec<State> {
+    let margin = 0.5 * vehicle::CART_LENGTH_M;
+    let inside = |s: &State| {
+        s.x >= margin
+            && s.y >= margin
+            && s.x <= world.width_m - margin
+            && s.y <= world.height_m - margin
+    };
+    let keep = states
+        .iter()
+        .skip(1)
+        .position(|s| !inside(s))
+        .map_or(states.len(), |i| i + 1);
+    let mut states = states;
+    states.truncate(keep);
+    states
 }
