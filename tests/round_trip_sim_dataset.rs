@@ -166,11 +166,11 @@ fn round_trip_simulator_to_logs_to_dataset() {
         100.0 * fraction,
         near_heights.len()
     );
-    // Ground truth must cover most of the demonstrations for the check to mean anything
-    // (the simulator lets the cart start just outside its world raster).
-    assert!(
-        2 * demo_cells >= all_demo_cells,
-        "{demo_cells} of {all_demo_cells} cells inside the world"
+    // The cart never leaves the world (a segment ends where its body would), so every
+    // demonstration cell has ground truth.
+    assert_eq!(
+        demo_cells, all_demo_cells,
+        "{demo_cells} of {all_demo_cells} demonstration cells inside the world"
     );
     assert!(
         fraction >= 0.9,
