@@ -9,18 +9,21 @@
 @group(0) @binding(4) var<storage, read_write> values_out: array<f32>;
 @group(0) @binding(5) var<storage, read_write> policy_out: array<f32>;
 
-// Q(s, a) = len(a)·r(s) + γ·V(T(s, a)) for one move, UNREACHABLE when the move leaves the
-// grid or enters an unreachable state. The load index is clamped so that every lane loads
-// in bounds and the select discards what it must: branch-free, which is what lets a SIMD
-// software adapter (lavapipe) keep all lanes busy.
-fn move_q(base: u32, row: i32, col: i32, dr: i32, dc: i32, earned: f32, discount: f32) -> f32 {
-    let r = row + dr;
-    let c = col + dc;
+// V(r, c) as a Q term needs it: UNREACHABLE when the cell lies off the grid. The load
+// index is clamped so that every lane loads in bounds and the select discards what it
+// must: branch-free, which is what lets a SIMD software adapter (lavapipe) keep all lanes
+// busy.
+fn neighbour_value(base: u32, r: i32, c: i32) -> f32 {
     let inside = r >= 0 && c >= 0 && r < i32(params.height) && c < i32(params.width);
     let t = u32(clamp(r, 0, i32(params.height) - 1)) * params.width
         + u32(clamp(c, 0, i32(params.width) - 1));
-    let v = values_in[base + t];
-    return select(UNREACHABLE, earned + discount * v, inside && v > REACHABLE_ABOVE);
+    return select(UNREACHABLE, values_in[base + t], inside);
+}
+
+// Q of one move from the value of its target: len(a)·r(s) + γ·V, UNREACHABLE when the
+// target is unreachable (or off the grid).
+fn q_from(earned: f32, discount: f32, v: f32) -> f32 {
+    return select(UNREACHABLE, earned + discount * v, v > REACHABLE_ABOVE);
 }
 
 // The eight Q values of a cell, in the canonical move order.
@@ -29,23 +32,38 @@ struct SoftQ {
     q_max: f32,
 }
 
-fn soft_q(map: u32, row: u32, col: u32, discount: f32) -> SoftQ {
-    let base = map * params.cells;
-    let straight = reward[base + row * params.width + col];
+// The Q values of a cell with reward `straight` from its neighbours' values, given in the
+// canonical move order N NE E SE S SW W NW.
+fn soft_q_from(
+    straight: f32, discount: f32,
+    n: f32, ne: f32, e: f32, se: f32, s: f32, sw: f32, w: f32, nw: f32,
+) -> SoftQ {
     let diagonal = straight * 1.41421356;
-    let r = i32(row);
-    let c = i32(col);
     var o: SoftQ;
-    o.q0 = move_q(base, r, c, -1, 0, straight, discount);
-    o.q1 = move_q(base, r, c, -1, 1, diagonal, discount);
-    o.q2 = move_q(base, r, c, 0, 1, straight, discount);
-    o.q3 = move_q(base, r, c, 1, 1, diagonal, discount);
-    o.q4 = move_q(base, r, c, 1, 0, straight, discount);
-    o.q5 = move_q(base, r, c, 1, -1, diagonal, discount);
-    o.q6 = move_q(base, r, c, 0, -1, straight, discount);
-    o.q7 = move_q(base, r, c, -1, -1, diagonal, discount);
+    o.q0 = q_from(straight, discount, n);
+    o.q1 = q_from(diagonal, discount, ne);
+    o.q2 = q_from(straight, discount, e);
+    o.q3 = q_from(diagonal, discount, se);
+    o.q4 = q_from(straight, discount, s);
+    o.q5 = q_from(diagonal, discount, sw);
+    o.q6 = q_from(straight, discount, w);
+    o.q7 = q_from(diagonal, discount, nw);
     o.q_max = max(max(max(o.q0, o.q1), max(o.q2, o.q3)), max(max(o.q4, o.q5), max(o.q6, o.q7)));
     return o;
+}
+
+// The Q values of one cell, loading its eight neighbours (the policy kernel's way).
+fn soft_q(map: u32, row: u32, col: u32, discount: f32) -> SoftQ {
+    let base = map * params.cells;
+    let r = i32(row);
+    let c = i32(col);
+    return soft_q_from(
+        reward[base + row * params.width + col], discount,
+        neighbour_value(base, r - 1, c), neighbour_value(base, r - 1, c + 1),
+        neighbour_value(base, r, c + 1), neighbour_value(base, r + 1, c + 1),
+        neighbour_value(base, r + 1, c), neighbour_value(base, r + 1, c - 1),
+        neighbour_value(base, r, c - 1), neighbour_value(base, r - 1, c - 1),
+    );
 }
 
 // Stable max-shifted logsumexp; UNREACHABLE when no move is reachable. Unreachable terms
@@ -72,19 +90,6 @@ fn initialise(@builtin(global_invocation_id) id: vec3<u32>) {
     values_out[id.z * params.cells + s] = select(UNREACHABLE, 0.0, s == tasks[id.z].goal);
 }
 
-// V(row, c) as a Q term needs it: UNREACHABLE when the cell lies off the grid. The load
-// index is clamped so that every lane loads in bounds.
-fn neighbour_value(row_base: u32, row_inside: bool, c: i32) -> f32 {
-    let inside = row_inside && c >= 0 && c < i32(params.width);
-    let v = values_in[row_base + u32(clamp(c, 0, i32(params.width) - 1))];
-    return select(UNREACHABLE, v, inside);
-}
-
-// Q of one move from the value of its target.
-fn q_from(earned: f32, discount: f32, v: f32) -> f32 {
-    return select(UNREACHABLE, earned + discount * v, v > REACHABLE_ABOVE);
-}
-
 // One sweep V_k → V_{k+1}; the goal stays 0. x = strip index over [row][strip], y = map.
 @compute @workgroup_size(64, 1, 1)
 fn sweep(@builtin(global_invocation_id) id: vec3<u32>) {
@@ -98,37 +103,25 @@ fn sweep(@builtin(global_invocation_id) id: vec3<u32>) {
     let task = tasks[map];
     let base = map * params.cells;
     let r = i32(row);
-    let last_row = i32(params.height) - 1;
-    let up_base = base + u32(max(r - 1, 0)) * params.width;
-    let mid_base = base + row * params.width;
-    let down_base = base + u32(min(r + 1, last_row)) * params.width;
     // Columns col0 − 1 … col0 + STRIP of the rows above, at and below the strip.
     var up: array<f32, STRIP_WINDOW>;
     var mid: array<f32, STRIP_WINDOW>;
     var down: array<f32, STRIP_WINDOW>;
     for (var k = 0; k < i32(STRIP_WINDOW); k++) {
         let c = i32(col0) - 1 + k;
-        up[k] = neighbour_value(up_base, r > 0, c);
-        mid[k] = neighbour_value(mid_base, true, c);
-        down[k] = neighbour_value(down_base, r < last_row, c);
+        up[k] = neighbour_value(base, r - 1, c);
+        mid[k] = neighbour_value(base, r, c);
+        down[k] = neighbour_value(base, r + 1, c);
     }
-    let discount = task.discount;
     for (var k = 0u; k < STRIP; k++) {
         let col = col0 + k;
         if (col < params.width) {
             let s = row * params.width + col;
-            let straight = reward[base + s];
-            let diagonal = straight * 1.41421356;
-            var o: SoftQ;
-            o.q0 = q_from(straight, discount, up[k + 1u]);
-            o.q1 = q_from(diagonal, discount, up[k + 2u]);
-            o.q2 = q_from(straight, discount, mid[k + 2u]);
-            o.q3 = q_from(diagonal, discount, down[k + 2u]);
-            o.q4 = q_from(straight, discount, down[k + 1u]);
-            o.q5 = q_from(diagonal, discount, down[k]);
-            o.q6 = q_from(straight, discount, mid[k]);
-            o.q7 = q_from(diagonal, discount, up[k]);
-            o.q_max = max(max(max(o.q0, o.q1), max(o.q2, o.q3)), max(max(o.q4, o.q5), max(o.q6, o.q7)));
+            let o = soft_q_from(
+                reward[base + s], task.discount,
+                up[k + 1u], up[k + 2u], mid[k + 2u], down[k + 2u],
+                down[k + 1u], down[k], mid[k], up[k],
+            );
             values_out[base + s] = select(soft_max(o), 0.0, s == task.goal);
         }
     }
