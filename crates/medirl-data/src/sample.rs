@@ -62,8 +62,25 @@ pub struct SampleCounts {
 struct Window {
     start_ns: i64,
     map_from_world: Transform,
-    builder: StaticMapBuilder,
+    /// The voxel grid, allocated when the window opens (a grid is megabytes; a log plans
+    /// thousands of windows), so memory follows the open windows, not the log's length.
+    builder: Option<StaticMapBuilder>,
     demonstration: Option<(Demonstration, bool)>,
+}
+
+impl Window {
+    fn open(mut self, map: &MapConfig) -> Self {
+        self.builder = Some(StaticMapBuilder::new(map.clone()));
+        self
+    }
+
+    /// The static map of the window's scans (none when it never opened).
+    fn finish(self, map: &MapConfig) -> (StaticMap, Option<(Demonstration, bool)>) {
+        let builder = self
+            .builder
+            .unwrap_or_else(|| StaticMapBuilder::new(map.clone()));
+        (builder.finish(), self.demonstration)
+    }
 }
 
 /// Sample starts along the trajectory, one every `spacing_m`, each with its demonstration.
@@ -94,7 +111,7 @@ fn plan_windows(survey: &Survey, config: &SampleConfig, counts: &mut SampleCount
                 Ok(built) => windows.push(Window {
                     start_ns: stamp,
                     map_from_world,
-                    builder: StaticMapBuilder::new(config.map.clone()),
+                    builder: None,
                     demonstration: Some((built.demonstration, built.cut)),
                 }),
                 Err(DemoSkip::TrajectoryEnds) => counts.dropped_trajectory_ends += 1,
@@ -152,7 +169,7 @@ fn stream_windows(
             .peek()
             .is_some_and(|w| w.start_ns.saturating_sub(before_ns + slack_ns) <= log_ns)
         {
-            active.extend(pending.next());
+            active.extend(pending.next().map(|w| w.open(&config.map)));
         }
         // Windows whose last scan is surely past are finished.
         let mut i = 0;
@@ -176,7 +193,11 @@ fn stream_windows(
                 continue;
             }
             match placer.place(&cloud, &window.map_from_world, &mut points, warnings) {
-                Ok(Some(origin)) => window.builder.add_scan(origin, &points),
+                Ok(Some(origin)) => {
+                    if let Some(builder) = &mut window.builder {
+                        builder.add_scan(origin, &points);
+                    }
+                }
                 Ok(None) => {}
                 Err(PlaceError::MissingExtrinsics(frame)) => {
                     return Err(LogError::MissingExtrinsics {
@@ -219,19 +240,20 @@ pub fn build_samples(
         warnings,
         |window| {
             // Finished at once, so only open windows hold voxel grids.
-            let map = window.builder.finish();
+            let start_ns = window.start_ns;
+            let (map, demonstration) = window.finish(&config.map);
             if map.scans == 0 {
                 counts_ref.dropped_no_scans += 1;
                 return Ok(());
             }
-            let (demonstration, cut) = match window.demonstration {
+            let (demonstration, cut) = match demonstration {
                 Some((d, cut)) => (Some(d), cut),
                 None => (None, false),
             };
             counts_ref.built += 1;
             counts_ref.cut += u64::from(cut);
             emit(Sample {
-                start_ns: window.start_ns,
+                start_ns,
                 map,
                 demonstration,
                 cut,
@@ -264,7 +286,7 @@ pub fn map_at(
     let window = Window {
         start_ns: at_ns,
         map_from_world,
-        builder: StaticMapBuilder::new(config.map.clone()),
+        builder: None,
         demonstration: None,
     };
     let mut result = None;
@@ -276,7 +298,7 @@ pub fn map_at(
         vec![window],
         warnings,
         |w| {
-            result = Some(w.builder.finish());
+            result = Some(w.finish(&config.map).0);
             Ok(())
         },
     )?;
