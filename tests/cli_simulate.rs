@@ -5,29 +5,7 @@
 use std::path::Path;
 use std::process::Command;
 
-const TINY: &str = r#"
-seed = 5
-[world]
-width_m = 50.0
-height_m = 50.0
-cell_m = 0.25
-path_spacing_m = 20.0
-path_width_min_m = 2.4
-path_width_max_m = 4.0
-trees_per_ha = 40.0
-pedestrians = 4
-[drivers]
-count = 13
-[lidar]
-rotation_hz = 10.0
-range_noise_m = 0.02
-dropout = 0.02
-[recording]
-logs = 2
-trajectories_per_log = 2
-trajectory_length_m = 8.0
-scan_window_s = 0.1
-"#;
+const TINY: &str = include_str!("../datasets/sim-tiny.toml");
 
 fn medirl() -> Command {
     Command::new(env!("CARGO_BIN_EXE_medirl"))

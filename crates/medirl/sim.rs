@@ -27,8 +27,10 @@ pub struct SimulateArgs {
 
 /// Runs `medirl simulate`.
 pub fn run_simulate(args: SimulateArgs) -> Result<()> {
-    let config =
-        SimConfig::load(&args.config).map_err(|e| anyhow::Error::new(InputError(e.to_string())))?;
+    // Read once: the copy saved beside the logs is exactly the text that was simulated.
+    let text = std::fs::read_to_string(&args.config).map_err(input(args.config.display()))?;
+    let config = SimConfig::parse(&text, &args.config.display().to_string())
+        .map_err(|e| anyhow::Error::new(InputError(e.to_string())))?;
     let staged = StagedDir::new(&args.out, args.force)?;
     let total = (config.recording.logs * config.recording.trajectories_per_log) as u64;
     let bar = ProgressBar::new(total).with_style(
@@ -43,7 +45,6 @@ pub fn run_simulate(args: SimulateArgs) -> Result<()> {
         simulate::simulate(&config, &staged.path(""), &|| bar.inc(1)).context("simulating")?;
     bar.finish_and_clear();
     staged.write_json("summary.json", &summary)?;
-    let text = std::fs::read_to_string(&args.config).map_err(input(args.config.display()))?;
     std::fs::write(staged.path("config.toml"), text).context("writing config.toml")?;
     let out = staged.commit()?;
     let m = &summary.mechanisms;
