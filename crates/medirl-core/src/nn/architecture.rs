@@ -371,8 +371,13 @@ mod tests {
         for (name, field) in [("fcn", 15), ("pool-fcn", 24), ("ms-fcn", 22)] {
             let graph = Architecture::preset(name, 4).unwrap().graph().unwrap();
             assert_eq!(graph.receptive_field(), field, "{name}");
-            // The 2.6 m vehicle is 10.4 cells long: every preset must see past it.
+            // The 2.6 m vehicle is 10.4 cells long: every preset must see past it, with at
+            // least 0.5 m of surroundings at each end (docs/network.md).
             assert!(field as f64 * 0.25 > 2.6);
+            assert!(
+                field as f64 * 0.25 >= 2.6 + 2.0 * 0.5,
+                "{name}: {field} cells"
+            );
         }
     }
 

@@ -65,6 +65,9 @@ where
         dataset: &Dataset,
         mut on_step: impl FnMut(StepReport),
     ) -> Result<(), TrainError> {
+        // Here rather than in `train`, so that callers driving epochs themselves get an error
+        // for a bad sample, not an index panic.
+        dataset.check()?;
         if dataset.channels != self.network.architecture().input_channels {
             return Err(TrainError::Data(format!(
                 "dataset has {} channels, the network expects {}",
@@ -103,7 +106,6 @@ where
         dataset: &Dataset,
         mut on_step: impl FnMut(StepReport),
     ) -> Result<(), TrainError> {
-        dataset.check()?;
         for _ in 0..self.config.epochs {
             self.epoch(backend, dataset, &mut on_step)?;
         }
