@@ -17,7 +17,7 @@ pub struct IngestBenchArgs {
     /// Scans in the shorter synthetic log.
     #[arg(long, default_value_t = 300)]
     scans: usize,
-    /// Points per synthetic scan (an HDL-32E gives about 70,000 at 10 Hz).
+    /// Points per synthetic scan (an HDL-32E fires about 70,000 rays a revolution, ~52,000 of them returning).
     #[arg(long, default_value_t = 70_000)]
     points_per_scan: usize,
     /// zstd chunks (as the simulator writes) instead of uncompressed ones.

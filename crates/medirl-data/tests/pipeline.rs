@@ -188,6 +188,10 @@ fn the_real_sweep_is_a_street_with_ground_near_minus_1_8_m() {
             .collect();
         near.sort_by(f32::total_cmp);
         let median = near[near.len() / 2];
+        println!(
+            "{file}: median height of {} seen cells within 8 m: {median:.3} m",
+            near.len()
+        );
         assert!(
             (-2.0..-1.6).contains(&median),
             "{file}: median height {median}"
