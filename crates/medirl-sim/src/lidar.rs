@@ -7,7 +7,7 @@
 use crate::config::LidarConfig;
 use crate::pose::{mat_vec, Pose3};
 use crate::rng::{mix, unit, unit_normal};
-use crate::scene::{intersect, Movers, Scene};
+use crate::scene::{Movers, Scene, Solid};
 use crate::world::Shape;
 use rayon::prelude::*;
 
@@ -57,9 +57,135 @@ pub fn firings_per_revolution(rotation_hz: f64) -> usize {
     (1.0 / (rotation_hz * FIRING_CYCLE_S)).round() as usize
 }
 
-/// Casts one full revolution. `base_pose(t)` is the true base_link pose in the world at
-/// `t` seconds after the sweep's start; `mount` is the sensor's true pose in base_link.
-/// `key` makes noise and dropouts reproducible whatever the thread count.
+/// One lidar on its mount, with what does not change from sweep to sweep worked out
+/// once: the rings' elevations and which rays of a revolution the cart's own body stops
+/// (fixed in base_link; testing every ray of every sweep against the body again cost
+/// about 15 % of the benchmark's time).
+pub struct Lidar {
+    config: LidarConfig,
+    mount: Pose3,
+    firings: usize,
+    /// (sin, cos) of each ring's elevation.
+    elevations: [(f64, f64); LASERS],
+    /// Per firing, a bit per ring: set where the ray meets the cart's body.
+    self_masked: Vec<u32>,
+}
+
+impl Lidar {
+    /// `mount` is the sensor's true pose in base_link.
+    pub fn new(config: &LidarConfig, mount: &Pose3) -> Self {
+        let firings = firings_per_revolution(config.rotation_hz);
+        let elevations = std::array::from_fn(|r| elevation_deg(r).to_radians().sin_cos());
+        let mount_rotation = mount.rotation();
+        let body = cart_body().map(Solid::from);
+        let self_masked = (0..firings)
+            .map(|j| {
+                let (sa, ca) = azimuth(j, firings).sin_cos();
+                let mut bits = 0u32;
+                for (ring, &(se, ce)) in elevations.iter().enumerate() {
+                    let d_body = mat_vec(&mount_rotation, [ce * ca, ce * sa, se]);
+                    if body
+                        .iter()
+                        .any(|b| b.intersect(mount.xyz, d_body, 0).is_some())
+                    {
+                        bits |= 1 << ring;
+                    }
+                }
+                bits
+            })
+            .collect();
+        Lidar {
+            config: config.clone(),
+            mount: *mount,
+            firings,
+            elevations,
+            self_masked,
+        }
+    }
+
+    /// Casts one full revolution. `base_pose(t)` is the true base_link pose in the world
+    /// at `t` seconds after the sweep's start. `key` makes noise and dropouts reproducible
+    /// whatever the thread count.
+    pub fn sweep(
+        &self,
+        scene: &Scene,
+        movers: &Movers,
+        base_pose: &(dyn Fn(f64) -> Pose3 + Sync),
+        key: u64,
+    ) -> Vec<Point> {
+        let config = &self.config;
+        let firings = self.firings;
+        // Chunks of firings share one interpolated pose: 16 firings last 0.74 ms, in which
+        // the cart moves under 3 mm. Rotations are taken once per chunk: trigonometry per
+        // ray would cost more than the ray itself.
+        const CHUNK: usize = 16;
+        (0..firings.div_ceil(CHUNK))
+            .into_par_iter()
+            .flat_map_iter(|chunk| {
+                let first = chunk * CHUNK;
+                let last = (first + CHUNK).min(firings);
+                let t_mid = (first + last) as f64 / 2.0 * FIRING_CYCLE_S;
+                let sensor = base_pose(t_mid).compose(&self.mount);
+                let origin = sensor.xyz;
+                let sensor_rotation = sensor.rotation();
+                let mut out = Vec::with_capacity((last - first) * LASERS);
+                for j in first..last {
+                    let t_fire = j as f64 * FIRING_CYCLE_S;
+                    let (sa, ca) = azimuth(j, firings).sin_cos();
+                    let masked = self.self_masked[j];
+                    for (ring, &(se, ce)) in self.elevations.iter().enumerate() {
+                        // Returns from the cart's own body never leave the driver.
+                        if masked & (1 << ring) != 0 {
+                            continue;
+                        }
+                        let k = mix(key ^ ((j as u64) << 8) ^ ring as u64);
+                        let d_sensor = [ce * ca, ce * sa, se];
+                        let dir = mat_vec(&sensor_rotation, d_sensor);
+                        let Some(hit) = scene.cast(origin, dir, MAX_RANGE_M, movers, k) else {
+                            continue;
+                        };
+                        let range = hit.range_m + config.range_noise_m * unit_normal(k ^ 0xA5);
+                        if !(MIN_RANGE_M..=MAX_RANGE_M).contains(&range) {
+                            continue;
+                        }
+                        let cos_incidence = -(dir[0] * hit.normal[0]
+                            + dir[1] * hit.normal[1]
+                            + dir[2] * hit.normal[2]);
+                        let cos_incidence = cos_incidence.clamp(0.0, 1.0);
+                        let reflectivity = hit.material.reflectivity();
+                        // Received signal relative to a bright target seen head-on at 20 m.
+                        let signal = reflectivity * cos_incidence * (20.0 / range).powi(2).min(4.0);
+                        let p_drop = config.dropout + 0.6 * (1.0 - signal / 0.03).max(0.0);
+                        if unit(k ^ 0x5A) < p_drop {
+                            continue;
+                        }
+                        let intensity = (255.0 * reflectivity * (0.35 + 0.65 * cos_incidence)
+                            + 3.0 * unit_normal(k ^ 0x77))
+                        .clamp(0.0, 255.0);
+                        out.push(Point {
+                            x: (d_sensor[0] * range) as f32,
+                            y: (d_sensor[1] * range) as f32,
+                            z: (d_sensor[2] * range) as f32,
+                            intensity: intensity.round() as f32,
+                            ring: ring as u16,
+                            time: (t_fire + ring as f64 * LASER_INTERVAL_S) as f32,
+                        });
+                    }
+                }
+                out
+            })
+            .collect()
+    }
+}
+
+/// Azimuth of firing `j` in the sensor frame. Clockwise spin seen from above: azimuth
+/// decreases with time.
+fn azimuth(j: usize, firings: usize) -> f64 {
+    -std::f64::consts::TAU * j as f64 / firings as f64
+}
+
+/// One revolution of a lidar used once (tests, single pictures); a recording builds a
+/// [`Lidar`] per sensor and sweeps it many times.
 pub fn sweep(
     scene: &Scene,
     movers: &Movers,
@@ -68,77 +194,7 @@ pub fn sweep(
     base_pose: &(dyn Fn(f64) -> Pose3 + Sync),
     key: u64,
 ) -> Vec<Point> {
-    let firings = firings_per_revolution(config.rotation_hz);
-    let body = cart_body();
-    // Rotations are taken once per sweep and chunk: trigonometry per ray would cost more
-    // than the ray itself.
-    let mount_rotation = mount.rotation();
-    let elevations: Vec<(f64, f64)> = (0..LASERS)
-        .map(|r| elevation_deg(r).to_radians().sin_cos())
-        .collect();
-    // Chunks of firings share one interpolated pose: 16 firings last 0.74 ms, in which the
-    // cart moves under 3 mm.
-    const CHUNK: usize = 16;
-    (0..firings.div_ceil(CHUNK))
-        .into_par_iter()
-        .flat_map_iter(|chunk| {
-            let first = chunk * CHUNK;
-            let last = (first + CHUNK).min(firings);
-            let t_mid = (first + last) as f64 / 2.0 * FIRING_CYCLE_S;
-            let sensor = base_pose(t_mid).compose(mount);
-            let origin = sensor.xyz;
-            let sensor_rotation = sensor.rotation();
-            let mut out = Vec::with_capacity((last - first) * LASERS);
-            for j in first..last {
-                let t_fire = j as f64 * FIRING_CYCLE_S;
-                // Clockwise spin seen from above: azimuth decreases with time.
-                let azimuth = -std::f64::consts::TAU * j as f64 / firings as f64;
-                let (sa, ca) = azimuth.sin_cos();
-                for (ring, &(se, ce)) in elevations.iter().enumerate() {
-                    let k = mix(key ^ ((j as u64) << 8) ^ ring as u64);
-                    let d_sensor = [ce * ca, ce * sa, se];
-                    // Returns from the cart's own body never leave the driver.
-                    let d_body = mat_vec(&mount_rotation, d_sensor);
-                    if body
-                        .iter()
-                        .any(|b| intersect(b, mount.xyz, d_body, 0).is_some())
-                    {
-                        continue;
-                    }
-                    let dir = mat_vec(&sensor_rotation, d_sensor);
-                    let Some(hit) = scene.cast(origin, dir, MAX_RANGE_M, movers, k) else {
-                        continue;
-                    };
-                    let range = hit.range_m + config.range_noise_m * unit_normal(k ^ 0xA5);
-                    if !(MIN_RANGE_M..=MAX_RANGE_M).contains(&range) {
-                        continue;
-                    }
-                    let cos_incidence =
-                        -(dir[0] * hit.normal[0] + dir[1] * hit.normal[1] + dir[2] * hit.normal[2]);
-                    let cos_incidence = cos_incidence.clamp(0.0, 1.0);
-                    let reflectivity = hit.material.reflectivity();
-                    // Received signal relative to a bright target seen head-on at 20 m.
-                    let signal = reflectivity * cos_incidence * (20.0 / range).powi(2).min(4.0);
-                    let p_drop = config.dropout + 0.6 * (1.0 - signal / 0.03).max(0.0);
-                    if unit(k ^ 0x5A) < p_drop {
-                        continue;
-                    }
-                    let intensity = (255.0 * reflectivity * (0.35 + 0.65 * cos_incidence)
-                        + 3.0 * unit_normal(k ^ 0x77))
-                    .clamp(0.0, 255.0);
-                    out.push(Point {
-                        x: (d_sensor[0] * range) as f32,
-                        y: (d_sensor[1] * range) as f32,
-                        z: (d_sensor[2] * range) as f32,
-                        intensity: intensity.round() as f32,
-                        ring: ring as u16,
-                        time: (t_fire + ring as f64 * LASER_INTERVAL_S) as f32,
-                    });
-                }
-            }
-            out
-        })
-        .collect()
+    Lidar::new(config, mount).sweep(scene, movers, base_pose, key)
 }
 
 #[cfg(test)]

@@ -6,7 +6,7 @@
 use crate::config::SimConfig;
 use crate::drivers::{self, DriverStyle};
 use crate::ground_truth::{Layout, MountTruth, SegmentTruth, WorldTruth};
-use crate::lidar;
+use crate::lidar::Lidar;
 use crate::log::{Channel, LogWriter};
 use crate::mechanisms::{self, MechanismCounts};
 use crate::odometry::VisualOdometry;
@@ -136,6 +136,7 @@ fn simulate_log(
     let t0_ns = EPOCH_NS + log_index as u64 * 3_600_000_000_000;
     let stamp = |t_s: f64| t0_ns + (t_s * 1e9).round() as u64;
     let mounts = true_mounts(config);
+    let lidars = mounts.map(|m| Lidar::new(&config.lidar, &m));
     let miscalibrated = config.calibration_fault.is_some();
 
     // Static transforms and the world's ground truth open the log.
@@ -291,8 +292,7 @@ fn simulate_log(
                     ^ ((segment_index as u64) << 20)
                     ^ ((scan_stamps.len() as u64) << 4)
                     ^ k as u64);
-                let points =
-                    lidar::sweep(&scene, &movers, &config.lidar, &mounts[k], &pose_at, key);
+                let points = lidars[k].sweep(&scene, &movers, &pose_at, key);
                 summary.points += points.len() as u64;
                 // Stamped at its first firing, logged when the revolution completes.
                 pending.push((

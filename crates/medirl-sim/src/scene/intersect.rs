@@ -4,9 +4,46 @@
 use crate::rng::unit;
 use crate::world::Shape;
 
+/// A shape prepared for many ray tests: a box keeps the sine and cosine of its yaw, which
+/// would otherwise be recomputed for every ray that reaches its coarse cell.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Solid {
+    shape: Shape,
+    yaw_sin_cos: (f64, f64),
+}
+
+impl From<Shape> for Solid {
+    fn from(shape: Shape) -> Self {
+        let yaw_sin_cos = match shape {
+            Shape::Box { yaw, .. } => yaw.sin_cos(),
+            _ => (0.0, 1.0),
+        };
+        Solid { shape, yaw_sin_cos }
+    }
+}
+
 /// Nearest intersection of a ray with a shape: (range, outward normal).
 pub fn intersect(shape: &Shape, o: [f64; 3], d: [f64; 3], key: u64) -> Option<(f64, [f64; 3])> {
-    match *shape {
+    Solid::from(*shape).intersect(o, d, key)
+}
+
+impl Solid {
+    /// Nearest intersection of a ray with the solid: (range, outward normal).
+    /// `key` decides whether a porous solid stops the ray.
+    pub fn intersect(&self, o: [f64; 3], d: [f64; 3], key: u64) -> Option<(f64, [f64; 3])> {
+        intersect_solid(self.shape, self.yaw_sin_cos, o, d, key)
+    }
+}
+
+#[inline]
+fn intersect_solid(
+    shape: Shape,
+    (s, c): (f64, f64),
+    o: [f64; 3],
+    d: [f64; 3],
+    key: u64,
+) -> Option<(f64, [f64; 3])> {
+    match shape {
         Shape::Cylinder {
             x,
             y,
@@ -48,11 +85,10 @@ pub fn intersect(shape: &Shape, o: [f64; 3], d: [f64; 3], key: u64) -> Option<(f
             y,
             half_length,
             half_width,
-            yaw,
             z0,
             z1,
+            ..
         } => {
-            let (s, c) = yaw.sin_cos();
             let (rx, ry) = (o[0] - x, o[1] - y);
             let lo = [rx * c + ry * s, -rx * s + ry * c, o[2]];
             let ld = [d[0] * c + d[1] * s, -d[0] * s + d[1] * c, d[2]];

@@ -1,15 +1,17 @@
 //! Ray casting against a world: a 2-D uniform grid of primitives over the height field.
-//! A ray walks the coarse grid (2 m cells) and only descends to the 0.1 m ground cells
-//! where it comes within reach of the ground, so most of a ray's length costs one bound
-//! check per coarse cell.
+//! A ray walks the coarse grid (4 m cells), tests the primitives of the cells it passes
+//! low enough to meet, and only descends to the 0.1 m ground cells once it comes down to
+//! the highest ground of a coarse cell, so most of a ray's length costs one bound check
+//! per coarse cell. The grid only saves work: any cell size gives the same hits (tested).
 
 mod intersect;
 
 use crate::world::{Material, Shape, World, GROUND_CELL_M};
-pub use intersect::intersect;
+pub use intersect::{intersect, Solid};
 
-/// Side of the coarse grid's cells.
-const COARSE_M: f64 = 2.0;
+/// Side of the coarse grid's cells. 4 m measured fastest on the benchmark world (2, 3,
+/// 5, 6 and 8 m were slower); any size gives the same hits.
+pub const COARSE_M: f64 = 4.0;
 
 /// Where a ray stopped: distance along the (unit) direction, surface normal and material.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -20,16 +22,21 @@ pub struct Hit {
 }
 
 /// Moving things (pedestrians) at one instant, bucketed in the coarse grid (a dense
-/// table: a hash lookup per coarse cell would cost more than the cylinder tests).
+/// table: a hash lookup per coarse cell would cost more than the cylinder tests), with
+/// the highest top in each cell so rays passing above skip the tests.
 #[derive(Default)]
 pub struct Movers {
-    shapes: Vec<Shape>,
+    shapes: Vec<Solid>,
     cells: Vec<Vec<u32>>,
+    top: Vec<f32>,
 }
 
 /// A world prepared for ray casting.
 pub struct Scene<'w> {
     pub world: &'w World,
+    coarse_m: f64,
+    /// The world's primitives prepared for ray tests, index for index.
+    solids: Vec<Solid>,
     rows: usize,
     cols: usize,
     /// Highest ground in each coarse cell.
@@ -45,13 +52,18 @@ pub struct Scene<'w> {
 impl<'w> Scene<'w> {
     /// Buckets the world's primitives and ground bounds into the coarse grid.
     pub fn new(world: &'w World) -> Self {
-        let cols = (world.width_m / COARSE_M).ceil() as usize;
-        let rows = (world.height_m / COARSE_M).ceil() as usize;
+        Self::with_coarse_cell(world, COARSE_M)
+    }
+
+    /// As [`Scene::new`] with coarse cells of side `coarse_m` (only speed depends on it).
+    pub fn with_coarse_cell(world: &'w World, coarse_m: f64) -> Self {
+        let cols = ((world.width_m / coarse_m).ceil() as usize).max(1);
+        let rows = ((world.height_m / coarse_m).ceil() as usize).max(1);
         let mut ground_max = vec![f32::NEG_INFINITY; rows * cols];
         let g = &world.ground;
         for row in 0..g.rows {
             for col in 0..g.cols {
-                let c = coarse_index(cols, rows, g.centre(row, col));
+                let c = coarse_index(coarse_m, cols, rows, g.centre(row, col));
                 ground_max[c] = ground_max[c].max(g.data[row * g.cols + col]);
             }
         }
@@ -59,7 +71,7 @@ impl<'w> Scene<'w> {
         let mut lists: Vec<Vec<u32>> = vec![Vec::new(); rows * cols];
         for (k, p) in world.primitives.iter().enumerate() {
             let (fp, [_, z1]) = p.shape.bounds();
-            for_coarse(cols, rows, fp, |c| {
+            for_coarse(coarse_m, cols, rows, fp, |c| {
                 lists[c].push(k as u32);
                 top[c] = top[c].max(z1 as f32);
             });
@@ -74,6 +86,12 @@ impl<'w> Scene<'w> {
         let global_top = top.iter().copied().fold(f32::NEG_INFINITY, f32::max) as f64;
         Scene {
             world,
+            coarse_m,
+            solids: world
+                .primitives
+                .iter()
+                .map(|p| Solid::from(p.shape))
+                .collect(),
             rows,
             cols,
             ground_max,
@@ -89,6 +107,7 @@ impl<'w> Scene<'w> {
         let mut movers = Movers {
             shapes: Vec::new(),
             cells: vec![Vec::new(); self.rows * self.cols],
+            top: vec![f32::NEG_INFINITY; self.rows * self.cols],
         };
         for p in &self.world.pedestrians {
             let [x, y] = p.position(t_s);
@@ -101,9 +120,12 @@ impl<'w> Scene<'w> {
                 z1: z + p.height_m,
             };
             let k = movers.shapes.len() as u32;
-            let (fp, _) = shape.bounds();
-            for_coarse(self.cols, self.rows, fp, |c| movers.cells[c].push(k));
-            movers.shapes.push(shape);
+            let (fp, [_, z1]) = shape.bounds();
+            for_coarse(self.coarse_m, self.cols, self.rows, fp, |c| {
+                movers.cells[c].push(k);
+                movers.top[c] = movers.top[c].max(z1 as f32);
+            });
+            movers.shapes.push(Solid::from(shape));
         }
         movers
     }
@@ -140,10 +162,11 @@ impl<'w> Scene<'w> {
         let mut t = t0;
         let p = |t: f64| [origin[0] + t * dir[0], origin[1] + t * dir[1]];
         let start = p(t0 + 1e-9);
-        let mut cx = ((start[0] / COARSE_M) as isize).clamp(0, self.cols as isize - 1);
-        let mut cy = ((start[1] / COARSE_M) as isize).clamp(0, self.rows as isize - 1);
+        let side = self.coarse_m;
+        let mut cx = ((start[0] / side) as isize).clamp(0, self.cols as isize - 1);
+        let mut cy = ((start[1] / side) as isize).clamp(0, self.rows as isize - 1);
         let (step_x, step_y) = (sign(dir[0]), sign(dir[1]));
-        let next_boundary = |c: isize, s: isize| (c + isize::from(s > 0)) as f64 * COARSE_M;
+        let next_boundary = |c: isize, s: isize| (c + isize::from(s > 0)) as f64 * side;
         let inv = |d: f64| {
             if d.abs() < 1e-12 {
                 f64::INFINITY
@@ -162,8 +185,11 @@ impl<'w> Scene<'w> {
         } else {
             (next_boundary(cy, step_y) - origin[1]) * iy
         };
-        let (t_delta_x, t_delta_y) = (COARSE_M * ix.abs(), COARSE_M * iy.abs());
+        let (t_delta_x, t_delta_y) = (side * ix.abs(), side * iy.abs());
         let mut best: Option<Hit> = None;
+        // The face through which the ray entered the current coarse cell, for a ray that
+        // meets a ground cell's side right at the coarse cell's edge.
+        let mut entered: [f64; 3] = [0.0, 0.0, 1.0];
         loop {
             let tb = t_max_x.min(t_max_y).min(t1);
             let c = cy as usize * self.cols + cx as usize;
@@ -174,27 +200,27 @@ impl<'w> Scene<'w> {
             }
             if zlo <= self.top[c] as f64 {
                 for &k in &self.items[self.starts[c] as usize..self.starts[c + 1] as usize] {
-                    let prim = &self.world.primitives[k as usize];
                     if let Some((range, normal)) =
-                        intersect(&prim.shape, origin, dir, key ^ (k as u64) << 40)
+                        self.solids[k as usize].intersect(origin, dir, key ^ (k as u64) << 40)
                     {
-                        if range >= t0 && best.is_none_or(|b| range < b.range_m) {
+                        if (t0..=t1).contains(&range) && best.is_none_or(|b| range < b.range_m) {
                             best = Some(Hit {
                                 range_m: range,
                                 normal,
-                                material: prim.material,
+                                material: self.world.primitives[k as usize].material,
                             });
                         }
                     }
                 }
             }
-            if zlo <= 2.5 + self.ground_max[c] as f64 {
+            if zlo <= movers.top.get(c).map_or(f64::NEG_INFINITY, |&z| z as f64) {
                 if let Some(list) = movers.cells.get(c) {
                     for &k in list {
                         if let Some((range, normal)) =
-                            intersect(&movers.shapes[k as usize], origin, dir, 0)
+                            movers.shapes[k as usize].intersect(origin, dir, 0)
                         {
-                            if range >= t0 && best.is_none_or(|b| range < b.range_m) {
+                            if (t0..=t1).contains(&range) && best.is_none_or(|b| range < b.range_m)
+                            {
                                 best = Some(Hit {
                                     range_m: range,
                                     normal,
@@ -205,9 +231,20 @@ impl<'w> Scene<'w> {
                     }
                 }
             }
-            if zlo <= self.ground_max[c] as f64 {
+            let ground_max = self.ground_max[c] as f64;
+            if zlo <= ground_max {
+                // No ground cell of this coarse cell rises above `ground_max`, so a
+                // descending ray can meet none before it comes down to that height.
+                // Starting there, mid-air, the ray lands on a cell's top (a rounding step
+                // below `ground_max` is still the top, not a side).
+                let (ta, face) = if za > ground_max && dir[2] < 0.0 {
+                    let ta = ((ground_max - origin[2]) / dir[2]).clamp(t, tb);
+                    (ta, [0.0, 0.0, 1.0])
+                } else {
+                    (t, entered)
+                };
                 let limit = best.map_or(tb, |b| b.range_m.min(tb));
-                if let Some(hit) = self.march_ground(origin, dir, t, limit, t0) {
+                if let Some(hit) = self.march_ground(origin, dir, ta, limit, t0, face) {
                     return Some(hit);
                 }
             }
@@ -223,9 +260,11 @@ impl<'w> Scene<'w> {
             if t_max_x < t_max_y {
                 cx += step_x;
                 t_max_x += t_delta_x;
+                entered = [-(step_x as f64), 0.0, 0.0];
             } else {
                 cy += step_y;
                 t_max_y += t_delta_y;
+                entered = [0.0, -(step_y as f64), 0.0];
             }
             if cx < 0 || cy < 0 || cx >= self.cols as isize || cy >= self.rows as isize {
                 return best;
@@ -235,7 +274,7 @@ impl<'w> Scene<'w> {
 
     /// Walks the 0.1 m ground cells between `ta` and `tb`: the ray either enters a cell
     /// below its surface (a vertical face: kerb, riser, terrace wall) or crosses the
-    /// surface inside the cell.
+    /// surface inside the cell. `entered` is the face the ray came in through at `ta`.
     fn march_ground(
         &self,
         o: [f64; 3],
@@ -243,6 +282,7 @@ impl<'w> Scene<'w> {
         ta: f64,
         tb: f64,
         t_start: f64,
+        entered: [f64; 3],
     ) -> Option<Hit> {
         let g = &self.world.ground;
         let cell = GROUND_CELL_M;
@@ -272,17 +312,19 @@ impl<'w> Scene<'w> {
         };
         let (tdx, tdy) = (cell * ix.abs(), cell * iy.abs());
         let mut t = ta;
-        let mut entered_face: [f64; 3] = [0.0, 0.0, 1.0];
+        let mut entered_face = entered;
         loop {
             let h = g.data[gy as usize * g.cols + gx as usize] as f64;
             let z_in = o[2] + t * d[2];
             let t_out = tmx.min(tmy).min(tb);
             if z_in < h {
                 if t > t_start + 1e-6 {
+                    // The face belongs to the cell entered (the point lies on its edge).
+                    let [x, y] = g.centre(gy as usize, gx as usize);
                     return Some(Hit {
                         range_m: t,
                         normal: entered_face,
-                        material: self.world.ground_material(o[0] + t * d[0], o[1] + t * d[1]),
+                        material: self.world.ground_material(x, y),
                     });
                 }
             } else if d[2] < 0.0 {
@@ -326,17 +368,17 @@ fn sign(v: f64) -> isize {
     }
 }
 
-fn coarse_index(cols: usize, rows: usize, [x, y]: [f64; 2]) -> usize {
-    let c = ((x / COARSE_M) as usize).min(cols - 1);
-    let r = ((y / COARSE_M) as usize).min(rows - 1);
+fn coarse_index(side: f64, cols: usize, rows: usize, [x, y]: [f64; 2]) -> usize {
+    let c = ((x / side) as usize).min(cols - 1);
+    let r = ((y / side) as usize).min(rows - 1);
     r * cols + c
 }
 
-fn for_coarse(cols: usize, rows: usize, fp: [f64; 4], mut f: impl FnMut(usize)) {
-    let c0 = (fp[0] / COARSE_M).floor().max(0.0) as usize;
-    let r0 = (fp[1] / COARSE_M).floor().max(0.0) as usize;
-    let c1 = ((fp[2] / COARSE_M).floor().max(0.0) as usize).min(cols - 1);
-    let r1 = ((fp[3] / COARSE_M).floor().max(0.0) as usize).min(rows - 1);
+fn for_coarse(side: f64, cols: usize, rows: usize, fp: [f64; 4], mut f: impl FnMut(usize)) {
+    let c0 = (fp[0] / side).floor().max(0.0) as usize;
+    let r0 = (fp[1] / side).floor().max(0.0) as usize;
+    let c1 = ((fp[2] / side).floor().max(0.0) as usize).min(cols - 1);
+    let r1 = ((fp[3] / side).floor().max(0.0) as usize).min(rows - 1);
     for r in r0..=r1.max(r0).min(rows - 1) {
         for c in c0.min(cols - 1)..=c1 {
             f(r * cols + c);
@@ -436,6 +478,59 @@ mod tests {
                 1
             )
             .is_none());
+    }
+
+    /// The coarse grid is an acceleration structure only: with 4 m cells, 2 m cells and a
+    /// single cell over the whole world (every primitive tested, the ground marched from
+    /// the highest ground of the world down) every ray of a sweep, in a generated world
+    /// with kerbs, trees, buildings and pedestrians, meets the same surface at the same
+    /// range (to 1 nm: the walks add boundary distances in different orders), with the
+    /// same normal and material.
+    #[test]
+    fn hits_do_not_depend_on_the_coarse_grid() {
+        use crate::config::{SimConfig, SMALL_TEST_CONFIG};
+        let c = SimConfig::parse(SMALL_TEST_CONFIG, "t").unwrap();
+        let w = crate::world::generate::generate(&c.world, c.seed);
+        let scenes = [4.0, 2.0, w.width_m.max(w.height_m)].map(|m| Scene::with_coarse_cell(&w, m));
+        let movers = scenes.each_ref().map(|s| s.movers_at(3.0));
+        let (mut hits, mut rays) = (0, 0);
+        for &[x, y] in w.destinations.iter().take(3) {
+            // Off the grid's corners: destinations lie on whole metres, and a ray from a
+            // corner at 45° passes exactly through every cell corner, where the walks
+            // may, equally rightly, step into either side cell first.
+            let (x, y) = (x + 0.0137, y + 0.0291);
+            let origin = [x, y, w.ground_height(x, y) + 1.9];
+            for j in 0..720 {
+                let azimuth = std::f64::consts::TAU * j as f64 / 720.0;
+                for ring in 0..crate::lidar::LASERS {
+                    let el = crate::lidar::elevation_deg(ring).to_radians();
+                    let d = [el.cos() * azimuth.cos(), el.cos() * azimuth.sin(), el.sin()];
+                    let key = (j * 64 + ring) as u64;
+                    let cast = |k: usize| scenes[k].cast(origin, d, 100.0, &movers[k], key);
+                    let reference = cast(2);
+                    for k in 0..2 {
+                        let got = cast(k);
+                        let same = match (got, reference) {
+                            (None, None) => true,
+                            (Some(a), Some(b)) => {
+                                (a.range_m - b.range_m).abs() < 1e-9
+                                    && a.normal == b.normal
+                                    && a.material == b.material
+                            }
+                            _ => false,
+                        };
+                        assert!(
+                            same,
+                            "ray {j}/{ring} from {origin:?}: {got:?} vs one cell {reference:?}"
+                        );
+                    }
+                    rays += 1;
+                    hits += usize::from(reference.is_some_and(|h| h.range_m <= 100.0));
+                }
+            }
+        }
+        // The rays met the world (the comparison is not of misses) and never beyond 100 m.
+        assert!(hits > rays / 2, "{hits} of {rays}");
     }
 
     #[test]
