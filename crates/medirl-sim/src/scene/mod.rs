@@ -160,75 +160,49 @@ impl<'w> Scene<'w> {
             return None;
         }
         let mut t = t0;
-        let p = |t: f64| [origin[0] + t * dir[0], origin[1] + t * dir[1]];
-        let start = p(t0 + 1e-9);
-        let side = self.coarse_m;
-        let mut cx = ((start[0] / side) as isize).clamp(0, self.cols as isize - 1);
-        let mut cy = ((start[1] / side) as isize).clamp(0, self.rows as isize - 1);
-        let (step_x, step_y) = (sign(dir[0]), sign(dir[1]));
-        let next_boundary = |c: isize, s: isize| (c + isize::from(s > 0)) as f64 * side;
-        let inv = |d: f64| {
-            if d.abs() < 1e-12 {
-                f64::INFINITY
-            } else {
-                1.0 / d
-            }
-        };
-        let (ix, iy) = (inv(dir[0]), inv(dir[1]));
-        let mut t_max_x = if step_x == 0 {
-            f64::INFINITY
-        } else {
-            (next_boundary(cx, step_x) - origin[0]) * ix
-        };
-        let mut t_max_y = if step_y == 0 {
-            f64::INFINITY
-        } else {
-            (next_boundary(cy, step_y) - origin[1]) * iy
-        };
-        let (t_delta_x, t_delta_y) = (side * ix.abs(), side * iy.abs());
+        let start = [
+            origin[0] + (t0 + 1e-9) * dir[0],
+            origin[1] + (t0 + 1e-9) * dir[1],
+        ];
+        let mut walk = GridWalk::new(origin, dir, start, self.coarse_m, self.cols, self.rows);
         let mut best: Option<Hit> = None;
         // The face through which the ray entered the current coarse cell, for a ray that
         // meets a ground cell's side right at the coarse cell's edge.
         let mut entered: [f64; 3] = [0.0, 0.0, 1.0];
         loop {
-            let tb = t_max_x.min(t_max_y).min(t1);
-            let c = cy as usize * self.cols + cx as usize;
+            let tb = walk.t_exit().min(t1);
+            let c = walk.cell[1] as usize * self.cols + walk.cell[0] as usize;
             let (za, zb) = (origin[2] + t * dir[2], origin[2] + tb * dir[2]);
             let zlo = za.min(zb);
             if dir[2] >= 0.0 && za > self.global_top {
                 return best;
             }
+            let mut consider = |hit: Option<(f64, [f64; 3])>, material: Material| {
+                if let Some((range_m, normal)) = hit {
+                    if (t0..=t1).contains(&range_m) && best.is_none_or(|b| range_m < b.range_m) {
+                        best = Some(Hit {
+                            range_m,
+                            normal,
+                            material,
+                        });
+                    }
+                }
+            };
             if zlo <= self.top[c] as f64 {
                 for &k in &self.items[self.starts[c] as usize..self.starts[c + 1] as usize] {
-                    if let Some((range, normal)) =
-                        self.solids[k as usize].intersect(origin, dir, key ^ (k as u64) << 40)
-                    {
-                        if (t0..=t1).contains(&range) && best.is_none_or(|b| range < b.range_m) {
-                            best = Some(Hit {
-                                range_m: range,
-                                normal,
-                                material: self.world.primitives[k as usize].material,
-                            });
-                        }
-                    }
+                    let k = k as usize;
+                    consider(
+                        self.solids[k].intersect(origin, dir, key ^ (k as u64) << 40),
+                        self.world.primitives[k].material,
+                    );
                 }
             }
             if zlo <= movers.top.get(c).map_or(f64::NEG_INFINITY, |&z| z as f64) {
-                if let Some(list) = movers.cells.get(c) {
-                    for &k in list {
-                        if let Some((range, normal)) =
-                            movers.shapes[k as usize].intersect(origin, dir, 0)
-                        {
-                            if (t0..=t1).contains(&range) && best.is_none_or(|b| range < b.range_m)
-                            {
-                                best = Some(Hit {
-                                    range_m: range,
-                                    normal,
-                                    material: Material::Person,
-                                });
-                            }
-                        }
-                    }
+                for &k in movers.cells.get(c).into_iter().flatten() {
+                    consider(
+                        movers.shapes[k as usize].intersect(origin, dir, 0),
+                        Material::Person,
+                    );
                 }
             }
             let ground_max = self.ground_max[c] as f64;
@@ -248,25 +222,12 @@ impl<'w> Scene<'w> {
                     return Some(hit);
                 }
             }
-            if let Some(b) = best {
-                if b.range_m <= tb {
-                    return best;
-                }
-            }
-            if tb >= t1 {
+            if best.is_some_and(|b| b.range_m <= tb) || tb >= t1 {
                 return best;
             }
             t = tb;
-            if t_max_x < t_max_y {
-                cx += step_x;
-                t_max_x += t_delta_x;
-                entered = [-(step_x as f64), 0.0, 0.0];
-            } else {
-                cy += step_y;
-                t_max_y += t_delta_y;
-                entered = [0.0, -(step_y as f64), 0.0];
-            }
-            if cx < 0 || cy < 0 || cx >= self.cols as isize || cy >= self.rows as isize {
+            entered = walk.advance();
+            if !walk.inside(self.cols, self.rows) {
                 return best;
             }
         }
@@ -285,42 +246,19 @@ impl<'w> Scene<'w> {
         entered: [f64; 3],
     ) -> Option<Hit> {
         let g = &self.world.ground;
-        let cell = GROUND_CELL_M;
-        let px = o[0] + ta * d[0];
-        let py = o[1] + ta * d[1];
-        let mut gx = ((px / cell) as isize).clamp(0, g.cols as isize - 1);
-        let mut gy = ((py / cell) as isize).clamp(0, g.rows as isize - 1);
-        let (sx, sy) = (sign(d[0]), sign(d[1]));
-        let inv = |v: f64| {
-            if v.abs() < 1e-12 {
-                f64::INFINITY
-            } else {
-                1.0 / v
-            }
-        };
-        let (ix, iy) = (inv(d[0]), inv(d[1]));
-        let nb = |c: isize, s: isize| (c + isize::from(s > 0)) as f64 * cell;
-        let mut tmx = if sx == 0 {
-            f64::INFINITY
-        } else {
-            (nb(gx, sx) - o[0]) * ix
-        };
-        let mut tmy = if sy == 0 {
-            f64::INFINITY
-        } else {
-            (nb(gy, sy) - o[1]) * iy
-        };
-        let (tdx, tdy) = (cell * ix.abs(), cell * iy.abs());
+        let start = [o[0] + ta * d[0], o[1] + ta * d[1]];
+        let mut walk = GridWalk::new(o, d, start, GROUND_CELL_M, g.cols, g.rows);
         let mut t = ta;
         let mut entered_face = entered;
         loop {
-            let h = g.data[gy as usize * g.cols + gx as usize] as f64;
+            let [gx, gy] = walk.cell.map(|c| c as usize);
+            let h = g.data[gy * g.cols + gx] as f64;
             let z_in = o[2] + t * d[2];
-            let t_out = tmx.min(tmy).min(tb);
+            let t_out = walk.t_exit().min(tb);
             if z_in < h {
                 if t > t_start + 1e-6 {
                     // The face belongs to the cell entered (the point lies on its edge).
-                    let [x, y] = g.centre(gy as usize, gx as usize);
+                    let [x, y] = g.centre(gy, gx);
                     return Some(Hit {
                         range_m: t,
                         normal: entered_face,
@@ -342,19 +280,66 @@ impl<'w> Scene<'w> {
                 return None;
             }
             t = t_out;
-            if tmx < tmy {
-                gx += sx;
-                tmx += tdx;
-                entered_face = [-(sx as f64), 0.0, 0.0];
-            } else {
-                gy += sy;
-                tmy += tdy;
-                entered_face = [0.0, -(sy as f64), 0.0];
-            }
-            if gx < 0 || gy < 0 || gx >= g.cols as isize || gy >= g.rows as isize {
+            entered_face = walk.advance();
+            if !walk.inside(g.cols, g.rows) {
                 return None;
             }
         }
+    }
+}
+
+/// A ray's walk through a grid of square cells (Amanatides & Woo): the cell it is in,
+/// the distances at which it next crosses a vertical and a horizontal cell edge, and the
+/// distance between successive crossings of each.
+struct GridWalk {
+    cell: [isize; 2],
+    step: [isize; 2],
+    t_next: [f64; 2],
+    t_delta: [f64; 2],
+}
+
+impl GridWalk {
+    /// The walk of the ray `o + t·d` from the point `start` on it, over `cols` × `rows`
+    /// cells of side `side` from the origin (a start on the grid's edge is clamped in).
+    fn new(o: [f64; 3], d: [f64; 3], start: [f64; 2], side: f64, cols: usize, rows: usize) -> Self {
+        let extent = [cols, rows];
+        let mut walk = GridWalk {
+            cell: [0; 2],
+            step: [0; 2],
+            t_next: [f64::INFINITY; 2],
+            t_delta: [f64::INFINITY; 2],
+        };
+        for axis in 0..2 {
+            walk.cell[axis] = ((start[axis] / side) as isize).clamp(0, extent[axis] as isize - 1);
+            walk.step[axis] = sign(d[axis]);
+            if walk.step[axis] != 0 {
+                let inv = 1.0 / d[axis];
+                let edge = (walk.cell[axis] + isize::from(walk.step[axis] > 0)) as f64 * side;
+                walk.t_next[axis] = (edge - o[axis]) * inv;
+                walk.t_delta[axis] = side * inv.abs();
+            }
+        }
+        walk
+    }
+
+    /// Where the ray leaves the current cell.
+    fn t_exit(&self) -> f64 {
+        self.t_next[0].min(self.t_next[1])
+    }
+
+    /// Steps into the next cell; returns the outward normal of the face entered by.
+    fn advance(&mut self) -> [f64; 3] {
+        let axis = usize::from(self.t_next[0] >= self.t_next[1]);
+        self.cell[axis] += self.step[axis];
+        self.t_next[axis] += self.t_delta[axis];
+        let mut face = [0.0; 3];
+        face[axis] = -(self.step[axis] as f64);
+        face
+    }
+
+    fn inside(&self, cols: usize, rows: usize) -> bool {
+        let [x, y] = self.cell;
+        x >= 0 && y >= 0 && (x as usize) < cols && (y as usize) < rows
     }
 }
 
