@@ -178,18 +178,7 @@ fn decode_points(
     if rows == 0 || columns == 0 {
         return Ok(());
     }
-    let needed = {
-        (rows - 1)
-            .checked_mul(row_step)
-            .and_then(|v| v.checked_add(columns.checked_mul(layout.point_step)?))
-            .unwrap_or(usize::MAX)
-    };
-    if needed > data.len() || (rows > 1 && row_step < columns * layout.point_step) {
-        return Err(DecodeError::DataTooShort {
-            len: data.len(),
-            needed,
-        });
-    }
+    check_point_data(data.len(), rows, columns, row_step, layout.point_step)?;
     let stamp_s = cloud.stamp_ns as f64 * 1e-9;
     cloud.points.reserve(rows * columns);
     let be = layout.big_endian;
@@ -254,8 +243,76 @@ fn time_offset_s(field: &PointField, point: &[u8], be: bool, stamp_s: f64) -> f6
     }
 }
 
-/// Decodes a CDR `sensor_msgs/msg/PointCloud2`.
-pub fn decode_point_cloud2(message: &[u8]) -> Result<Cloud, DecodeError> {
+/// A CDR `sensor_msgs/msg/PointCloud2` with its header and field table read and its point
+/// data left in place: for reading fields the static map does not need (ring, intensity).
+#[derive(Clone, Debug)]
+pub struct PointCloud2<'a> {
+    pub stamp_ns: i64,
+    pub frame_id: String,
+    pub height: usize,
+    pub width: usize,
+    /// The fields with a known datatype and a count of at least one.
+    pub fields: Vec<PointField>,
+    pub big_endian: bool,
+    pub point_step: usize,
+    pub row_step: usize,
+    pub data: &'a [u8],
+}
+
+impl PointCloud2<'_> {
+    /// The field called `name`.
+    pub fn field(&self, name: &str) -> Option<&PointField> {
+        self.fields.iter().find(|f| f.name == name)
+    }
+
+    /// Each point's bytes (`point_step` of them), row by row; `height × width` of them
+    /// once [`PointCloud2::check_data`] has passed.
+    pub fn points(&self) -> impl Iterator<Item = &[u8]> + '_ {
+        (0..self.height).flat_map(move |row| {
+            self.data[(row * self.row_step).min(self.data.len())..]
+                .chunks_exact(self.point_step.max(1))
+                .take(self.width)
+        })
+    }
+
+    /// `field` of one point from [`PointCloud2::points`]; None where the field does not
+    /// fit inside the point.
+    pub fn value(&self, point: &[u8], field: &PointField) -> Option<f64> {
+        let bytes = point.get(field.offset..field.offset + field.datatype.size())?;
+        Some(field.datatype.read(bytes, self.big_endian))
+    }
+
+    /// Whether the data holds `height × width` points of `point_step` bytes.
+    pub fn check_data(&self) -> Result<(), DecodeError> {
+        if self.height == 0 || self.width == 0 {
+            return Ok(());
+        }
+        let len = self.data.len();
+        check_point_data(len, self.height, self.width, self.row_step, self.point_step)
+    }
+}
+
+/// Whether `len` bytes hold `rows` (≥ 1) rows of `columns` (≥ 1) points of `point_step`
+/// bytes, rows starting every `row_step` bytes.
+fn check_point_data(
+    len: usize,
+    rows: usize,
+    columns: usize,
+    row_step: usize,
+    point_step: usize,
+) -> Result<(), DecodeError> {
+    let needed = (rows - 1)
+        .checked_mul(row_step)
+        .and_then(|v| v.checked_add(columns.checked_mul(point_step)?))
+        .unwrap_or(usize::MAX);
+    if needed > len || (rows > 1 && row_step < columns * point_step) {
+        return Err(DecodeError::DataTooShort { len, needed });
+    }
+    Ok(())
+}
+
+/// Reads a CDR `sensor_msgs/msg/PointCloud2`'s header and field table.
+pub fn parse_point_cloud2(message: &[u8]) -> Result<PointCloud2<'_>, DecodeError> {
     let mut r = CdrReader::new(message)?;
     let header = read_header(&mut r)?;
     let height = r.u32()? as usize;
@@ -293,13 +350,36 @@ pub fn decode_point_cloud2(message: &[u8]) -> Result<Cloud, DecodeError> {
     let point_step = r.u32()? as usize;
     let row_step = r.u32()? as usize;
     let data = r.byte_sequence()?;
-    let layout = PointLayout::new(&fields, point_step, big_endian)?;
-    let mut cloud = Cloud {
+    Ok(PointCloud2 {
         stamp_ns: header.stamp_ns,
         frame_id: header.frame_id,
+        height,
+        width,
+        fields,
+        big_endian,
+        point_step,
+        row_step,
+        data,
+    })
+}
+
+/// Decodes a CDR `sensor_msgs/msg/PointCloud2`.
+pub fn decode_point_cloud2(message: &[u8]) -> Result<Cloud, DecodeError> {
+    let message = parse_point_cloud2(message)?;
+    let layout = PointLayout::new(&message.fields, message.point_step, message.big_endian)?;
+    let mut cloud = Cloud {
+        stamp_ns: message.stamp_ns,
+        frame_id: message.frame_id,
         ..Cloud::default()
     };
-    decode_points(&layout, data, height, width, row_step, &mut cloud)?;
+    decode_points(
+        &layout,
+        message.data,
+        message.height,
+        message.width,
+        message.row_step,
+        &mut cloud,
+    )?;
     Ok(cloud)
 }
 
@@ -382,6 +462,47 @@ mod tests {
             offset,
             datatype,
         }
+    }
+
+    /// The field table gives the fields the static map skips (ring, intensity) in any
+    /// layout: shuffled order, padding, organised rows padded with NaN, big-endian.
+    #[test]
+    fn a_parsed_cloud_reads_ring_and_intensity_in_any_layout() {
+        use crate::testlog::{encode_point_cloud2, CloudLayout};
+        let points: Vec<[f32; 4]> = (0..45)
+            .map(|i| [i as f32, -(i as f32), 0.5 * i as f32, 0.001 * i as f32])
+            .collect();
+        let layout = CloudLayout {
+            field_order: vec!["time", "ring", "x", "intensity", "z", "y"],
+            padding: 5,
+            organised_width: Some(16),
+            big_endian: true,
+        };
+        let message = encode_point_cloud2(7, "lidar", &points, &layout);
+        let cloud = parse_point_cloud2(&message).unwrap();
+        cloud.check_data().unwrap();
+        assert_eq!((cloud.height, cloud.width, cloud.point_step), (3, 16, 27));
+        let [x, z, ring, intensity] =
+            ["x", "z", "ring", "intensity"].map(|n| cloud.field(n).unwrap());
+        let read: Vec<[f64; 4]> = cloud
+            .points()
+            .map(|p| [x, z, ring, intensity].map(|f| cloud.value(p, f).unwrap()))
+            .collect();
+        assert_eq!(read.len(), 48);
+        for (slot, r) in read.iter().enumerate() {
+            assert_eq!(r[2], (slot % 32) as f64, "ring of point {slot}");
+            assert_eq!(r[3], 100.0);
+            match points.get(slot) {
+                Some(p) => assert_eq!([r[0], r[1]], [p[0] as f64, p[2] as f64]),
+                None => assert!(r[0].is_nan(), "organised padding is NaN"),
+            }
+        }
+        let mut truncated = cloud.clone();
+        truncated.data = &cloud.data[..cloud.data.len() - 1];
+        assert!(matches!(
+            truncated.check_data(),
+            Err(DecodeError::DataTooShort { .. })
+        ));
     }
 
     #[test]

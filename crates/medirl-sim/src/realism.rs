@@ -10,6 +10,7 @@ use crate::scene::Scene;
 use crate::simulate::nominal_mount;
 use crate::world::generate::generate;
 use medirl_core::picture::Image;
+use medirl_data::pointcloud::{parse_point_cloud2, PointField};
 use serde::Serialize;
 use std::time::Instant;
 use thiserror::Error;
@@ -22,7 +23,9 @@ pub enum RealismError {
     #[error("no sensor_msgs/msg/PointCloud2 message with cdr encoding")]
     NoCloud,
     #[error("malformed PointCloud2: {0}")]
-    Malformed(&'static str),
+    Malformed(String),
+    #[error("malformed PointCloud2: {0}")]
+    Decode(#[from] medirl_data::DecodeError),
 }
 
 /// A cloud read from a log.
@@ -57,131 +60,48 @@ pub fn read_first_cloud(mcap_bytes: &[u8]) -> Result<RealCloud, RealismError> {
     Err(RealismError::NoCloud)
 }
 
-/// A little-endian CDR reader over one message.
-struct Cdr<'a> {
-    b: &'a [u8],
-    pos: usize,
-}
-
-impl<'a> Cdr<'a> {
-    fn align(&mut self, n: usize) {
-        let off = self.pos - 4;
-        self.pos += (n - off % n) % n;
-    }
-    fn take(&mut self, n: usize) -> Result<&'a [u8], RealismError> {
-        let s = self
-            .b
-            .get(self.pos..self.pos + n)
-            .ok_or(RealismError::Malformed("truncated"))?;
-        self.pos += n;
-        Ok(s)
-    }
-    fn u32(&mut self) -> Result<u32, RealismError> {
-        self.align(4);
-        Ok(u32::from_le_bytes(
-            self.take(4)?.try_into().expect("4 bytes"),
-        ))
-    }
-    fn u8(&mut self) -> Result<u8, RealismError> {
-        Ok(self.take(1)?[0])
-    }
-    fn string(&mut self) -> Result<String, RealismError> {
-        let n = self.u32()? as usize;
-        let s = self.take(n)?;
-        Ok(String::from_utf8_lossy(s.strip_suffix(&[0]).unwrap_or(s)).into_owned())
-    }
-}
-
-#[derive(Clone, Copy)]
-struct Field {
-    offset: usize,
-    datatype: u8,
-}
-
-fn read_field(data: &[u8], f: Field) -> Option<f64> {
-    let o = f.offset;
-    Some(match f.datatype {
-        1 => *data.get(o)? as i8 as f64,
-        2 => *data.get(o)? as f64,
-        3 => i16::from_le_bytes(data.get(o..o + 2)?.try_into().ok()?) as f64,
-        4 => u16::from_le_bytes(data.get(o..o + 2)?.try_into().ok()?) as f64,
-        5 => i32::from_le_bytes(data.get(o..o + 4)?.try_into().ok()?) as f64,
-        6 => u32::from_le_bytes(data.get(o..o + 4)?.try_into().ok()?) as f64,
-        7 => f32::from_le_bytes(data.get(o..o + 4)?.try_into().ok()?) as f64,
-        8 => f64::from_le_bytes(data.get(o..o + 8)?.try_into().ok()?),
-        _ => return None,
-    })
-}
-
-/// Decodes a CDR PointCloud2 into points, using whatever offsets and types its fields
-/// declare. A missing ring is recovered from the point's elevation.
+/// Decodes a CDR PointCloud2 into points with medirl-data's reader, using whatever
+/// offsets and types its fields declare. A missing ring is recovered from the point's
+/// elevation; missing intensity and time read as 0.
 fn decode_point_cloud2(msg: &[u8]) -> Result<(String, Vec<String>, Vec<Point>), RealismError> {
-    if msg.len() < 4 || msg[1] != 1 {
-        return Err(RealismError::Malformed("not little-endian CDR"));
-    }
-    let mut r = Cdr { b: msg, pos: 4 };
-    r.u32()?;
-    r.u32()?;
-    let frame_id = r.string()?;
-    let height = r.u32()? as usize;
-    let width = r.u32()? as usize;
-    let n_fields = r.u32()? as usize;
-    let mut fields = std::collections::BTreeMap::new();
-    let mut names = Vec::new();
-    for _ in 0..n_fields {
-        let name = r.string()?;
-        let offset = r.u32()? as usize;
-        let datatype = r.u8()?;
-        r.u32()?;
-        names.push(name.clone());
-        fields.insert(name, Field { offset, datatype });
-    }
-    let big_endian = r.u8()? != 0;
-    if big_endian {
-        return Err(RealismError::Malformed("big-endian point data"));
-    }
-    let point_step = r.u32()? as usize;
-    r.u32()?;
-    let len = r.u32()? as usize;
-    let data = r.take(len)?;
-    let get = |name: &str| fields.get(name).copied();
-    let (Some(fx), Some(fy), Some(fz)) = (get("x"), get("y"), get("z")) else {
-        return Err(RealismError::Malformed("no x, y, z fields"));
+    let cloud = parse_point_cloud2(msg)?;
+    cloud.check_data()?;
+    let names = cloud.fields.iter().map(|f| f.name.clone()).collect();
+    let [Some(fx), Some(fy), Some(fz)] = ["x", "y", "z"].map(|n| cloud.field(n)) else {
+        return Err(RealismError::Malformed("no x, y, z fields".into()));
     };
-    if point_step == 0 || data.len() < height * width * point_step {
-        return Err(RealismError::Malformed(
-            "data shorter than height × width × point_step",
-        ));
-    }
-    let mut points = Vec::with_capacity(height * width);
-    for k in 0..height * width {
-        let p = &data[k * point_step..(k + 1) * point_step];
-        let (Some(x), Some(y), Some(z)) = (read_field(p, fx), read_field(p, fy), read_field(p, fz))
+    let (ring, intensity, time) = (
+        cloud.field("ring"),
+        cloud.field("intensity"),
+        cloud.field("time"),
+    );
+    let mut points = Vec::with_capacity(cloud.height * cloud.width);
+    for p in cloud.points() {
+        let (Some(x), Some(y), Some(z)) =
+            (cloud.value(p, fx), cloud.value(p, fy), cloud.value(p, fz))
         else {
-            return Err(RealismError::Malformed("a field lies outside point_step"));
+            return Err(RealismError::Malformed(
+                "a field lies outside point_step".into(),
+            ));
         };
         if !(x.is_finite() && y.is_finite() && z.is_finite()) {
             continue;
         }
-        let ring = get("ring")
-            .and_then(|f| read_field(p, f))
-            .map(|v| v as u16)
-            .unwrap_or_else(|| {
-                let el = z.atan2(x.hypot(y)).to_degrees();
-                ((el + 30.67) / (41.34 / 31.0)).round().clamp(0.0, 31.0) as u16
-            });
+        let optional = |f: Option<&PointField>| f.and_then(|f| cloud.value(p, f));
+        let ring = optional(ring).map(|v| v as u16).unwrap_or_else(|| {
+            let el = z.atan2(x.hypot(y)).to_degrees();
+            ((el + 30.67) / (41.34 / 31.0)).round().clamp(0.0, 31.0) as u16
+        });
         points.push(Point {
             x: x as f32,
             y: y as f32,
             z: z as f32,
-            intensity: get("intensity")
-                .and_then(|f| read_field(p, f))
-                .unwrap_or(0.0) as f32,
+            intensity: optional(intensity).unwrap_or(0.0) as f32,
             ring,
-            time: get("time").and_then(|f| read_field(p, f)).unwrap_or(0.0) as f32,
+            time: optional(time).unwrap_or(0.0) as f32,
         });
     }
-    Ok((frame_id, names, points))
+    Ok((cloud.frame_id, names, points))
 }
 
 /// The world of the realism check and the benchmark: 120 m of paths, plazas and trees.
