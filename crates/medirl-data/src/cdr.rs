@@ -162,15 +162,23 @@ pub fn read_header(reader: &mut CdrReader<'_>) -> Result<Header, DecodeError> {
     })
 }
 
-/// Writes CDR, for the test-log builder and tests: the mirror image of [`CdrReader`].
+/// Writes CDR (XCDR1, as ROS 2's rmw layers use): the mirror image of [`CdrReader`]. The
+/// simulator's messages and the test-log builder are written with it.
 pub struct CdrWriter {
     data: Vec<u8>,
     little_endian: bool,
 }
 
 impl CdrWriter {
+    /// Starts a message with the CDR_LE or CDR_BE encapsulation header.
     pub fn new(little_endian: bool) -> Self {
-        let data = vec![0, u8::from(little_endian), 0, 0];
+        Self::with_capacity(little_endian, 64)
+    }
+
+    /// Starts a message with room for `capacity` bytes after the header.
+    pub fn with_capacity(little_endian: bool, capacity: usize) -> Self {
+        let mut data = Vec::with_capacity(HEADER_LEN + capacity);
+        data.extend_from_slice(&[0, u8::from(little_endian), 0, 0]);
         Self {
             data,
             little_endian,
@@ -185,6 +193,10 @@ impl CdrWriter {
 
     pub fn u8(&mut self, v: u8) {
         self.data.push(v);
+    }
+
+    pub fn bool(&mut self, v: bool) {
+        self.data.push(u8::from(v));
     }
 
     pub fn u32(&mut self, v: u32) {
@@ -236,6 +248,20 @@ impl CdrWriter {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Byte-exact, so a mistake shared by the writer and the reader cannot hide.
+    #[test]
+    fn doubles_align_to_eight_after_the_header_and_strings_carry_their_nul() {
+        let mut w = CdrWriter::new(true);
+        w.u8(1);
+        w.f64(2.0);
+        let b = w.finish();
+        assert_eq!(b.len(), 4 + 8 + 8);
+        assert_eq!(&b[12..20], &2.0f64.to_le_bytes());
+        let mut w = CdrWriter::new(true);
+        w.string("map");
+        assert_eq!(w.finish(), [0, 1, 0, 0, 4, 0, 0, 0, b'm', b'a', b'p', 0]);
+    }
 
     #[test]
     fn round_trips_both_byte_orders_with_alignment() {

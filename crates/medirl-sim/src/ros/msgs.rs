@@ -2,9 +2,9 @@
 //! x, y, z, intensity, ring, time layout), tf2_msgs/TFMessage and nav_msgs/Odometry —
 //! with their `ros2msg` schema texts as rosbag2 stores them.
 
-use super::cdr::CdrWriter;
 use crate::lidar::Point;
 use crate::pose::Pose3;
+use medirl_data::cdr::CdrWriter;
 
 /// Bytes per point: x, y, z, intensity (f32), ring (u16), time (f32), packed.
 pub const POINT_STEP: usize = 22;
@@ -81,14 +81,12 @@ pub fn offered_qos_profiles(latched: bool) -> String {
 }
 
 fn header(w: &mut CdrWriter, stamp_ns: u64, frame_id: &str) {
-    w.i32((stamp_ns / 1_000_000_000) as i32);
-    w.u32((stamp_ns % 1_000_000_000) as u32);
-    w.string(frame_id);
+    w.header(stamp_ns as i64, frame_id);
 }
 
 /// An unorganised PointCloud2 (height 1) of `points`.
 pub fn point_cloud2(stamp_ns: u64, frame_id: &str, points: &[Point]) -> Vec<u8> {
-    let mut w = CdrWriter::with_capacity(points.len() * POINT_STEP + 256);
+    let mut w = CdrWriter::with_capacity(true, points.len() * POINT_STEP + 256);
     header(&mut w, stamp_ns, frame_id);
     w.u32(1);
     w.u32(points.len() as u32);
@@ -119,7 +117,7 @@ pub fn point_cloud2(stamp_ns: u64, frame_id: &str, points: &[Point]) -> Vec<u8> 
         data.extend_from_slice(&p.ring.to_le_bytes());
         data.extend_from_slice(&p.time.to_le_bytes());
     }
-    w.bytes(&data);
+    w.byte_sequence(&data);
     // Lost returns are left out, not stored as NaN, so every point is valid.
     w.bool(true);
     w.finish()
@@ -135,7 +133,7 @@ pub struct Transform<'a> {
 
 /// A TFMessage holding `transforms`.
 pub fn tf_message(transforms: &[Transform]) -> Vec<u8> {
-    let mut w = CdrWriter::new();
+    let mut w = CdrWriter::new(true);
     w.u32(transforms.len() as u32);
     for t in transforms {
         header(&mut w, t.stamp_ns, t.parent);
@@ -159,7 +157,7 @@ pub fn odometry(
     speed_m_s: f64,
     yaw_rate: f64,
 ) -> Vec<u8> {
-    let mut w = CdrWriter::new();
+    let mut w = CdrWriter::new(true);
     header(&mut w, stamp_ns, frame_id);
     w.string(child);
     for v in pose.xyz {
