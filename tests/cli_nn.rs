@@ -320,3 +320,209 @@ fn bad_training_files_exit_with_code_2() {
         assert!(!out.exists());
     }
 }
+
+/// A 12 × 14 dataset directory: channel `small` in [0, 1], channel `count` in the hundreds
+/// (so standardisation matters), demonstrations from the bottom row upward; the test
+/// samples carry ground truth with a column outside the world. Returns the train maps.
+fn write_dataset(dir: &Path, test_samples: usize) -> Vec<Vec<f32>> {
+    use medirl_core::Cell;
+    use medirl_data::ground_truth::{SampleTruth, UNKNOWN};
+    use medirl_data::shard::{ShardHeader, ShardSample, ShardWriter};
+    let (rows, cols) = (12, 14);
+    let header = ShardHeader {
+        rows,
+        cols,
+        cell_size_m: 0.25,
+        channel_names: vec!["small".into(), "count".into()],
+    };
+    std::fs::create_dir_all(dir).unwrap();
+    let sample = |k: usize, truth: bool| {
+        let features: Vec<f32> = (0..2 * rows * cols)
+            .map(|i| {
+                let v = ((i * 31 + k * 17) % 97) as f32 / 97.0;
+                if i < rows * cols {
+                    v
+                } else {
+                    300.0 * v + 50.0
+                }
+            })
+            .collect();
+        // Up from (11, 2 + k), one column over every third row.
+        let mut cells = vec![Cell::new(rows - 1, 2 + k)];
+        for r in (2..rows - 1).rev() {
+            let last = *cells.last().unwrap();
+            let col = if r % 3 == 0 { last.col + 1 } else { last.col };
+            cells.push(Cell::new(r, col));
+        }
+        if k == 1 {
+            // Back through its last cell: the reader ends it at the first visit.
+            let last = *cells.last().unwrap();
+            cells.push(Cell::new(last.row - 1, last.col));
+            cells.push(last);
+        }
+        let ground_truth = truth.then(|| SampleTruth {
+            hidden_cost: (0..rows * cols)
+                .map(|i| {
+                    if i % cols == 0 {
+                        f32::NAN
+                    } else {
+                        1.0 + (i % 5) as f32
+                    }
+                })
+                .collect(),
+            traversable: (0..rows * cols)
+                .map(|i| if i % cols == 0 { UNKNOWN } else { 1 })
+                .collect(),
+        });
+        ShardSample {
+            start_ns: k as i64,
+            features,
+            cells,
+            source_log: "log.mcap".into(),
+            driver_id: "3".into(),
+            cut: false,
+            ground_truth,
+        }
+    };
+    let mut train_maps = Vec::new();
+    let mut w = ShardWriter::create(&dir.join("train.shard"), header.clone()).unwrap();
+    for k in 0..6 {
+        let s = sample(k, false);
+        train_maps.push(s.features.clone());
+        w.push(&s).unwrap();
+    }
+    w.finish().unwrap();
+    let mut w = ShardWriter::create(&dir.join("test.shard"), header).unwrap();
+    for k in 0..test_samples {
+        w.push(&sample(6 + k % 4, true)).unwrap();
+    }
+    w.finish().unwrap();
+    train_maps
+}
+
+const SHARD_TRAINING: &str = r#"
+[training]
+epochs = 1
+batch_size = 4
+iterations = 40
+[training.network]
+preset = "small"
+initial_cost = 3.0
+[[training.network.layers]]
+name = "conv1"
+op = { conv = { out_channels = 4, kernel_size = 3 } }
+[[training.network.layers]]
+name = "out"
+op = { conv = { out_channels = 1, kernel_size = 1, relu_bn = false } }
+"#;
+
+#[test]
+fn train_on_shards_records_the_standardisation_infer_applies_and_scores_the_hidden_cost() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let train_maps = write_dataset(&data, 3);
+    let config = dir.path().join("t.toml");
+    std::fs::write(&config, SHARD_TRAINING).unwrap();
+    let out = dir.path().join("run");
+    let stdout = run_ok(
+        medirl()
+            .args(["train", "--config"])
+            .arg(&config)
+            .arg("--dataset")
+            .arg(&data)
+            .arg("--out")
+            .arg(&out),
+    );
+    let summary: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(summary["train_demonstrations"], 6, "{summary}");
+    assert_eq!(summary["held_out_demonstrations"], 3);
+    assert!(
+        summary["held_out_nll"].as_f64().unwrap().is_finite(),
+        "{summary}"
+    );
+    assert!(
+        summary["held_out_nll_constant_cost"]["nll"]
+            .as_f64()
+            .unwrap()
+            > 0.0
+    );
+    let hidden = &summary["hidden_cost"];
+    assert_eq!(hidden["samples"], 3, "{summary}");
+    let r = hidden["rank_correlation"].as_f64().unwrap();
+    assert!((-1.0..=1.0).contains(&r), "{summary}");
+    assert!(hidden["nll_best_scale"]["nll"].as_f64().unwrap() > 0.0);
+
+    // The weights carry the training split's per-channel mean and population spread.
+    let bytes = std::fs::read(out.join("weights.safetensors")).unwrap();
+    let s = weights::read_standardisation(&bytes).unwrap().unwrap();
+    assert_eq!(s.channels, ["small", "count"]);
+    let plane = 12 * 14;
+    for c in 0..2 {
+        let values: Vec<f64> = train_maps
+            .iter()
+            .flat_map(|m| m[c * plane..(c + 1) * plane].iter().map(|&v| f64::from(v)))
+            .collect();
+        let mean = values.iter().sum::<f64>() / values.len() as f64;
+        let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / values.len() as f64;
+        assert!(
+            (f64::from(s.mean[c]) - mean).abs() < 1e-4 * mean.abs().max(1.0),
+            "{s:?}"
+        );
+        assert!(
+            (f64::from(s.std[c]) - var.sqrt()).abs() < 1e-4 * var.sqrt(),
+            "{s:?}"
+        );
+    }
+
+    // infer takes raw features and standardises them as training did.
+    let raw = &train_maps[0];
+    let f = dir.path().join("f.npy");
+    write_npy(&f, &[2, 12, 14], raw);
+    let inferred = dir.path().join("inferred");
+    run_ok(
+        medirl()
+            .args(["infer", "--backend", "cpu", "--weights"])
+            .arg(out.join("weights.safetensors"))
+            .arg("--features")
+            .arg(&f)
+            .arg("--out")
+            .arg(&inferred),
+    );
+    let (_, cost) = read_npy(&inferred.join("cost.npy"));
+    let cpu = CpuBackend::new();
+    let mut net: Network<CpuBackend> = weights::from_safetensors(&cpu, &bytes).unwrap();
+    let mut standardised = raw.clone();
+    s.apply(&mut standardised, plane);
+    let x = cpu
+        .tensor(Shape4::new(1, 2, 12, 14), &standardised)
+        .unwrap();
+    let expected = cpu.to_host(&net.cost(&cpu, x).unwrap()).unwrap();
+    assert_eq!(cost, expected);
+
+    // An empty test split, and a synthetic-only key, are refused before any output.
+    let empty = dir.path().join("empty");
+    write_dataset(&empty, 0);
+    let never = dir.path().join("never");
+    let msg = run_input_error(
+        medirl()
+            .args(["train", "--config"])
+            .arg(&config)
+            .arg("--dataset")
+            .arg(&empty)
+            .arg("--out")
+            .arg(&never),
+    );
+    assert!(msg.contains("test.shard holds no samples"), "{msg}");
+    std::fs::write(&config, format!("held_out_maps = 2\n{SHARD_TRAINING}")).unwrap();
+    let msg = run_input_error(
+        medirl()
+            .args(["train", "--config"])
+            .arg(&config)
+            .arg("--dataset")
+            .arg(&data)
+            .arg("--out")
+            .arg(&never),
+    );
+    assert!(msg.contains("held_out_maps"), "{msg}");
+    assert!(!never.exists());
+}

@@ -8,7 +8,8 @@ use crate::output::StagedDir;
 use crate::select::BackendKind;
 use anyhow::{Context, Result};
 use clap::Args;
-use medirl_core::nn::{weights, LayerBackend, Network, Shape4};
+use medirl_core::nn::weights::{self, Standardisation};
+use medirl_core::nn::{LayerBackend, Network, Shape4};
 use medirl_core::picture::Image;
 use medirl_core::CpuBackend;
 use std::path::{Path, PathBuf};
@@ -32,11 +33,23 @@ pub struct InferArgs {
     force: bool,
 }
 
-/// Reads a network from a safetensors file; every problem with the file exits with code 2.
-pub fn read_network(path: &Path) -> Result<Network<CpuBackend>> {
+/// Reads a network and the input standardisation it was trained with (if any) from a
+/// safetensors file; every problem with the file exits with code 2.
+pub fn read_network(path: &Path) -> Result<(Network<CpuBackend>, Option<Standardisation>)> {
     let name = path.display();
     let bytes = std::fs::read(path).map_err(input(format!("{name}: cannot read")))?;
-    weights::from_safetensors(&CpuBackend::new(), &bytes).map_err(input(name))
+    let network = weights::from_safetensors(&CpuBackend::new(), &bytes).map_err(input(&name))?;
+    let standardisation = weights::read_standardisation(&bytes).map_err(input(&name))?;
+    if let Some(s) = &standardisation {
+        let channels = network.architecture().input_channels;
+        if s.mean.len() != channels {
+            input_bail!(
+                "{name}: the input standardisation has {} channels, the network {channels}",
+                s.mean.len()
+            );
+        }
+    }
+    Ok((network, standardisation))
 }
 
 /// Reads `[C][H][W]` or `[N][C][H][W]` features, refusing non-finite values.
@@ -74,8 +87,8 @@ fn read_features(path: &Path) -> Result<(Shape4, Vec<f32>, bool)> {
 }
 
 pub fn run(args: InferArgs) -> Result<()> {
-    let mut network = read_network(&args.weights)?;
-    let (shape, features, batched) = read_features(&args.features)?;
+    let (mut network, standardisation) = read_network(&args.weights)?;
+    let (shape, mut features, batched) = read_features(&args.features)?;
     let expected = network.architecture().input_channels;
     if shape.channels != expected {
         input_bail!(
@@ -91,6 +104,10 @@ pub fn run(args: InferArgs) -> Result<()> {
             "note: the network's layers run on the CPU reference backend (the GPU backend has \
              no network layers yet)"
         );
+    }
+    // Raw features, as `dataset export` writes them: standardised as in training.
+    if let Some(s) = &standardisation {
+        s.apply(&mut features, shape.plane());
     }
     let out = StagedDir::new(&args.out, args.force)?;
     let cpu = CpuBackend::new();

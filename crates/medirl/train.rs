@@ -1,25 +1,34 @@
-//! `medirl train`: train a network by MaxEnt deep IRL from a TOML file; the data source
-//! is the synthetic world (`[synthetic]`) until the dataset shards exist.
+//! `medirl train`: train a network by MaxEnt deep IRL from a TOML file, on dataset shards
+//! (`--dataset DIR`, from `medirl dataset build`) or on the config's synthetic world, then
+//! score it on the held-out demonstrations against reference cost maps.
 
 use crate::input_error::{input, InputError};
 use crate::output::StagedDir;
 use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use medirl_core::nn::weights;
+use medirl_core::metrics::rank_correlation;
+use medirl_core::nn::weights::{self, Standardisation};
 use medirl_core::train::config::describe_toml_error;
 use medirl_core::train::synthetic::{generate, SyntheticConfig};
 use medirl_core::train::{evaluate, mean_nll_under_reward, Dataset, TrainConfig, Trainer};
 use medirl_core::{Backend, CpuBackend};
+use medirl_data::ground_truth::SampleTruth;
+use medirl_data::training::{channel_statistics, known_cells, read_training_set};
 use serde::{Deserialize, Serialize};
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Args, Debug)]
 pub struct TrainArgs {
-    /// Training file: `[training]` (every hyper-parameter) and `[synthetic]` (the data).
+    /// Training file: `[training]` (every hyper-parameter) and, without --dataset,
+    /// `[synthetic]` (the data).
     #[arg(long, value_name = "T.toml")]
     config: PathBuf,
+    /// Train on DIR/train.shard and evaluate on DIR/test.shard (`medirl dataset build`)
+    /// instead of the config's synthetic world.
+    #[arg(long, value_name = "DIR")]
+    dataset: Option<PathBuf>,
     /// Output directory: weights.safetensors, history.json, summary.json.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
@@ -39,17 +48,69 @@ pub struct TrainFile {
     pub held_out_maps: Option<usize>,
 }
 
+/// What the held-out demonstrations are scored against besides the learned cost.
+enum Truth {
+    /// The synthetic world's true reward of each test sample, `[row][col]`.
+    Reward(Vec<Vec<f32>>),
+    /// The simulator's hidden cost per test sample, where the logs had ground truth.
+    HiddenCost(Vec<Option<SampleTruth>>),
+}
+
+/// Training and test data, ready for the network.
+struct Prepared {
+    source: String,
+    train: Dataset,
+    test: Dataset,
+    standardisation: Option<Standardisation>,
+    truth: Truth,
+}
+
+/// Constant costs tried for the flat-cost reference: the best of them is what a planner
+/// that sees nothing but distance achieves.
+const CONSTANT_COSTS: [f32; 5] = [0.1, 0.3, 1.0, 3.0, 10.0];
+/// Scales tried on the hidden cost (per metre) for its reference NLL: the drivers plan on
+/// it at their own Boltzmann temperature, which the shards do not carry.
+const HIDDEN_COST_SCALES: [f32; 6] = [0.5, 1.0, 2.0, 5.0, 10.0, 20.0];
+
+#[derive(Serialize)]
+struct Reference {
+    /// The constant cost or the scale on the hidden cost that scored best.
+    parameter: f32,
+    nll: f64,
+}
+
+#[derive(Serialize)]
+struct HiddenCostSummary {
+    /// Held-out samples carrying ground truth.
+    samples: usize,
+    /// Mean over those samples of the Spearman rank correlation between the learned and
+    /// the hidden cost on the cells inside the world.
+    rank_correlation: Option<f64>,
+    /// Mean held-out NLL under the hidden cost times the best of HIDDEN_COST_SCALES
+    /// (cells outside the world take the sample's highest hidden cost).
+    nll_best_scale: Option<Reference>,
+}
+
 #[derive(Serialize)]
 struct Summary {
     /// Training runs on the CPU reference (network and MDP) so far.
     backend: String,
     adapter: String,
+    /// "synthetic" or the dataset directory.
+    data: String,
     architecture: String,
     train_demonstrations: usize,
     held_out_demonstrations: usize,
     steps: u64,
     held_out_nll: f64,
-    held_out_nll_true_reward: f64,
+    /// Mean held-out NLL under the best constant cost of CONSTANT_COSTS.
+    held_out_nll_constant_cost: Reference,
+    /// Synthetic world only: the mean held-out NLL under the true reward.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    held_out_nll_true_reward: Option<f64>,
+    /// Dataset with ground truth only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    hidden_cost: Option<HiddenCostSummary>,
 }
 
 fn subset(data: &Dataset, keep: impl Fn(usize) -> bool) -> Dataset {
@@ -64,13 +125,7 @@ fn subset(data: &Dataset, keep: impl Fn(usize) -> bool) -> Dataset {
     }
 }
 
-pub fn run(args: TrainArgs) -> Result<()> {
-    let name = args.config.display().to_string();
-    let text =
-        std::fs::read_to_string(&args.config).map_err(input(format!("{name}: cannot read")))?;
-    let file: TrainFile = toml::from_str(&text)
-        .map_err(|e| InputError(format!("{name}: {}", describe_toml_error(&text, &e))))?;
-    file.training.check().map_err(input(&name))?;
+fn synthetic(file: &TrainFile, name: &str) -> Result<Prepared> {
     let held_out = file
         .held_out_maps
         .unwrap_or((file.synthetic.maps / 5).max(1));
@@ -81,16 +136,101 @@ pub fn run(args: TrainArgs) -> Result<()> {
         ))
         .into());
     }
-    let out = StagedDir::new(&args.out, args.force)?;
     let world = generate(&file.synthetic).map_err(input(format!("{name}: [synthetic]")))?;
     // The last `held_out` maps are never trained on.
     let first_held_out = file.synthetic.maps - held_out;
     let train = subset(&world.dataset, |m| m < first_held_out);
     let test = subset(&world.dataset, |m| m >= first_held_out);
+    let truth = test
+        .samples
+        .iter()
+        .map(|s| world.true_cost[s.map].iter().map(|c| -c).collect())
+        .collect();
+    Ok(Prepared {
+        source: "synthetic".into(),
+        train,
+        test,
+        standardisation: None,
+        truth: Truth::Reward(truth),
+    })
+}
+
+fn shards(dir: &Path, file: &TrainFile, name: &str) -> Result<Prepared> {
+    if file.held_out_maps.is_some() {
+        return Err(InputError(format!(
+            "{name}: held_out_maps is for the synthetic world; with --dataset the held-out \
+             samples are {}/test.shard",
+            dir.display()
+        ))
+        .into());
+    }
+    let read = |split: &str| {
+        let path = dir.join(format!("{split}.shard"));
+        read_training_set(&path).map_err(input(format!("--dataset {}", dir.display())))
+    };
+    let mut train = read("train")?;
+    let mut test = read("test")?;
+    for (split, set) in [("train", &train), ("test", &test)] {
+        if set.dataset.samples.is_empty() {
+            return Err(InputError(format!(
+                "{}/{split}.shard holds no samples (a larger dataset, or `dataset build \
+                 --test-percent`, gives it some)",
+                dir.display()
+            ))
+            .into());
+        }
+    }
+    if (test.dataset.shape, &test.channel_names) != (train.dataset.shape, &train.channel_names) {
+        return Err(InputError(format!(
+            "{}: test.shard's grid or channels ({}×{}, {:?}) differ from train.shard's ({}×{}, {:?})",
+            dir.display(),
+            test.dataset.shape.height,
+            test.dataset.shape.width,
+            test.channel_names,
+            train.dataset.shape.height,
+            train.dataset.shape.width,
+            train.channel_names
+        ))
+        .into());
+    }
+    // Features in metres, counts and 0/1 flags differ by orders of magnitude: each channel
+    // is standardised with the training split's statistics, recorded in the weights.
+    let (mean, std) = channel_statistics(&train.dataset);
+    let standardisation = Standardisation {
+        channels: train.channel_names.clone(),
+        mean,
+        std,
+    };
+    let plane = train.dataset.shape.cells();
+    for map in train.dataset.maps.iter_mut().chain(&mut test.dataset.maps) {
+        standardisation.apply(map, plane);
+    }
+    Ok(Prepared {
+        source: dir.display().to_string(),
+        train: train.dataset,
+        test: test.dataset,
+        standardisation: Some(standardisation),
+        truth: Truth::HiddenCost(test.truth),
+    })
+}
+
+pub fn run(args: TrainArgs) -> Result<()> {
+    let name = args.config.display().to_string();
+    let text =
+        std::fs::read_to_string(&args.config).map_err(input(format!("{name}: cannot read")))?;
+    let file: TrainFile = toml::from_str(&text)
+        .map_err(|e| InputError(format!("{name}: {}", describe_toml_error(&text, &e))))?;
+    file.training.check().map_err(input(&name))?;
+    let data = match &args.dataset {
+        Some(dir) => shards(dir, &file, &name)?,
+        None => synthetic(&file, &name)?,
+    };
+    let out = StagedDir::new(&args.out, args.force)?;
     let config = file.training;
     let cpu = CpuBackend::new();
-    let mut trainer = Trainer::new(&cpu, config.clone(), train.channels).map_err(input(&name))?;
-    let steps_per_epoch = train.samples.len().div_ceil(config.batch_size);
+    let mut trainer =
+        Trainer::new(&cpu, config.clone(), data.train.channels).map_err(input(&name))?;
+    let steps_per_epoch = data.train.samples.len().div_ceil(config.batch_size);
     let bar = ProgressBar::new((steps_per_epoch * config.epochs) as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} steps, {msg} [{elapsed} < {eta}]")
@@ -98,30 +238,17 @@ pub fn run(args: TrainArgs) -> Result<()> {
     );
     let mut history = Vec::new();
     trainer
-        .train(&cpu, &train, |report| {
+        .train(&cpu, &data.train, |report| {
             bar.set_message(format!("NLL {:.3}", report.nll));
             bar.inc(1);
             history.push(report);
         })
         .map_err(input(&name))?;
     bar.finish_and_clear();
-    let samples: Vec<usize> = (0..test.samples.len()).collect();
-    let (_, nll) = evaluate(
-        &cpu,
-        &mut trainer.network,
-        &test,
-        &samples,
-        config.discount,
-        config.iterations,
-    )?;
-    let (_, spec) = test.batch(&cpu, &samples, config.discount, config.iterations)?;
-    let true_reward: Vec<f32> = test
-        .samples
-        .iter()
-        .flat_map(|s| world.true_cost[s.map].iter().map(|c| -c))
-        .collect();
-    let true_nll = mean_nll_under_reward(&cpu, &spec, &true_reward)?;
-    let bytes = weights::to_safetensors(&cpu, &trainer.network)?;
+    let scores = score_held_out(&cpu, &mut trainer, &data, &config)?;
+
+    let bytes =
+        weights::to_safetensors_with(&cpu, &trainer.network, data.standardisation.as_ref())?;
     let mut w = out.create("weights.safetensors")?;
     w.write_all(&bytes).context("writing weights.safetensors")?;
     w.flush().context("writing weights.safetensors")?;
@@ -131,16 +258,136 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let summary = Summary {
         backend: info.backend,
         adapter: info.adapter,
+        data: data.source.clone(),
         architecture: trainer.network.architecture().name.clone(),
-        train_demonstrations: train.samples.len(),
-        held_out_demonstrations: test.samples.len(),
+        train_demonstrations: data.train.samples.len(),
+        held_out_demonstrations: data.test.samples.len(),
         steps: history.len() as u64,
-        held_out_nll: nll,
-        held_out_nll_true_reward: true_nll,
+        held_out_nll: scores.nll,
+        held_out_nll_constant_cost: scores.constant,
+        held_out_nll_true_reward: scores.true_reward,
+        hidden_cost: scores.hidden_cost,
     };
     out.write_json("summary.json", &summary)?;
     let dir = out.commit()?;
     println!("{}", serde_json::to_string(&summary)?);
     eprintln!("wrote {}", dir.display());
     Ok(())
+}
+
+struct Scores {
+    nll: f64,
+    constant: Reference,
+    true_reward: Option<f64>,
+    hidden_cost: Option<HiddenCostSummary>,
+}
+
+/// Running sums of per-chunk mean NLLs, weighted by the chunk's sample count.
+#[derive(Default)]
+struct Mean {
+    sum: f64,
+    count: usize,
+}
+
+impl Mean {
+    fn add(&mut self, mean: f64, count: usize) {
+        self.sum += mean * count as f64;
+        self.count += count;
+    }
+
+    fn get(&self) -> Option<f64> {
+        (self.count > 0).then(|| self.sum / self.count as f64)
+    }
+}
+
+/// The learned cost's held-out NLL and the references, a mini-batch of held-out samples
+/// at a time so memory does not grow with the test split.
+fn score_held_out(
+    cpu: &CpuBackend,
+    trainer: &mut Trainer<CpuBackend>,
+    data: &Prepared,
+    config: &TrainConfig,
+) -> Result<Scores> {
+    let test = &data.test;
+    let plane = test.shape.cells();
+    let mut learned = Mean::default();
+    let mut constant: Vec<Mean> = CONSTANT_COSTS.iter().map(|_| Mean::default()).collect();
+    let mut scaled: Vec<Mean> = HIDDEN_COST_SCALES.iter().map(|_| Mean::default()).collect();
+    let mut true_reward = Mean::default();
+    let mut correlation = Mean::default();
+    let mut with_truth = 0;
+    let bar = ProgressBar::new(test.samples.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} held-out samples scored")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let all: Vec<usize> = (0..test.samples.len()).collect();
+    for chunk in all.chunks(config.batch_size) {
+        let (discount, iterations) = (config.discount, config.iterations);
+        let (cost, nll) = evaluate(cpu, &mut trainer.network, test, chunk, discount, iterations)?;
+        learned.add(nll, chunk.len());
+        let (_, spec) = test.batch(cpu, chunk, discount, iterations)?;
+        for (c, mean) in CONSTANT_COSTS.iter().zip(&mut constant) {
+            let reward = vec![-c; chunk.len() * plane];
+            mean.add(mean_nll_under_reward(cpu, &spec, &reward)?, chunk.len());
+        }
+        match &data.truth {
+            Truth::Reward(rewards) => {
+                let reward: Vec<f32> = chunk.iter().flat_map(|&i| rewards[i].clone()).collect();
+                true_reward.add(mean_nll_under_reward(cpu, &spec, &reward)?, chunk.len());
+            }
+            Truth::HiddenCost(truth) => {
+                // Only the samples that carry ground truth enter these references.
+                let have: Vec<usize> = (0..chunk.len())
+                    .filter(|&k| truth[chunk[k]].is_some())
+                    .collect();
+                with_truth += have.len();
+                let mut hidden = Vec::with_capacity(have.len() * plane);
+                for &k in &have {
+                    let t = truth[chunk[k]].as_ref().expect("filtered above");
+                    let known: Vec<usize> = known_cells(t).collect();
+                    let learned_cost = &cost[k * plane..(k + 1) * plane];
+                    let pick = |v: &[f32]| known.iter().map(|&i| v[i]).collect::<Vec<f32>>();
+                    if let Some(r) = rank_correlation(&pick(learned_cost), &pick(&t.hidden_cost)) {
+                        correlation.add(r, 1);
+                    }
+                    let highest = known.iter().map(|&i| t.hidden_cost[i]).fold(0f32, f32::max);
+                    hidden.extend(t.hidden_cost.iter().map(|&c| {
+                        if c.is_finite() {
+                            c
+                        } else {
+                            highest
+                        }
+                    }));
+                }
+                let subset: Vec<usize> = have.iter().map(|&k| chunk[k]).collect();
+                if !subset.is_empty() {
+                    let (_, spec) = test.batch(cpu, &subset, discount, iterations)?;
+                    for (s, mean) in HIDDEN_COST_SCALES.iter().zip(&mut scaled) {
+                        let reward: Vec<f32> = hidden.iter().map(|c| -c * s).collect();
+                        mean.add(mean_nll_under_reward(cpu, &spec, &reward)?, subset.len());
+                    }
+                }
+            }
+        }
+        bar.inc(chunk.len() as u64);
+    }
+    bar.finish_and_clear();
+    let best = |params: &[f32], means: &[Mean]| {
+        params
+            .iter()
+            .zip(means)
+            .filter_map(|(&p, m)| m.get().map(|nll| Reference { parameter: p, nll }))
+            .min_by(|a, b| a.nll.total_cmp(&b.nll))
+    };
+    Ok(Scores {
+        nll: learned.get().unwrap_or(f64::NAN),
+        constant: best(&CONSTANT_COSTS, &constant).context("no held-out samples")?,
+        true_reward: true_reward.get(),
+        hidden_cost: matches!(data.truth, Truth::HiddenCost(_)).then(|| HiddenCostSummary {
+            samples: with_truth,
+            rank_correlation: correlation.get(),
+            nll_best_scale: best(&HIDDEN_COST_SCALES, &scaled),
+        }),
+    })
 }

@@ -73,7 +73,8 @@ pub fn demonstration_at(
             [q[0], q[1]]
         })
         .collect();
-    let (cells, kept_length_m, cut) = cells_along(&in_map, map);
+    let (mut cells, kept_length_m, cut) = cells_along(&in_map, map);
+    let kept_length_m = kept_length_m.min(cut_at_first_goal_visit(&mut cells, map.cell_size_m));
     if kept_length_m < config.min_length_m.min(config.length_m) || cells.len() < 2 {
         return Err(DemoSkip::LeavesGrid);
     }
@@ -106,6 +107,33 @@ pub fn cells_along(path: &[[f64; 2]], map: &MapConfig) -> (Vec<Cell>, f64, bool)
         }
     }
     (cells, kept_length_m, false)
+}
+
+/// The MDP's goal is absorbing, so a path that passes through its last cell before it ends
+/// (a loop, a manoeuvre back and forth) ends at the first visit: cuts `cells` there.
+/// Returns the length of what is left, counting √2 cells for a diagonal step, in metres
+/// for cells of `cell_m` (infinite when nothing was cut).
+pub fn cut_at_first_goal_visit(cells: &mut Vec<Cell>, cell_m: f64) -> f64 {
+    let Some(&goal) = cells.last() else {
+        return f64::INFINITY;
+    };
+    let first = cells.iter().position(|&c| c == goal).unwrap_or(0);
+    if first + 1 == cells.len() {
+        return f64::INFINITY;
+    }
+    cells.truncate(first + 1);
+    cells
+        .windows(2)
+        .map(|w| {
+            let diagonal = w[0].row != w[1].row && w[0].col != w[1].col;
+            if diagonal {
+                std::f64::consts::SQRT_2
+            } else {
+                1.0
+            }
+        })
+        .sum::<f64>()
+        * cell_m
 }
 
 /// Appends the cells of a straight 8-connected line from `from` (already in `cells`) to `to`.
@@ -162,6 +190,18 @@ mod tests {
         assert!(!cut);
         let expected: Vec<Cell> = (0..=4).map(|k| Cell::new(75 - k, 50 + k)).collect();
         assert_eq!(cells, expected);
+    }
+
+    #[test]
+    fn a_path_through_its_goal_before_its_end_ends_at_the_first_visit() {
+        let c = |r, c| Cell::new(r, c);
+        let mut cells = vec![c(5, 5), c(4, 5), c(3, 6), c(3, 7), c(4, 6), c(3, 6)];
+        let left = cut_at_first_goal_visit(&mut cells, 0.25);
+        assert_eq!(cells, [c(5, 5), c(4, 5), c(3, 6)]);
+        assert!((left - 0.25 * (1.0 + std::f64::consts::SQRT_2)).abs() < 1e-12);
+        let mut straight = vec![c(0, 0), c(0, 1)];
+        assert_eq!(cut_at_first_goal_visit(&mut straight, 0.25), f64::INFINITY);
+        assert_eq!(straight.len(), 2);
     }
 
     #[test]

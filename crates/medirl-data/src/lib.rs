@@ -1,6 +1,7 @@
 //! From logs to training data: MCAP and rosbag2 ingestion, static maps, demonstrations
 //! and dataset shards. The modules follow the data flow:
-//! [`log`] → [`pointcloud`] / [`pose`] → [`static_map`] + [`demonstration`] → [`shard`].
+//! [`log`] → [`pointcloud`] / [`pose`] → [`static_map`] + [`demonstration`] → [`shard`]
+//! → [`training`].
 
 pub mod cdr;
 pub mod error;
@@ -22,3 +23,4 @@ pub mod split;
 pub mod static_map;
 pub mod survey;
 pub mod testlog;
+pub mod training;

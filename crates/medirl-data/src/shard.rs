@@ -33,6 +33,12 @@ pub enum ShardError {
         offset: u64,
         problem: String,
     },
+    #[error("{}: sample {index}: {problem}", file.display())]
+    Sample {
+        file: PathBuf,
+        index: u64,
+        problem: String,
+    },
 }
 
 /// What every sample of a shard shares.

@@ -152,6 +152,30 @@ impl<B: LayerBackend> Network<B> {
         }
     }
 
+    /// Sets the output layer's bias so that a zero pre-activation gives cost `cost`
+    /// (bias = softplus⁻¹(cost) = ln(e^cost − 1)). The output layer must be a conv
+    /// without ReLU and batch norm, as in every preset.
+    pub fn set_initial_cost(&mut self, backend: &B, cost: f64) -> Result<(), NnError> {
+        let last = self.layers.len().saturating_sub(1);
+        let name = self
+            .architecture
+            .layers
+            .last()
+            .map(|l| l.name.clone())
+            .unwrap_or_default();
+        match self.layers.get_mut(last) {
+            Some(Some(conv)) if conv.batch_norm.is_none() => {
+                let bias = cost.exp_m1().ln();
+                let n = LayerBackend::to_host(backend, &conv.bias)?.len();
+                conv.bias = backend.tensor(Shape4::vector(n), &vec![B::Scalar::of(bias); n])?;
+                Ok(())
+            }
+            _ => Err(NnError::Weights(format!(
+                "initial_cost needs the output layer {name:?} to be a conv without relu_bn"
+            ))),
+        }
+    }
+
     pub fn architecture(&self) -> &Architecture {
         &self.architecture
     }
@@ -345,5 +369,40 @@ impl<B: LayerBackend> Network<B> {
     pub fn cost(&mut self, backend: &B, input: B::Tensor) -> Result<B::Tensor, NnError> {
         let tape = self.forward(backend, input, Mode::Inference)?;
         backend.softplus(tape.output())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cpu::CpuBackend;
+
+    /// With zero features every hidden activation is zero (zero conv, batch norm at its
+    /// initial running statistics, ReLU), so the cost is the output bias's softplus alone.
+    #[test]
+    fn the_initial_cost_is_the_cost_of_a_blank_map() {
+        let b = CpuBackend::new();
+        for preset in ["fcn", "pool-fcn", "ms-fcn"] {
+            let arch = Architecture::preset(preset, 3).unwrap();
+            let mut net: Network<CpuBackend> = Network::initialise(&b, arch, 2).unwrap();
+            net.set_initial_cost(&b, 3.0).unwrap();
+            let x = b.tensor(Shape4::new(1, 3, 6, 5), &[0.0; 90]).unwrap();
+            let cost = b.to_host(&net.cost(&b, x).unwrap()).unwrap();
+            assert!(
+                cost.iter().all(|c| (c - 3.0).abs() < 1e-5),
+                "{preset}: {cost:?}"
+            );
+        }
+        let mut arch = Architecture::preset("fcn", 3).unwrap();
+        if let Some(last) = arch.layers.last_mut() {
+            last.op = Op::Conv {
+                out_channels: 1,
+                kernel_size: 1,
+                relu_bn: true,
+            };
+        }
+        let mut net: Network<CpuBackend> = Network::initialise(&b, arch, 2).unwrap();
+        let err = net.set_initial_cost(&b, 3.0).unwrap_err().to_string();
+        assert!(err.contains("relu_bn"), "{err}");
     }
 }

@@ -19,6 +19,59 @@ use std::collections::HashMap;
 pub const ARCHITECTURE_KEY: &str = "medirl.architecture";
 /// Metadata key holding batch norm's ε.
 pub const EPSILON_KEY: &str = "medirl.batch_norm_epsilon";
+/// Metadata key holding the input standardisation as JSON, when the network was trained
+/// on standardised features.
+pub const STANDARDISATION_KEY: &str = "medirl.input_standardisation";
+
+/// What the features were transformed by before they reached the network in training:
+/// channel `c` became `(x − mean[c]) / std[c]`. Inference must do the same.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Standardisation {
+    /// The channels' names, in order (empty when unknown).
+    pub channels: Vec<String>,
+    pub mean: Vec<f32>,
+    pub std: Vec<f32>,
+}
+
+impl Standardisation {
+    /// Standardises `[..][C][H][W]` features with `plane = H·W` cells per channel.
+    pub fn apply(&self, features: &mut [f32], plane: usize) {
+        let channels = self.mean.len();
+        for (i, values) in features.chunks_mut(plane).enumerate() {
+            let c = i % channels;
+            let (m, s) = (self.mean[c], self.std[c]);
+            for v in values {
+                *v = (*v - m) / s;
+            }
+        }
+    }
+}
+
+/// Reads the input standardisation from safetensors bytes; None when the file has none.
+pub fn read_standardisation(bytes: &[u8]) -> Result<Option<Standardisation>, NnError> {
+    let (_, metadata) =
+        SafeTensors::read_metadata(bytes).map_err(|e| bad(format!("not safetensors: {e}")))?;
+    let Some(json) = metadata
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get(STANDARDISATION_KEY))
+    else {
+        return Ok(None);
+    };
+    let s: Standardisation = serde_json::from_str(json)
+        .map_err(|e| bad(format!("metadata {STANDARDISATION_KEY:?}: {e}")))?;
+    let valid = s.mean.len() == s.std.len()
+        && (s.channels.is_empty() || s.channels.len() == s.mean.len())
+        && s.mean.iter().all(|m| m.is_finite())
+        && s.std.iter().all(|v| v.is_finite() && *v > 0.0);
+    if !valid {
+        return Err(bad(format!(
+            "metadata {STANDARDISATION_KEY:?}: mean and std must have one finite value per channel, std > 0"
+        )));
+    }
+    Ok(Some(s))
+}
 
 fn bad(message: String) -> NnError {
     NnError::Weights(message)
@@ -28,6 +81,15 @@ fn bad(message: String) -> NnError {
 pub fn to_safetensors<B: LayerBackend>(
     backend: &B,
     network: &Network<B>,
+) -> Result<Vec<u8>, NnError> {
+    to_safetensors_with(backend, network, None)
+}
+
+/// As [`to_safetensors`], recording the input standardisation the network was trained with.
+pub fn to_safetensors_with<B: LayerBackend>(
+    backend: &B,
+    network: &Network<B>,
+    standardisation: Option<&Standardisation>,
 ) -> Result<Vec<u8>, NnError> {
     // (name, shape, little-endian bytes, dtype), kept alive for the views below.
     let mut tensors: Vec<(String, Vec<usize>, Vec<u8>, Dtype)> = Vec::new();
@@ -83,7 +145,7 @@ pub fn to_safetensors<B: LayerBackend>(
         .collect::<Result<Vec<_>, _>>()?;
     let architecture = serde_json::to_string(network.architecture())
         .map_err(|e| bad(format!("architecture: {e}")))?;
-    let metadata = HashMap::from([
+    let mut metadata = HashMap::from([
         ("format".to_string(), "pt".to_string()),
         (ARCHITECTURE_KEY.to_string(), architecture),
         (
@@ -91,6 +153,10 @@ pub fn to_safetensors<B: LayerBackend>(
             network.batch_norm.epsilon.to_string(),
         ),
     ]);
+    if let Some(s) = standardisation {
+        let json = serde_json::to_string(s).map_err(|e| bad(format!("standardisation: {e}")))?;
+        metadata.insert(STANDARDISATION_KEY.to_string(), json);
+    }
     safetensors::serialize(views, Some(metadata)).map_err(|e| bad(e.to_string()))
 }
 
@@ -235,6 +301,36 @@ mod tests {
     use super::*;
     use crate::cpu::CpuBackend;
     use crate::nn::{Architecture, Mode};
+
+    #[test]
+    fn the_input_standardisation_travels_in_the_metadata() {
+        let b = CpuBackend::new();
+        let net: Network<CpuBackend> =
+            Network::initialise(&b, Architecture::preset("fcn", 2).unwrap(), 1).unwrap();
+        assert_eq!(
+            read_standardisation(&to_safetensors(&b, &net).unwrap()).unwrap(),
+            None
+        );
+        let s = Standardisation {
+            channels: vec!["a".into(), "b".into()],
+            mean: vec![1.0, -2.0],
+            std: vec![0.5, 4.0],
+        };
+        let bytes = to_safetensors_with(&b, &net, Some(&s)).unwrap();
+        assert_eq!(read_standardisation(&bytes).unwrap(), Some(s.clone()));
+        // Two maps of two channels of two cells: each channel shifted and scaled.
+        let mut x = vec![1.0, 2.0, -2.0, 2.0, 0.0, 1.0, 6.0, -6.0];
+        s.apply(&mut x, 2);
+        assert_eq!(x, [0.0, 2.0, 0.0, 1.0, -2.0, 0.0, 2.0, -1.0]);
+        // A zero spread is refused on reading.
+        let bad = Standardisation {
+            std: vec![0.0, 1.0],
+            ..s
+        };
+        let bytes = to_safetensors_with(&b, &net, Some(&bad)).unwrap();
+        let err = read_standardisation(&bytes).unwrap_err().to_string();
+        assert!(err.contains(STANDARDISATION_KEY), "{err}");
+    }
 
     #[test]
     fn round_trip_keeps_every_value_and_shape_mismatch_is_named() {

@@ -47,6 +47,12 @@ pub struct NetworkConfig {
     /// BN's running-average momentum (PyTorch's convention).
     pub batch_norm_momentum: f64,
     pub batch_norm_epsilon: f64,
+    /// When set, the output layer's bias starts at softplus⁻¹ of this, so every cell
+    /// starts near this cost. Soft value iteration over an open grid rewards wandering
+    /// while a step costs less than about ln 8 (eight moves a cell), which makes the goal
+    /// unattractive and the demonstrations' likelihood underflow; starting above that
+    /// keeps the first steps meaningful. Unset: the bias starts at 0 (cost ≈ 0.69).
+    pub initial_cost: Option<f64>,
 }
 
 impl Default for NetworkConfig {
@@ -56,6 +62,7 @@ impl Default for NetworkConfig {
             layers: None,
             batch_norm_momentum: 0.1,
             batch_norm_epsilon: 1e-5,
+            initial_cost: None,
         }
     }
 }
@@ -156,6 +163,15 @@ impl TrainConfig {
     pub fn check(&self) -> Result<(), ConfigError> {
         let fail = |field, value: String, why| Err(ConfigError::Value { field, value, why });
         let o = &self.optimizer;
+        if let Some(c) = self.network.initial_cost {
+            if !(c > 0.0 && c < 80.0) {
+                return fail(
+                    "network.initial_cost",
+                    c.to_string(),
+                    "must be above 0 and below 80 (softplus⁻¹ in f32)",
+                );
+            }
+        }
         if self.batch_size == 0 {
             return fail("batch_size", "0".into(), "must be at least 1");
         }

@@ -42,6 +42,9 @@ where
         let mut network = Network::initialise(backend, architecture, config.seed)?;
         network.batch_norm.momentum = config.network.batch_norm_momentum;
         network.batch_norm.epsilon = config.network.batch_norm_epsilon;
+        if let Some(cost) = config.network.initial_cost {
+            network.set_initial_cost(backend, cost)?;
+        }
         let optimizer = Optimizer::new(backend, &network, config.optimizer.clone())?;
         // A stream apart from the weights' so that changing the architecture keeps the order.
         let rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x05EE_D0FB_A7C4);
