@@ -108,10 +108,20 @@ def upsample(x, th, tw):
     return (c, th, tw, [v[(ch * h + y // 2) * w + xx // 2] for ch in range(c) for y in range(th) for xx in range(tw)])
 
 
+def standardise(meta, features):
+    """Applies medirl.input_standardisation (networks trained on dataset shards)."""
+    if "medirl.input_standardisation" not in meta:
+        return features
+    s = json.loads(meta["medirl.input_standardisation"])
+    c, h, w, v = features
+    plane = h * w
+    return (c, h, w, [(x - s["mean"][i // plane]) / s["std"][i // plane] for i, x in enumerate(v)])
+
+
 def run(meta, t, features):
     arch = json.loads(meta["medirl.architecture"])
     eps = float(meta.get("medirl.batch_norm_epsilon", "1e-05"))
-    values, prev = {"input": features}, "input"
+    values, prev = {"input": standardise(meta, features)}, "input"
     for layer in arch["layers"]:
         name, op = layer["name"], layer["op"]
         inputs = [values[i] for i in (layer.get("inputs") or [prev])]

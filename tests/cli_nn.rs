@@ -498,6 +498,35 @@ fn train_on_shards_records_the_standardisation_infer_applies_and_scores_the_hidd
         .unwrap();
     let expected = cpu.to_host(&net.cost(&cpu, x).unwrap()).unwrap();
     assert_eq!(cost, expected);
+    // So does the independent Python reading (scripts/verify_weights.py, exit 1 on a
+    // difference over 1e-4), when python3 is there (scripts/test.sh makes sure it is).
+    if Command::new("python3").arg("--version").output().is_ok() {
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/verify_weights.py");
+        let report = run_ok(
+            Command::new("python3")
+                .arg(script)
+                .arg(out.join("weights.safetensors"))
+                .arg(&f)
+                .arg(inferred.join("cost.npy")),
+        );
+        println!("{report}");
+    }
+
+    // infer --shard reads the same raw features from the shard, one cost map a sample.
+    let from_shard = dir.path().join("from_shard");
+    run_ok(
+        medirl()
+            .args(["infer", "--backend", "cpu", "--weights"])
+            .arg(out.join("weights.safetensors"))
+            .arg("--shard")
+            .arg(data.join("train.shard"))
+            .arg("--out")
+            .arg(&from_shard),
+    );
+    let (dims, shard_cost) = read_npy(&from_shard.join("cost.npy"));
+    assert_eq!(dims, [6, 12, 14]);
+    assert_eq!(shard_cost[..plane], cost[..]);
+    assert!(from_shard.join("cost_005.png").is_file());
 
     // An empty test split, and a synthetic-only key, are refused before any output.
     let empty = dir.path().join("empty");

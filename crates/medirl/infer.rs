@@ -20,8 +20,16 @@ pub struct InferArgs {
     #[arg(long, value_name = "W.safetensors")]
     weights: PathBuf,
     /// Features: float32/float64 .npy of shape [C][H][W] or [N][C][H][W].
-    #[arg(long, value_name = "F.npy")]
-    features: PathBuf,
+    #[arg(
+        long,
+        value_name = "F.npy",
+        required_unless_present = "shard",
+        conflicts_with = "shard"
+    )]
+    features: Option<PathBuf>,
+    /// Or every sample of a dataset shard (`medirl dataset build`), e.g. DIR/test.shard.
+    #[arg(long, value_name = "S.shard")]
+    shard: Option<PathBuf>,
     /// Output directory.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
@@ -86,14 +94,60 @@ fn read_features(path: &Path) -> Result<(Shape4, Vec<f32>, bool)> {
     ))
 }
 
+/// Cells of a demonstration, to draw.
+type Drawn = Vec<(usize, usize)>;
+
+/// Features of every sample of a shard, `[N][C][H][W]`, checked against the channel names
+/// the network was trained on when the weights record them, and the demonstrations.
+fn read_shard_features(
+    path: &Path,
+    standardisation: Option<&Standardisation>,
+) -> Result<(Shape4, Vec<f32>, Vec<Drawn>)> {
+    let set = medirl_data::training::read_training_set(path).map_err(input(path.display()))?;
+    if let Some(s) = standardisation.filter(|s| !s.channels.is_empty()) {
+        if s.channels != set.channel_names {
+            input_bail!(
+                "{}: channels {:?}, but the network was trained on {:?}",
+                path.display(),
+                set.channel_names,
+                s.channels
+            );
+        }
+    }
+    let d = &set.dataset;
+    if d.maps.is_empty() {
+        input_bail!("{}: the shard holds no samples", path.display());
+    }
+    let shape = Shape4::new(d.maps.len(), d.channels, d.shape.height, d.shape.width);
+    let demos = d
+        .samples
+        .iter()
+        .map(|s| {
+            s.demonstration
+                .cells()
+                .iter()
+                .map(|c| (c.row, c.col))
+                .collect()
+        })
+        .collect();
+    Ok((shape, d.maps.concat(), demos))
+}
+
 pub fn run(args: InferArgs) -> Result<()> {
     let (mut network, standardisation) = read_network(&args.weights)?;
-    let (shape, mut features, batched) = read_features(&args.features)?;
+    let (source, (shape, mut features, batched), demos) = match (&args.features, &args.shard) {
+        (Some(f), _) => (f, read_features(f)?, Vec::new()),
+        (None, Some(shard)) => {
+            let (shape, features, demos) = read_shard_features(shard, standardisation.as_ref())?;
+            (shard, (shape, features, true), demos)
+        }
+        (None, None) => input_bail!("give --features F.npy or --shard S.shard"),
+    };
     let expected = network.architecture().input_channels;
     if shape.channels != expected {
         input_bail!(
             "{}: features have {} channels, but {} (architecture {:?}) expects {expected}",
-            args.features.display(),
+            source.display(),
             shape.channels,
             args.weights.display(),
             network.architecture().name
@@ -105,15 +159,24 @@ pub fn run(args: InferArgs) -> Result<()> {
              no network layers yet)"
         );
     }
-    // Raw features, as `dataset export` writes them: standardised as in training.
+    // Raw features, as `dataset export` and the shards hold them: standardised as in
+    // training.
     if let Some(s) = &standardisation {
         s.apply(&mut features, shape.plane());
     }
     let out = StagedDir::new(&args.out, args.force)?;
     let cpu = CpuBackend::new();
-    let input = cpu.tensor(shape, &features)?;
-    let cost_tensor = network.cost(&cpu, input)?;
-    let cost = cpu.to_host(&cost_tensor)?;
+    // Eight maps at a time, so memory does not grow with the number of maps.
+    let per_map = shape.channels * shape.plane();
+    let mut cost = Vec::with_capacity(shape.batch * shape.plane());
+    for chunk in features.chunks(8 * per_map) {
+        let n = chunk.len() / per_map;
+        let input = cpu.tensor(
+            Shape4::new(n, shape.channels, shape.height, shape.width),
+            chunk,
+        )?;
+        cost.extend(cpu.to_host(&network.cost(&cpu, input)?)?);
+    }
     let reward: Vec<f32> = cost.iter().map(|c| -c).collect();
     let dims: Vec<usize> = if batched {
         vec![shape.batch, shape.height, shape.width]
@@ -130,7 +193,20 @@ pub fn run(args: InferArgs) -> Result<()> {
         };
         // Small maps are hard to see one pixel per cell.
         let factor = (256 / shape.height.max(shape.width)).clamp(1, 8);
-        Image::from_field(map, shape.height, shape.width)
+        let mut image = Image::from_field(map, shape.height, shape.width);
+        // A shard's demonstration in white, its start cyan, its goal red (as `solve`).
+        if let Some(cells) = demos.get(i) {
+            image.draw_cells(cells.iter().copied(), [255, 255, 255]);
+            for (cell, colour) in [
+                (cells.first(), [0, 200, 255]),
+                (cells.last(), [255, 40, 40]),
+            ] {
+                if let Some(&(row, col)) = cell {
+                    image.set(row, col, colour);
+                }
+            }
+        }
+        image
             .upscale(factor)
             .write_png(&out.path(&file))
             .with_context(|| format!("writing {file}"))?;
