@@ -7,8 +7,9 @@ use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use medirl_core::picture::Image;
 use medirl_data::dataset::{
-    build_dataset, shard_stats, DatasetConfig, Progress, TEST_SHARD, TRAIN_SHARD,
+    build_dataset, shard_stats, DatasetConfig, DatasetError, Progress, TEST_SHARD, TRAIN_SHARD,
 };
+use medirl_data::shard::ShardError;
 use medirl_data::demonstration::DemoConfig;
 use medirl_data::export::export_npz;
 use medirl_data::shard::ShardReader;
@@ -123,7 +124,11 @@ fn build(args: BuildArgs) -> Result<()> {
             bar.tick();
         }
     })
-    .map_err(user_error)?;
+    .map_err(|e| match e {
+        // The logs are the user's input; the shards and manifest being written are not.
+        DatasetError::Log(_) => user_error(e),
+        other => anyhow::Error::new(other).context("writing the dataset"),
+    })?;
     bar.finish_and_clear();
     let dir = out.commit()?;
     println!(
@@ -265,7 +270,11 @@ fn export(args: ExportArgs) -> Result<()> {
     debug_assert!(args.npz);
     for path in shard_paths(&args.dir)? {
         let out = path.with_extension("npz");
-        export_npz(&path, &out).map_err(user_error)?;
+        export_npz(&path, &out).map_err(|e| match &e {
+            // Failing to write the .npz is no fault of the input.
+            ShardError::Io { file, .. } if file != &path => anyhow::Error::new(e),
+            _ => user_error(e),
+        })?;
         println!("{}", out.display());
     }
     Ok(())
