@@ -451,6 +451,9 @@ fn train_on_shards_records_the_standardisation_infer_applies_and_scores_the_hidd
     let r = hidden["rank_correlation"].as_f64().unwrap();
     assert!((-1.0..=1.0).contains(&r), "{summary}");
     assert!(hidden["nll_best_scale"]["nll"].as_f64().unwrap() > 0.0);
+    // Every cell inside this world is traversable: no mean for the other side.
+    assert!(hidden["mean_cost_traversable"].as_f64().unwrap() > 0.0);
+    assert!(hidden["mean_cost_not_traversable"].is_null(), "{summary}");
 
     // The weights carry the training split's per-channel mean and population spread.
     let bytes = std::fs::read(out.join("weights.safetensors")).unwrap();

@@ -86,6 +86,11 @@ struct HiddenCostSummary {
     /// Mean over those samples of the Spearman rank correlation between the learned and
     /// the hidden cost on the cells inside the world.
     rank_correlation: Option<f64>,
+    /// Mean learned cost on the cells the ground truth calls traversable, and on those it
+    /// calls not traversable (walls, buildings, steps): a cost map worth planning on puts
+    /// the second well above the first.
+    mean_cost_traversable: Option<f64>,
+    mean_cost_not_traversable: Option<f64>,
     /// Mean held-out NLL under the hidden cost times the best of HIDDEN_COST_SCALES
     /// (cells outside the world take the sample's highest hidden cost).
     nll_best_scale: Option<Reference>,
@@ -315,6 +320,7 @@ fn score_held_out(
     let mut scaled: Vec<Mean> = HIDDEN_COST_SCALES.iter().map(|_| Mean::default()).collect();
     let mut true_reward = Mean::default();
     let mut correlation = Mean::default();
+    let (mut on_traversable, mut off_traversable) = (Mean::default(), Mean::default());
     let mut with_truth = 0;
     let bar = ProgressBar::new(test.samples.len() as u64);
     bar.set_style(
@@ -350,6 +356,14 @@ fn score_held_out(
                     let pick = |v: &[f32]| known.iter().map(|&i| v[i]).collect::<Vec<f32>>();
                     if let Some(r) = rank_correlation(&pick(learned_cost), &pick(&t.hidden_cost)) {
                         correlation.add(r, 1);
+                    }
+                    for &i in &known {
+                        let side = if t.traversable[i] == 1 {
+                            &mut on_traversable
+                        } else {
+                            &mut off_traversable
+                        };
+                        side.add(f64::from(learned_cost[i]), 1);
                     }
                     let highest = known.iter().map(|&i| t.hidden_cost[i]).fold(0f32, f32::max);
                     hidden.extend(t.hidden_cost.iter().map(|&c| {
@@ -387,6 +401,8 @@ fn score_held_out(
         hidden_cost: matches!(data.truth, Truth::HiddenCost(_)).then(|| HiddenCostSummary {
             samples: with_truth,
             rank_correlation: correlation.get(),
+            mean_cost_traversable: on_traversable.get(),
+            mean_cost_not_traversable: off_traversable.get(),
             nll_best_scale: best(&HIDDEN_COST_SCALES, &scaled),
         }),
     })
