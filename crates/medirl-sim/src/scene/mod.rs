@@ -323,20 +323,26 @@ impl GridWalk {
     }
 
     /// Where the ray leaves the current cell.
+    #[inline]
     fn t_exit(&self) -> f64 {
         self.t_next[0].min(self.t_next[1])
     }
 
     /// Steps into the next cell; returns the outward normal of the face entered by.
+    #[inline]
     fn advance(&mut self) -> [f64; 3] {
-        let axis = usize::from(self.t_next[0] >= self.t_next[1]);
-        self.cell[axis] += self.step[axis];
-        self.t_next[axis] += self.t_delta[axis];
-        let mut face = [0.0; 3];
-        face[axis] = -(self.step[axis] as f64);
-        face
+        if self.t_next[0] < self.t_next[1] {
+            self.cell[0] += self.step[0];
+            self.t_next[0] += self.t_delta[0];
+            [-(self.step[0] as f64), 0.0, 0.0]
+        } else {
+            self.cell[1] += self.step[1];
+            self.t_next[1] += self.t_delta[1];
+            [0.0, -(self.step[1] as f64), 0.0]
+        }
     }
 
+    #[inline]
     fn inside(&self, cols: usize, rows: usize) -> bool {
         let [x, y] = self.cell;
         x >= 0 && y >= 0 && (x as usize) < cols && (y as usize) < rows
