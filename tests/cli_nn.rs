@@ -435,6 +435,13 @@ fn train_on_shards_records_the_standardisation_infer_applies_and_scores_the_hidd
     );
     let summary: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     assert_eq!(summary["train_demonstrations"], 6, "{summary}");
+    // Sample 1 went up and back into its last cell: it ends at the first visit.
+    let set = medirl_data::training::read_training_set(&data.join("train.shard")).unwrap();
+    let (straight, looped) = (
+        set.dataset.samples[0].demonstration.cells().len(),
+        set.dataset.samples[1].demonstration.cells().len(),
+    );
+    assert_eq!((straight, looped), (10, 10));
     assert_eq!(summary["held_out_demonstrations"], 3);
     assert!(
         summary["held_out_nll"].as_f64().unwrap().is_finite(),
@@ -545,16 +552,42 @@ fn train_on_shards_records_the_standardisation_infer_applies_and_scores_the_hidd
             .arg(&never),
     );
     assert!(msg.contains("test.shard holds no samples"), "{msg}");
-    std::fs::write(&config, format!("held_out_maps = 2\n{SHARD_TRAINING}")).unwrap();
+    for (extra, key) in [
+        ("held_out_maps = 2\n", "held_out_maps"),
+        ("[synthetic]\nmaps = 4\n", "[synthetic]"),
+    ] {
+        std::fs::write(&config, format!("{extra}{SHARD_TRAINING}")).unwrap();
+        let msg = run_input_error(
+            medirl()
+                .args(["train", "--config"])
+                .arg(&config)
+                .arg("--dataset")
+                .arg(&data)
+                .arg("--out")
+                .arg(&never),
+        );
+        assert!(msg.contains(key), "{msg}");
+    }
+    // infer --shard refuses a shard whose channels are not the ones trained on.
+    let other = dir.path().join("other");
+    write_dataset(&other, 1);
+    let mut reader = medirl_data::shard::ShardReader::open(&other.join("test.shard")).unwrap();
+    let mut header = reader.header.clone();
+    let first = reader.get(0).unwrap();
+    header.channel_names = vec!["count".into(), "small".into()];
+    let swapped = other.join("swapped.shard");
+    let mut w = medirl_data::shard::ShardWriter::create(&swapped, header).unwrap();
+    w.push(&first).unwrap();
+    w.finish().unwrap();
     let msg = run_input_error(
         medirl()
-            .args(["train", "--config"])
-            .arg(&config)
-            .arg("--dataset")
-            .arg(&data)
+            .args(["infer", "--backend", "cpu", "--weights"])
+            .arg(out.join("weights.safetensors"))
+            .arg("--shard")
+            .arg(&swapped)
             .arg("--out")
             .arg(&never),
     );
-    assert!(msg.contains("held_out_maps"), "{msg}");
+    assert!(msg.contains("trained on"), "{msg}");
     assert!(!never.exists());
 }

@@ -9,9 +9,9 @@ use medirl_core::picture::Image;
 use medirl_data::dataset::{
     build_dataset, shard_stats, DatasetConfig, DatasetError, Progress, TEST_SHARD, TRAIN_SHARD,
 };
-use medirl_data::shard::ShardError;
 use medirl_data::demonstration::DemoConfig;
 use medirl_data::export::export_npz;
+use medirl_data::shard::ShardError;
 use medirl_data::shard::ShardReader;
 use std::path::{Path, PathBuf};
 
@@ -50,7 +50,8 @@ pub struct BuildArgs {
     /// Demonstration length (m).
     #[arg(long, default_value_t = 15.0)]
     demo_length: f64,
-    /// A demonstration cut at the grid's edge is kept when at least this long (m).
+    /// A demonstration cut at the grid's edge, or ended at the first visit of its last
+    /// cell, is kept when at least this long (m).
     #[arg(long, default_value_t = 5.0)]
     min_demo_length: f64,
     #[command(flatten)]
@@ -140,12 +141,13 @@ fn build(args: BuildArgs) -> Result<()> {
     );
     for log in &report.logs {
         println!(
-            "  {}: {} samples ({} cut), dropped: {} trajectory ends, {} leave grid, {} no scans; warnings {}",
+            "  {}: {} samples ({} cut), dropped: {} trajectory ends, {} leave grid, {} loop back to their goal, {} no scans; warnings {}",
             log.log,
             log.samples.built,
             log.samples.cut,
             log.samples.dropped_trajectory_ends,
             log.samples.dropped_leaves_grid,
+            log.samples.dropped_loops_to_goal,
             log.samples.dropped_no_scans,
             serde_json::to_string(&log.warnings)?
         );

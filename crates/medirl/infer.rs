@@ -194,17 +194,8 @@ pub fn run(args: InferArgs) -> Result<()> {
         // Small maps are hard to see one pixel per cell.
         let factor = (256 / shape.height.max(shape.width)).clamp(1, 8);
         let mut image = Image::from_field(map, shape.height, shape.width);
-        // A shard's demonstration in white, its start cyan, its goal red (as `solve`).
         if let Some(cells) = demos.get(i) {
-            image.draw_cells(cells.iter().copied(), [255, 255, 255]);
-            for (cell, colour) in [
-                (cells.first(), [0, 200, 255]),
-                (cells.last(), [255, 40, 40]),
-            ] {
-                if let Some(&(row, col)) = cell {
-                    image.set(row, col, colour);
-                }
-            }
+            image.draw_demonstration(cells);
         }
         image
             .upscale(factor)

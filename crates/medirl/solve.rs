@@ -230,11 +230,16 @@ fn write_pictures(
         .collect();
     for (file, field) in [("cost.png", cost), ("value.png", value), ("svf.png", svf)] {
         let mut image = Image::from_field(&field, shape.height, shape.width);
-        if let Some(demo) = &task.demonstration {
-            image.draw_cells(demo.cells().iter().map(|c| (c.row, c.col)), [255, 255, 255]);
+        match &task.demonstration {
+            Some(demo) => {
+                let cells: Vec<_> = demo.cells().iter().map(|c| (c.row, c.col)).collect();
+                image.draw_demonstration(&cells);
+            }
+            None => {
+                image.set(task.start.row, task.start.col, [0, 200, 255]);
+                image.set(task.goal.row, task.goal.col, [255, 40, 40]);
+            }
         }
-        image.set(task.start.row, task.start.col, [0, 200, 255]);
-        image.set(task.goal.row, task.goal.col, [255, 40, 40]);
         let factor = (400 / shape.height.max(shape.width)).clamp(1, 8);
         image.upscale(factor).write_png(&out.path(file))?;
     }

@@ -11,7 +11,7 @@ use medirl_core::metrics::rank_correlation;
 use medirl_core::nn::weights::{self, Standardisation};
 use medirl_core::train::config::describe_toml_error;
 use medirl_core::train::synthetic::{generate, SyntheticConfig};
-use medirl_core::train::{evaluate, mean_nll_under_reward, Dataset, TrainConfig, Trainer};
+use medirl_core::train::{evaluate_batch, mean_nll_under_reward, Dataset, TrainConfig, Trainer};
 use medirl_core::{Backend, CpuBackend};
 use medirl_data::ground_truth::SampleTruth;
 use medirl_data::training::{channel_statistics, known_cells, read_training_set};
@@ -42,7 +42,8 @@ pub struct TrainArgs {
 #[serde(deny_unknown_fields, default)]
 pub struct TrainFile {
     pub training: TrainConfig,
-    pub synthetic: SyntheticConfig,
+    /// The synthetic world to train on without --dataset (defaults when absent).
+    pub synthetic: Option<SyntheticConfig>,
     /// How many of the synthetic maps (the last ones) are held out for evaluation; default
     /// a fifth.
     pub held_out_maps: Option<usize>,
@@ -131,19 +132,18 @@ fn subset(data: &Dataset, keep: impl Fn(usize) -> bool) -> Dataset {
 }
 
 fn synthetic(file: &TrainFile, name: &str) -> Result<Prepared> {
-    let held_out = file
-        .held_out_maps
-        .unwrap_or((file.synthetic.maps / 5).max(1));
-    if held_out == 0 || held_out >= file.synthetic.maps {
+    let config = file.synthetic.clone().unwrap_or_default();
+    let held_out = file.held_out_maps.unwrap_or((config.maps / 5).max(1));
+    if held_out == 0 || held_out >= config.maps {
         return Err(InputError(format!(
             "{name}: held_out_maps = {held_out} must be between 1 and synthetic.maps − 1 = {}",
-            file.synthetic.maps.saturating_sub(1)
+            config.maps.saturating_sub(1)
         ))
         .into());
     }
-    let world = generate(&file.synthetic).map_err(input(format!("{name}: [synthetic]")))?;
+    let world = generate(&config).map_err(input(format!("{name}: [synthetic]")))?;
     // The last `held_out` maps are never trained on.
-    let first_held_out = file.synthetic.maps - held_out;
+    let first_held_out = config.maps - held_out;
     let train = subset(&world.dataset, |m| m < first_held_out);
     let test = subset(&world.dataset, |m| m >= first_held_out);
     let truth = test
@@ -161,10 +161,18 @@ fn synthetic(file: &TrainFile, name: &str) -> Result<Prepared> {
 }
 
 fn shards(dir: &Path, file: &TrainFile, name: &str) -> Result<Prepared> {
-    if file.held_out_maps.is_some() {
+    let synthetic_key = if file.held_out_maps.is_some() {
+        Some("held_out_maps")
+    } else if file.synthetic.is_some() {
+        Some("[synthetic]")
+    } else {
+        None
+    };
+    if let Some(key) = synthetic_key {
         return Err(InputError(format!(
-            "{name}: held_out_maps is for the synthetic world; with --dataset the held-out \
-             samples are {}/test.shard",
+            "{name}: {key} is for the synthetic world; with --dataset the data are \
+             {}/train.shard and the held-out samples {}/test.shard",
+            dir.display(),
             dir.display()
         ))
         .into());
@@ -175,6 +183,16 @@ fn shards(dir: &Path, file: &TrainFile, name: &str) -> Result<Prepared> {
     };
     let mut train = read("train")?;
     let mut test = read("test")?;
+    for (split, set) in [("train", &train), ("test", &test)] {
+        if set.dropped_loops > 0 {
+            eprintln!(
+                "note: {}/{split}.shard: {} samples left out, their paths return to their start \
+                 (the goal is absorbing)",
+                dir.display(),
+                set.dropped_loops
+            );
+        }
+    }
     for (split, set) in [("train", &train), ("test", &test)] {
         if set.dataset.samples.is_empty() {
             return Err(InputError(format!(
@@ -330,9 +348,9 @@ fn score_held_out(
     let all: Vec<usize> = (0..test.samples.len()).collect();
     for chunk in all.chunks(config.batch_size) {
         let (discount, iterations) = (config.discount, config.iterations);
-        let (cost, nll) = evaluate(cpu, &mut trainer.network, test, chunk, discount, iterations)?;
+        let (features, spec) = test.batch(cpu, chunk, discount, iterations)?;
+        let (cost, nll) = evaluate_batch(cpu, &mut trainer.network, features, &spec)?;
         learned.add(nll, chunk.len());
-        let (_, spec) = test.batch(cpu, chunk, discount, iterations)?;
         for (c, mean) in CONSTANT_COSTS.iter().zip(&mut constant) {
             let reward = vec![-c; chunk.len() * plane];
             mean.add(mean_nll_under_reward(cpu, &spec, &reward)?, chunk.len());
@@ -376,7 +394,12 @@ fn score_held_out(
                 }
                 let subset: Vec<usize> = have.iter().map(|&k| chunk[k]).collect();
                 if !subset.is_empty() {
-                    let (_, spec) = test.batch(cpu, &subset, discount, iterations)?;
+                    // Usually every sample has ground truth and the chunk's problem serves.
+                    let spec = if subset.len() == chunk.len() {
+                        spec.clone()
+                    } else {
+                        test.batch(cpu, &subset, discount, iterations)?.1
+                    };
                     for (s, mean) in HIDDEN_COST_SCALES.iter().zip(&mut scaled) {
                         let reward: Vec<f32> = hidden.iter().map(|c| -c * s).collect();
                         mean.add(mean_nll_under_reward(cpu, &spec, &reward)?, subset.len());

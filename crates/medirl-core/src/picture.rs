@@ -107,6 +107,16 @@ impl Image {
         }
     }
 
+    /// A demonstration as every picture of the project draws it: its cells white, its
+    /// start cyan, its goal red.
+    pub fn draw_demonstration(&mut self, cells: &[(usize, usize)]) {
+        self.draw_cells(cells.iter().copied(), [255, 255, 255]);
+        if let (Some(&(r0, c0)), Some(&(r1, c1))) = (cells.first(), cells.last()) {
+            self.set(r0, c0, [0, 200, 255]);
+            self.set(r1, c1, [255, 40, 40]);
+        }
+    }
+
     /// Each pixel repeated `factor × factor` times (nearest neighbour), for small grids.
     pub fn upscale(&self, factor: usize) -> Self {
         let factor = factor.max(1);

@@ -5,7 +5,7 @@
 
 use crate::pose::{Trajectory, Transform};
 use crate::static_map::MapConfig;
-use medirl_core::{Cell, Demonstration, GridShape};
+use medirl_core::{Cell, Demonstration, GridShape, Move};
 use serde::{Deserialize, Serialize};
 
 /// How long demonstrations are and when a cut one is still kept.
@@ -31,6 +31,9 @@ pub enum DemoSkip {
     TrajectoryEnds,
     /// Cut at the grid's edge, less than `min_length_m` was left.
     LeavesGrid,
+    /// Ended at the first visit of its last cell (see [`cut_at_first_goal_visit`]), less
+    /// than `min_length_m` was left.
+    LoopsToGoal,
 }
 
 /// A demonstration and whether it was cut at the grid's edge.
@@ -74,9 +77,13 @@ pub fn demonstration_at(
         })
         .collect();
     let (mut cells, kept_length_m, cut) = cells_along(&in_map, map);
-    let kept_length_m = kept_length_m.min(cut_at_first_goal_visit(&mut cells, map.cell_size_m));
-    if kept_length_m < config.min_length_m.min(config.length_m) || cells.len() < 2 {
+    let min_length_m = config.min_length_m.min(config.length_m);
+    if kept_length_m < min_length_m || cells.len() < 2 {
         return Err(DemoSkip::LeavesGrid);
+    }
+    let left_m = cut_at_first_goal_visit(&mut cells, map.cell_size_m);
+    if left_m < min_length_m || cells.len() < 2 {
+        return Err(DemoSkip::LoopsToGoal);
     }
     let shape = GridShape::new(map.rows, map.cols);
     // Cells come from the grid and are 8-adjacent by construction; a failure is a bug.
@@ -124,14 +131,7 @@ pub fn cut_at_first_goal_visit(cells: &mut Vec<Cell>, cell_m: f64) -> f64 {
     cells.truncate(first + 1);
     cells
         .windows(2)
-        .map(|w| {
-            let diagonal = w[0].row != w[1].row && w[0].col != w[1].col;
-            if diagonal {
-                std::f64::consts::SQRT_2
-            } else {
-                1.0
-            }
-        })
+        .map(|w| Move::between(w[0], w[1]).map_or(0.0, Move::length))
         .sum::<f64>()
         * cell_m
 }

@@ -253,6 +253,8 @@ pub struct PointCloud2<'a> {
     pub width: usize,
     /// The fields with a known datatype and a count of at least one.
     pub fields: Vec<PointField>,
+    /// Every field name the message declares, in order, readable or not.
+    pub declared_fields: Vec<String>,
     pub big_endian: bool,
     pub point_step: usize,
     pub row_step: usize,
@@ -282,10 +284,23 @@ impl PointCloud2<'_> {
         Some(field.datatype.read(bytes, self.big_endian))
     }
 
-    /// Whether the data holds `height × width` points of `point_step` bytes.
+    /// Whether the data holds `height × width` points of `point_step` bytes, each with
+    /// room for every readable field.
     pub fn check_data(&self) -> Result<(), DecodeError> {
         if self.height == 0 || self.width == 0 {
             return Ok(());
+        }
+        let fields_end = self
+            .fields
+            .iter()
+            .map(|f| f.offset + f.datatype.size())
+            .max()
+            .unwrap_or(1);
+        if self.point_step < fields_end {
+            return Err(DecodeError::PointStepTooSmall {
+                point_step: self.point_step,
+                fields_end,
+            });
         }
         let len = self.data.len();
         check_point_data(len, self.height, self.width, self.row_step, self.point_step)
@@ -320,11 +335,13 @@ pub fn parse_point_cloud2(message: &[u8]) -> Result<PointCloud2<'_>, DecodeError
     // Each PointField takes at least 4 (name) + 4 + 1 + 4 bytes.
     let field_count = r.sequence_len(13)?;
     let mut fields = Vec::with_capacity(field_count);
+    let mut declared_fields = Vec::with_capacity(field_count);
     for _ in 0..field_count {
         let name = r.string()?;
         let offset = r.u32()? as usize;
         let code = r.u8()?;
         let count = r.u32()?;
+        declared_fields.push(name.clone());
         let datatype = NumericType::from_ros(code).ok_or_else(|| DecodeError::BadField {
             field: name.clone(),
             problem: format!("unknown PointField datatype {code}"),
@@ -356,6 +373,7 @@ pub fn parse_point_cloud2(message: &[u8]) -> Result<PointCloud2<'_>, DecodeError
         height,
         width,
         fields,
+        declared_fields,
         big_endian,
         point_step,
         row_step,
@@ -497,6 +515,12 @@ mod tests {
                 None => assert!(r[0].is_nan(), "organised padding is NaN"),
             }
         }
+        let mut no_step = cloud.clone();
+        no_step.point_step = 0;
+        assert!(matches!(
+            no_step.check_data(),
+            Err(DecodeError::PointStepTooSmall { .. })
+        ));
         let mut truncated = cloud.clone();
         truncated.data = &cloud.data[..cloud.data.len() - 1];
         assert!(matches!(

@@ -18,15 +18,37 @@ pub struct TrainingSet {
     pub cell_size_m: f32,
     /// Per sample, the simulator's hidden cost and traversability, when the log had them.
     pub truth: Vec<Option<SampleTruth>>,
+    /// Samples left out because their path starts in its own last cell (a loop back to
+    /// the start), so that ending it at the first visit leaves no move.
+    pub dropped_loops: usize,
 }
 
 /// Reads every sample of the shard at `path`. A demonstration that is not a chain of
-/// 8-adjacent cells inside the grid is refused, naming the shard and the sample; one that
-/// passes through its goal before its end (shards built before `dataset build` cut such
-/// paths) ends at its first visit, as the absorbing goal of the MDP has it.
+/// 8-adjacent cells inside the grid, or a non-finite feature, is refused, naming the shard
+/// and the sample. A path that passes through its goal before its end (`dataset build`
+/// has cut such paths since it checks them; older shards hold some) ends at its first
+/// visit, as the absorbing goal of the MDP has it; one left without a move is dropped and
+/// counted.
 pub fn read_training_set(path: &Path) -> Result<TrainingSet, ShardError> {
     let mut reader = ShardReader::open(path)?;
     let header = reader.header.clone();
+    let bad = |index: u64, problem: String| ShardError::Sample {
+        file: path.to_path_buf(),
+        index,
+        problem,
+    };
+    if header.channel_names.is_empty() || header.rows == 0 || header.cols == 0 {
+        return Err(ShardError::Format {
+            file: path.to_path_buf(),
+            offset: 16,
+            problem: format!(
+                "{} × {} cells of {} channels: nothing to train on",
+                header.rows,
+                header.cols,
+                header.channel_names.len()
+            ),
+        });
+    }
     let shape = GridShape::new(header.rows, header.cols);
     let mut dataset = Dataset {
         shape,
@@ -35,15 +57,30 @@ pub fn read_training_set(path: &Path) -> Result<TrainingSet, ShardError> {
         samples: Vec::with_capacity(reader.len() as usize),
     };
     let mut truth = Vec::with_capacity(reader.len() as usize);
+    let mut dropped_loops = 0;
     for (i, sample) in reader.samples().enumerate() {
+        let i = i as u64;
         let mut sample = sample?;
+        if let Some(k) = sample.features.iter().position(|v| !v.is_finite()) {
+            let (channel, cell) = (k / shape.cells(), k % shape.cells());
+            return Err(bad(
+                i,
+                format!(
+                    "feature {} = {} at cell ({}, {}) is not finite",
+                    header.channel_names[channel],
+                    sample.features[k],
+                    cell / shape.width,
+                    cell % shape.width
+                ),
+            ));
+        }
         cut_at_first_goal_visit(&mut sample.cells, f64::from(header.cell_size_m));
-        let demonstration =
-            Demonstration::from_cells(shape, sample.cells).map_err(|e| ShardError::Sample {
-                file: path.to_path_buf(),
-                index: i as u64,
-                problem: format!("demonstration: {e}"),
-            })?;
+        if sample.cells.len() < 2 {
+            dropped_loops += 1;
+            continue;
+        }
+        let demonstration = Demonstration::from_cells(shape, sample.cells)
+            .map_err(|e| bad(i, format!("demonstration: {e}")))?;
         dataset.samples.push(Sample {
             map: dataset.maps.len(),
             demonstration,
@@ -56,31 +93,33 @@ pub fn read_training_set(path: &Path) -> Result<TrainingSet, ShardError> {
         channel_names: header.channel_names,
         cell_size_m: header.cell_size_m,
         truth,
+        dropped_loops,
     })
 }
 
-/// Per-channel mean and standard deviation of the features over every cell of every map;
-/// a channel that never varies gets a standard deviation of 1 (it is only shifted).
+/// Per-channel mean and (population) standard deviation of the features over every cell
+/// of every map, in two passes; a channel that does not vary (spread under 1e-6 of its
+/// magnitude) gets a standard deviation of 1, so it is only shifted.
 pub fn channel_statistics(dataset: &Dataset) -> (Vec<f32>, Vec<f32>) {
     let plane = dataset.shape.cells();
-    let mut sum = vec![0f64; dataset.channels];
-    let mut sum_sq = vec![0f64; dataset.channels];
-    for map in &dataset.maps {
-        for (c, values) in map.chunks(plane).enumerate() {
-            for &v in values {
-                sum[c] += f64::from(v);
-                sum_sq[c] += f64::from(v) * f64::from(v);
+    let n = (dataset.maps.len() * plane).max(1) as f64;
+    let per_channel = |f: &dyn Fn(usize, f64) -> f64| {
+        let mut sums = vec![0f64; dataset.channels];
+        for map in &dataset.maps {
+            for (c, values) in map.chunks(plane).enumerate() {
+                sums[c] += values.iter().map(|&v| f(c, f64::from(v))).sum::<f64>();
             }
         }
-    }
-    let n = (dataset.maps.len() * plane).max(1) as f64;
-    let mean: Vec<f64> = sum.iter().map(|s| s / n).collect();
-    let std = sum_sq
+        sums.into_iter().map(|s| s / n).collect::<Vec<f64>>()
+    };
+    let mean = per_channel(&|_, v| v);
+    let variance = per_channel(&|c, v| (v - mean[c]) * (v - mean[c]));
+    let std = variance
         .iter()
         .zip(&mean)
-        .map(|(s, m)| {
-            let sd = (s / n - m * m).max(0.0).sqrt();
-            if sd > 1e-12 {
+        .map(|(var, m)| {
+            let sd = var.sqrt();
+            if sd > 1e-6 * m.abs().max(1.0) {
                 sd as f32
             } else {
                 1.0
@@ -155,6 +194,34 @@ mod tests {
             "{mean:?}"
         );
         assert!(std[0] > 49.0 && std[0] < 51.0, "{std:?}");
+
+        // A path through its goal ends at the first visit; one back to its start goes.
+        let looped = dir.path().join("looped.shard");
+        let mut w = ShardWriter::create(&looped, header()).unwrap();
+        let (a, b, c) = (Cell::new(2, 0), Cell::new(1, 1), Cell::new(0, 2));
+        w.push(&sample(vec![a, b, c, Cell::new(0, 3), c], 0.0))
+            .unwrap();
+        w.push(&sample(vec![a, b, a], 0.0)).unwrap();
+        w.finish().unwrap();
+        let set = read_training_set(&looped).unwrap();
+        assert_eq!((set.dataset.samples.len(), set.dropped_loops), (1, 1));
+        assert_eq!(set.dataset.samples[0].demonstration.cells(), &[a, b, c]);
+        // A constant channel is only shifted.
+        let (mean, std) = channel_statistics(&Dataset {
+            maps: vec![vec![1e6; 30]],
+            ..set.dataset.clone()
+        });
+        assert_eq!((mean[0], std[0], std[1]), (1e6, 1.0, 1.0));
+
+        // A NaN feature is named.
+        let nan = dir.path().join("nan.shard");
+        let mut w = ShardWriter::create(&nan, header()).unwrap();
+        let mut s = sample(path_cells.clone(), 0.0);
+        s.features[15 + 7] = f32::NAN;
+        w.push(&s).unwrap();
+        w.finish().unwrap();
+        let err = read_training_set(&nan).unwrap_err().to_string();
+        assert!(err.contains("feature b = NaN at cell (1, 2)"), "{err}");
 
         // Cells that jump two columns are no demonstration.
         let bad = dir.path().join("bad.shard");

@@ -66,7 +66,7 @@ pub fn read_first_cloud(mcap_bytes: &[u8]) -> Result<RealCloud, RealismError> {
 fn decode_point_cloud2(msg: &[u8]) -> Result<(String, Vec<String>, Vec<Point>), RealismError> {
     let cloud = parse_point_cloud2(msg)?;
     cloud.check_data()?;
-    let names = cloud.fields.iter().map(|f| f.name.clone()).collect();
+    let names = cloud.declared_fields.clone();
     let [Some(fx), Some(fy), Some(fz)] = ["x", "y", "z"].map(|n| cloud.field(n)) else {
         return Err(RealismError::Malformed("no x, y, z fields".into()));
     };
@@ -75,7 +75,9 @@ fn decode_point_cloud2(msg: &[u8]) -> Result<(String, Vec<String>, Vec<Point>), 
         cloud.field("intensity"),
         cloud.field("time"),
     );
-    let mut points = Vec::with_capacity(cloud.height * cloud.width);
+    // No more points than the data holds, whatever height × width claim.
+    let capacity = (cloud.height * cloud.width).min(cloud.data.len() / cloud.point_step.max(1));
+    let mut points = Vec::with_capacity(capacity);
     for p in cloud.points() {
         let (Some(x), Some(y), Some(z)) =
             (cloud.value(p, fx), cloud.value(p, fy), cloud.value(p, fz))

@@ -36,8 +36,17 @@ pub struct Standardisation {
 
 impl Standardisation {
     /// Standardises `[..][C][H][W]` features with `plane = H·W` cells per channel.
+    ///
+    /// # Panics
+    /// When the features are not whole maps of `mean.len()` channels of `plane` cells
+    /// (the callers check the channel count against the network first).
     pub fn apply(&self, features: &mut [f32], plane: usize) {
         let channels = self.mean.len();
+        assert!(
+            channels > 0 && plane > 0 && features.len() % (channels * plane) == 0,
+            "{} values are not whole maps of {channels} channels of {plane} cells",
+            features.len()
+        );
         for (i, values) in features.chunks_mut(plane).enumerate() {
             let c = i % channels;
             let (m, s) = (self.mean[c], self.std[c]);

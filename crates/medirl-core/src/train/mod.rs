@@ -14,7 +14,7 @@ mod tests;
 pub use config::{ConfigError, NetworkConfig, OptimizerConfig, OptimizerKind, TrainConfig};
 pub use dataset::{Dataset, Sample};
 pub use step::{maxent_step, StepOutcome};
-pub use trainer::{evaluate, mean_nll_under_reward, StepReport, Trainer};
+pub use trainer::{evaluate, evaluate_batch, mean_nll_under_reward, StepReport, Trainer};
 
 use crate::backend::BackendError;
 use crate::nn::NnError;

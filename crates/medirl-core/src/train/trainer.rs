@@ -143,8 +143,21 @@ where
     B: Backend<Tensor = Vec<f32>> + LayerBackend<Scalar = f32>,
 {
     let (features, spec) = dataset.batch(backend, samples, discount, iterations)?;
+    evaluate_batch(backend, network, features, &spec)
+}
+
+/// As [`evaluate`] for a batch already assembled by [`Dataset::batch`].
+pub fn evaluate_batch<B>(
+    backend: &B,
+    network: &mut Network<B>,
+    features: <B as LayerBackend>::Tensor,
+    spec: &ProblemSpec,
+) -> Result<(Vec<f32>, f64), TrainError>
+where
+    B: Backend<Tensor = Vec<f32>> + LayerBackend<Scalar = f32>,
+{
     let tape = network.forward(backend, features, Mode::Inference)?;
     let (reward, cost) = reward_of(backend, tape.output())?;
-    let nll = mean_nll_under_reward(backend, &spec, &reward)?;
+    let nll = mean_nll_under_reward(backend, spec, &reward)?;
     Ok((LayerBackend::to_host(backend, &cost)?, nll))
 }

@@ -61,10 +61,16 @@ impl<'w> Scene<'w> {
         let rows = ((world.height_m / coarse_m).ceil() as usize).max(1);
         let mut ground_max = vec![f32::NEG_INFINITY; rows * cols];
         let g = &world.ground;
+        // Every coarse cell a ground cell overlaps bounds it, so coarse cells need not
+        // line up with the ground cells.
+        let inside = g.cell_m * (1.0 - 1e-9);
         for row in 0..g.rows {
             for col in 0..g.cols {
-                let c = coarse_index(coarse_m, cols, rows, g.centre(row, col));
-                ground_max[c] = ground_max[c].max(g.data[row * g.cols + col]);
+                let (x, y) = (col as f64 * g.cell_m, row as f64 * g.cell_m);
+                let h = g.data[row * g.cols + col];
+                for_coarse(coarse_m, cols, rows, [x, y, x + inside, y + inside], |c| {
+                    ground_max[c] = ground_max[c].max(h);
+                });
             }
         }
         let mut top = ground_max.clone();
@@ -359,12 +365,6 @@ fn sign(v: f64) -> isize {
     }
 }
 
-fn coarse_index(side: f64, cols: usize, rows: usize, [x, y]: [f64; 2]) -> usize {
-    let c = ((x / side) as usize).min(cols - 1);
-    let r = ((y / side) as usize).min(rows - 1);
-    r * cols + c
-}
-
 fn for_coarse(side: f64, cols: usize, rows: usize, fp: [f64; 4], mut f: impl FnMut(usize)) {
     let c0 = (fp[0] / side).floor().max(0.0) as usize;
     let r0 = (fp[1] / side).floor().max(0.0) as usize;
@@ -482,7 +482,9 @@ mod tests {
         use crate::config::{SimConfig, SMALL_TEST_CONFIG};
         let c = SimConfig::parse(SMALL_TEST_CONFIG, "t").unwrap();
         let w = crate::world::generate::generate(&c.world, c.seed);
-        let scenes = [4.0, 2.0, w.width_m.max(w.height_m)].map(|m| Scene::with_coarse_cell(&w, m));
+        // 3.05 m cells do not line up with the 0.1 m ground cells.
+        let scenes =
+            [4.0, 2.0, 3.05, w.width_m.max(w.height_m)].map(|m| Scene::with_coarse_cell(&w, m));
         let movers = scenes.each_ref().map(|s| s.movers_at(3.0));
         let (mut hits, mut rays) = (0, 0);
         for &[x, y] in w.destinations.iter().take(3) {
@@ -498,8 +500,12 @@ mod tests {
                     let d = [el.cos() * azimuth.cos(), el.cos() * azimuth.sin(), el.sin()];
                     let key = (j * 64 + ring) as u64;
                     let cast = |k: usize| scenes[k].cast(origin, d, 100.0, &movers[k], key);
-                    let reference = cast(2);
-                    for k in 0..2 {
+                    let reference = cast(3);
+                    assert!(
+                        reference.is_none_or(|h| h.range_m <= 100.0),
+                        "{reference:?}"
+                    );
+                    for k in 0..3 {
                         let got = cast(k);
                         let same = match (got, reference) {
                             (None, None) => true,
@@ -516,12 +522,37 @@ mod tests {
                         );
                     }
                     rays += 1;
-                    hits += usize::from(reference.is_some_and(|h| h.range_m <= 100.0));
+                    hits += usize::from(reference.is_some());
                 }
             }
         }
-        // The rays met the world (the comparison is not of misses) and never beyond 100 m.
+        // The rays met the world: the comparison is not of misses.
         assert!(hits > rays / 2, "{hits} of {rays}");
+    }
+
+    /// A 0.5 m step one ground cell wide (x 3.0–3.1 m) straddles the edge of 3.05 m coarse
+    /// cells; a ray coming down onto its left half must land on its top there, not on a
+    /// side at the coarse edge.
+    #[test]
+    fn a_ground_cell_across_a_coarse_edge_bounds_both_coarse_cells() {
+        let mut w = flat_world();
+        for row in 0..w.ground.rows {
+            w.ground.data[row * w.ground.cols + 30] = 0.5;
+        }
+        let slope: f64 = 0.049;
+        let n = (1.0 + slope * slope).sqrt();
+        let d = [1.0 / n, 0.0, -slope / n];
+        let expected_x = 1.0 + 0.1 / slope;
+        for coarse in [3.05, 40.0] {
+            let s = Scene::with_coarse_cell(&w, coarse);
+            let hit = s.cast([1.0, 20.0, 0.6], d, 100.0, &Movers::default(), 1);
+            let hit = hit.unwrap();
+            let x = 1.0 + hit.range_m * d[0];
+            assert!(
+                (x - expected_x).abs() < 1e-9 && hit.normal == [0.0, 0.0, 1.0],
+                "coarse {coarse}: {hit:?} at x = {x}"
+            );
+        }
     }
 
     #[test]
