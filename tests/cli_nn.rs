@@ -416,6 +416,30 @@ name = "out"
 op = { conv = { out_channels = 1, kernel_size = 1, relu_bn = false } }
 "#;
 
+/// `medirl train --config C --dataset D --out O`, ready to run.
+fn train_on(config: &Path, data: &Path, out: &Path) -> Command {
+    let mut c = medirl();
+    c.args(["train", "--config"])
+        .arg(config)
+        .arg("--dataset")
+        .arg(data)
+        .arg("--out")
+        .arg(out);
+    c
+}
+
+/// `medirl infer --backend cpu --weights W --<input> F --out O`, ready to run.
+fn infer_from(weights: &Path, input: &str, from: &Path, out: &Path) -> Command {
+    let mut c = medirl();
+    c.args(["infer", "--backend", "cpu", "--weights"])
+        .arg(weights)
+        .arg(format!("--{input}"))
+        .arg(from)
+        .arg("--out")
+        .arg(out);
+    c
+}
+
 #[test]
 fn train_on_shards_records_the_standardisation_infer_applies_and_scores_the_hidden_cost() {
     let dir = tempfile::tempdir().unwrap();
@@ -424,15 +448,7 @@ fn train_on_shards_records_the_standardisation_infer_applies_and_scores_the_hidd
     let config = dir.path().join("t.toml");
     std::fs::write(&config, SHARD_TRAINING).unwrap();
     let out = dir.path().join("run");
-    let stdout = run_ok(
-        medirl()
-            .args(["train", "--config"])
-            .arg(&config)
-            .arg("--dataset")
-            .arg(&data)
-            .arg("--out")
-            .arg(&out),
-    );
+    let stdout = run_ok(&mut train_on(&config, &data, &out));
     let summary: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     assert_eq!(summary["train_demonstrations"], 6, "{summary}");
     // Sample 1 went up and back into its last cell: it ends at the first visit.
@@ -489,15 +505,12 @@ fn train_on_shards_records_the_standardisation_infer_applies_and_scores_the_hidd
     let f = dir.path().join("f.npy");
     write_npy(&f, &[2, 12, 14], raw);
     let inferred = dir.path().join("inferred");
-    run_ok(
-        medirl()
-            .args(["infer", "--backend", "cpu", "--weights"])
-            .arg(out.join("weights.safetensors"))
-            .arg("--features")
-            .arg(&f)
-            .arg("--out")
-            .arg(&inferred),
-    );
+    run_ok(&mut infer_from(
+        &out.join("weights.safetensors"),
+        "features",
+        &f,
+        &inferred,
+    ));
     let (_, cost) = read_npy(&inferred.join("cost.npy"));
     let cpu = CpuBackend::new();
     let mut net: Network<CpuBackend> = weights::from_safetensors(&cpu, &bytes).unwrap();
@@ -524,15 +537,12 @@ fn train_on_shards_records_the_standardisation_infer_applies_and_scores_the_hidd
 
     // infer --shard reads the same raw features from the shard, one cost map a sample.
     let from_shard = dir.path().join("from_shard");
-    run_ok(
-        medirl()
-            .args(["infer", "--backend", "cpu", "--weights"])
-            .arg(out.join("weights.safetensors"))
-            .arg("--shard")
-            .arg(data.join("train.shard"))
-            .arg("--out")
-            .arg(&from_shard),
-    );
+    run_ok(&mut infer_from(
+        &out.join("weights.safetensors"),
+        "shard",
+        &data.join("train.shard"),
+        &from_shard,
+    ));
     let (dims, shard_cost) = read_npy(&from_shard.join("cost.npy"));
     assert_eq!(dims, [6, 12, 14]);
     assert_eq!(shard_cost[..plane], cost[..]);
@@ -542,30 +552,14 @@ fn train_on_shards_records_the_standardisation_infer_applies_and_scores_the_hidd
     let empty = dir.path().join("empty");
     write_dataset(&empty, 0);
     let never = dir.path().join("never");
-    let msg = run_input_error(
-        medirl()
-            .args(["train", "--config"])
-            .arg(&config)
-            .arg("--dataset")
-            .arg(&empty)
-            .arg("--out")
-            .arg(&never),
-    );
+    let msg = run_input_error(&mut train_on(&config, &empty, &never));
     assert!(msg.contains("test.shard holds no samples"), "{msg}");
     for (extra, key) in [
         ("held_out_maps = 2\n", "held_out_maps"),
         ("[synthetic]\nmaps = 4\n", "[synthetic]"),
     ] {
         std::fs::write(&config, format!("{extra}{SHARD_TRAINING}")).unwrap();
-        let msg = run_input_error(
-            medirl()
-                .args(["train", "--config"])
-                .arg(&config)
-                .arg("--dataset")
-                .arg(&data)
-                .arg("--out")
-                .arg(&never),
-        );
+        let msg = run_input_error(&mut train_on(&config, &data, &never));
         assert!(msg.contains(key), "{msg}");
     }
     // infer --shard refuses a shard whose channels are not the ones trained on.
@@ -579,15 +573,12 @@ fn train_on_shards_records_the_standardisation_infer_applies_and_scores_the_hidd
     let mut w = medirl_data::shard::ShardWriter::create(&swapped, header).unwrap();
     w.push(&first).unwrap();
     w.finish().unwrap();
-    let msg = run_input_error(
-        medirl()
-            .args(["infer", "--backend", "cpu", "--weights"])
-            .arg(out.join("weights.safetensors"))
-            .arg("--shard")
-            .arg(&swapped)
-            .arg("--out")
-            .arg(&never),
-    );
+    let msg = run_input_error(&mut infer_from(
+        &out.join("weights.safetensors"),
+        "shard",
+        &swapped,
+        &never,
+    ));
     assert!(msg.contains("trained on"), "{msg}");
     assert!(!never.exists());
 }
