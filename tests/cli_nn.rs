@@ -580,5 +580,22 @@ fn train_on_shards_records_the_standardisation_infer_applies_and_scores_the_hidd
         &never,
     ));
     assert!(msg.contains("trained on"), "{msg}");
+    // Weights whose standardisation does not fit their network are refused.
+    let wrong = weights::Standardisation {
+        channels: vec![],
+        mean: vec![0.0; 3],
+        std: vec![1.0; 3],
+    };
+    let bad_weights = dir.path().join("bad.safetensors");
+    std::fs::write(
+        &bad_weights,
+        weights::to_safetensors_with(&cpu, &net, Some(&wrong)).unwrap(),
+    )
+    .unwrap();
+    let msg = run_input_error(&mut infer_from(&bad_weights, "features", &f, &never));
+    assert!(
+        msg.contains("standardisation has 3 channels, the network 2"),
+        "{msg}"
+    );
     assert!(!never.exists());
 }
