@@ -85,11 +85,34 @@ impl Window {
     }
 }
 
-/// Sample starts along the trajectory, one every `spacing_m`, each with its demonstration.
+/// Log times at which scanning resumes after a pause longer than a sample window: the
+/// first cloud, and any cloud after such a gap. A log scanned throughout has one (its
+/// start); the simulator, which casts only at demonstration starts, has one per start.
+fn scan_resumptions(cloud_times_ns: &[u64], gap_ns: u64) -> Vec<i64> {
+    let mut times = cloud_times_ns.to_vec();
+    times.sort_unstable();
+    let mut out = Vec::new();
+    let mut previous: Option<u64> = None;
+    for t in times {
+        if previous.is_none_or(|p| t - p > gap_ns) {
+            out.push(t as i64);
+        }
+        previous = Some(t);
+    }
+    out
+}
+
+/// Sample starts along the trajectory, one every `spacing_m` and one wherever scanning
+/// resumes after a pause (so sparse scans each get their sample), each with its
+/// demonstration; the distance count restarts at every start.
 fn plan_windows(survey: &Survey, config: &SampleConfig, counts: &mut SampleCounts) -> Vec<Window> {
     let Some(trajectory) = &survey.trajectory else {
         return Vec::new();
     };
+    let gap_ns = ((config.window_before_s + config.window_after_s) * 1e9) as u64;
+    let after_ns = (config.window_after_s * 1e9) as i64;
+    let resumptions = scan_resumptions(&survey.cloud_times_ns, gap_ns);
+    let mut next_resumption = resumptions.iter().peekable();
     let mut windows = Vec::new();
     let mut last: Option<[f64; 3]> = None;
     let mut driven = 0.0;
@@ -99,7 +122,18 @@ fn plan_windows(survey: &Survey, config: &SampleConfig, counts: &mut SampleCount
             driven += ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt();
         }
         last = Some(p);
-        if windows.is_empty() && counts.candidates == 0 || driven >= config.spacing_m {
+        let mut resumed = false;
+        while next_resumption.next_if(|&&t| t <= stamp).is_some() {
+            resumed = true;
+        }
+        let first = windows.is_empty() && counts.candidates == 0;
+        // A start due by distance just before scanning resumes would share the resumed
+        // scans with the start made there: leave it to that one.
+        let resumes_soon = next_resumption
+            .peek()
+            .is_some_and(|&&t| t <= stamp + after_ns);
+        let by_distance = driven >= config.spacing_m && !resumes_soon;
+        if first || resumed || by_distance {
             driven = 0.0;
             counts.candidates += 1;
             let map_from_world = pose.inverse();
@@ -319,4 +353,33 @@ pub fn map_at(
         });
     }
     Ok(map)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scanning_resumes_after_gaps_longer_than_a_window() {
+        let s = 1_000_000_000u64;
+        // Two lidars at a start, again 5 s later, a continuous stretch, unordered input.
+        let times = [
+            0,
+            s / 10,
+            5 * s,
+            5 * s + 1,
+            20 * s,
+            20 * s + s / 10,
+            20 * s + s / 5,
+            s / 20,
+        ];
+        assert_eq!(
+            scan_resumptions(&times, s),
+            [0, 5 * s as i64, 20 * s as i64]
+        );
+        // A log scanned throughout resumes only at its start.
+        let continuous: Vec<u64> = (0..600).map(|k| k * s / 10).collect();
+        assert_eq!(scan_resumptions(&continuous, s), [0]);
+        assert!(scan_resumptions(&[], s).is_empty());
+    }
 }

@@ -57,6 +57,9 @@ pub struct Survey {
     pub extrinsics: Extrinsics,
     /// Log-time span of the selected cloud channels.
     pub cloud_span_ns: Option<(u64, u64)>,
+    /// Log time of every selected cloud, in log order (8 bytes a cloud: an hour of two
+    /// 10 Hz lidars is 0.6 MB), so sample starts can follow where the scans are.
+    pub cloud_times_ns: Vec<u64>,
     /// The first selected cloud's header stamp, frame and point count (the only cloud
     /// decoded in this pass): `medirl map --at` counts from this stamp.
     pub first_cloud: Option<(i64, String, usize)>,
@@ -79,6 +82,7 @@ pub fn survey(log: &Log, selection: &TopicSelection) -> Result<Survey, LogError>
     let mut tf_trajectory = Trajectory::default();
     let mut tf_parent: Option<String> = None;
     let mut cloud_span_ns: Option<(u64, u64)> = None;
+    let mut cloud_times_ns = Vec::new();
     let mut first_cloud = None;
     let mut ground_truth: Option<GroundTruth> = None;
     log.for_each_message(|m| {
@@ -100,6 +104,7 @@ pub fn survey(log: &Log, selection: &TopicSelection) -> Result<Survey, LogError>
                 let cloud = m.cloud()?;
                 first_cloud = Some((cloud.stamp_ns, cloud.frame_id, cloud.points.len()));
             }
+            cloud_times_ns.push(m.log_time_ns);
             let (lo, hi) = cloud_span_ns.unwrap_or((m.log_time_ns, m.log_time_ns));
             cloud_span_ns = Some((lo.min(m.log_time_ns), hi.max(m.log_time_ns)));
         } else if m.kind.is_pose() {
@@ -174,6 +179,7 @@ pub fn survey(log: &Log, selection: &TopicSelection) -> Result<Survey, LogError>
         pose_topic,
         extrinsics,
         cloud_span_ns,
+        cloud_times_ns,
         first_cloud,
         ground_truth,
         warnings,
