@@ -127,13 +127,13 @@ fn plan_windows(survey: &Survey, config: &SampleConfig, counts: &mut SampleCount
             resumed = true;
         }
         let first = windows.is_empty() && counts.candidates == 0;
-        // A start due by distance just before scanning resumes would share the resumed
-        // scans with the start made there: leave it to that one.
+        // A start due (the log's first, or by distance) just before scanning resumes would
+        // share the resumed scans with the start made there: leave it to that one.
         let resumes_soon = next_resumption
             .peek()
             .is_some_and(|&&t| t <= stamp + after_ns);
-        let by_distance = driven >= config.spacing_m && !resumes_soon;
-        if first || resumed || by_distance {
+        let due = (first || driven >= config.spacing_m) && !resumes_soon;
+        if resumed || due {
             driven = 0.0;
             counts.candidates += 1;
             let map_from_world = pose.inverse();
