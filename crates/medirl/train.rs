@@ -119,18 +119,6 @@ struct Summary {
     hidden_cost: Option<HiddenCostSummary>,
 }
 
-fn subset(data: &Dataset, keep: impl Fn(usize) -> bool) -> Dataset {
-    Dataset {
-        samples: data
-            .samples
-            .iter()
-            .filter(|s| keep(s.map))
-            .cloned()
-            .collect(),
-        ..data.clone()
-    }
-}
-
 fn synthetic(file: &TrainFile, name: &str) -> Result<Prepared> {
     let config = file.synthetic.clone().unwrap_or_default();
     let held_out = file.held_out_maps.unwrap_or((config.maps / 5).max(1));
@@ -144,8 +132,8 @@ fn synthetic(file: &TrainFile, name: &str) -> Result<Prepared> {
     let world = generate(&config).map_err(input(format!("{name}: [synthetic]")))?;
     // The last `held_out` maps are never trained on.
     let first_held_out = config.maps - held_out;
-    let train = subset(&world.dataset, |m| m < first_held_out);
-    let test = subset(&world.dataset, |m| m >= first_held_out);
+    let train = world.dataset.subset(|m| m < first_held_out);
+    let test = world.dataset.subset(|m| m >= first_held_out);
     let truth = test
         .samples
         .iter()

@@ -52,17 +52,8 @@ fn training_recovers_the_true_cost() {
     let world = generate(&world_config).unwrap();
     let data = &world.dataset;
     let held_out_from = 64;
-    let split = |keep: &dyn Fn(usize) -> bool| Dataset {
-        samples: data
-            .samples
-            .iter()
-            .filter(|s| keep(s.map))
-            .cloned()
-            .collect(),
-        ..data.clone()
-    };
-    let train = split(&|m| m < held_out_from);
-    let test = split(&|m| m >= held_out_from);
+    let train = data.subset(|m| m < held_out_from);
+    let test = data.subset(|m| m >= held_out_from);
     let config = TrainConfig {
         seed: 3,
         epochs: 30,

@@ -24,6 +24,22 @@ pub struct Dataset {
 }
 
 impl Dataset {
+    /// The samples on the maps `keep` accepts, with every map (samples index maps), so a
+    /// split keeps map indices valid.
+    pub fn subset(&self, keep: impl Fn(usize) -> bool) -> Dataset {
+        Dataset {
+            shape: self.shape,
+            channels: self.channels,
+            maps: self.maps.clone(),
+            samples: self
+                .samples
+                .iter()
+                .filter(|s| keep(s.map))
+                .cloned()
+                .collect(),
+        }
+    }
+
     /// Checks lengths, finiteness and map indices.
     pub fn check(&self) -> Result<(), TrainError> {
         let len = self.channels * self.shape.cells();
