@@ -2,36 +2,13 @@
 //! right shapes that agree with the library (and with an independent Python reading of the
 //! weights), and every bad input answered with exit code 2, one clear line, and no output.
 
+mod cli_common;
+
+use cli_common::{medirl, read_npy, write_npy};
 use medirl_core::nn::{weights, Architecture, LayerBackend, Mode, Network, Shape4};
 use medirl_core::CpuBackend;
-use npyz::{NpyFile, WriterBuilder};
 use std::path::{Path, PathBuf};
 use std::process::Command;
-
-fn medirl() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_medirl"));
-    c.env("XDG_RUNTIME_DIR", std::env::temp_dir());
-    c
-}
-
-fn write_npy(path: &Path, shape: &[u64], data: &[f32]) {
-    let mut f = std::fs::File::create(path).unwrap();
-    let mut w = npyz::WriteOptions::new()
-        .default_dtype()
-        .shape(shape)
-        .writer(&mut f)
-        .begin_nd()
-        .unwrap();
-    w.extend(data.iter().copied()).unwrap();
-    w.finish().unwrap();
-}
-
-fn read_npy(path: &Path) -> (Vec<u64>, Vec<f32>) {
-    let bytes = std::fs::read(path).unwrap();
-    let npy = NpyFile::new(&bytes[..]).unwrap();
-    let shape = npy.shape().to_vec();
-    (shape, npy.into_vec::<f32>().unwrap())
-}
 
 fn features(n: usize, c: usize, h: usize, w: usize) -> Vec<f32> {
     (0..n * c * h * w)

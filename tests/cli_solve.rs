@@ -1,38 +1,10 @@
 //! `medirl solve` end to end: outputs readable as .npy with the right shapes, and every
 //! bad input answered with exit code 2, one clear line, and no output directory.
 
-use npyz::{NpyFile, WriterBuilder};
+mod cli_common;
+
+use cli_common::{medirl, read_npy, write_npy};
 use std::path::{Path, PathBuf};
-use std::process::Command;
-
-fn medirl() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_medirl"));
-    c.env("XDG_RUNTIME_DIR", std::env::temp_dir());
-    c
-}
-
-fn write_npy<T: npyz::Serialize + npyz::AutoSerialize + Copy>(
-    path: &Path,
-    shape: &[u64],
-    data: &[T],
-) {
-    let mut f = std::fs::File::create(path).unwrap();
-    let mut w = npyz::WriteOptions::new()
-        .default_dtype()
-        .shape(shape)
-        .writer(&mut f)
-        .begin_nd()
-        .unwrap();
-    w.extend(data.iter().copied()).unwrap();
-    w.finish().unwrap();
-}
-
-fn read_npy(path: &Path) -> (Vec<u64>, Vec<f32>) {
-    let bytes = std::fs::read(path).unwrap();
-    let npy = NpyFile::new(&bytes[..]).unwrap();
-    let shape = npy.shape().to_vec();
-    (shape, npy.into_vec::<f32>().unwrap())
-}
 
 /// A 7×11 reward map (non-square) with a cheap corridor along row 3.
 fn reward_map(dir: &Path) -> PathBuf {
