@@ -5,9 +5,7 @@
 
 use medirl_core::nn::{Layer, Op};
 use medirl_core::train::synthetic::{generate, SyntheticConfig};
-use medirl_core::train::{
-    evaluate, mean_nll_under_reward, Dataset, NetworkConfig, TrainConfig, Trainer,
-};
+use medirl_core::train::{evaluate, mean_nll_under_reward, NetworkConfig, TrainConfig, Trainer};
 use medirl_core::CpuBackend;
 
 fn pearson(a: &[f32], b: &[f32]) -> f64 {
