@@ -8,11 +8,13 @@ use crate::mdp::expected_visitation::ExpectedVisitation;
 use crate::mdp::maxent_gradient::MaxentGradient;
 use crate::mdp::soft_value_iteration::SoftValueIteration;
 use crate::mdp::GpuProblem;
+use crate::nn::NnKernels;
 use crate::pool::{BufferPool, TENSOR_USAGE};
 use crate::tensor::GpuTensor;
 use medirl_core::grid::MOVE_COUNT;
 use medirl_core::mdp::DemonstrationScore;
 use medirl_core::{Backend, BackendError, BackendInfo, ProblemSpec};
+use std::sync::OnceLock;
 
 pub struct GpuBackend {
     ctx: GpuContext,
@@ -21,6 +23,8 @@ pub struct GpuBackend {
     expected_visitation: ExpectedVisitation,
     demonstration: DemonstrationKernels,
     maxent_gradient: MaxentGradient,
+    /// The network-layer kernels, compiled the first time a layer runs (`solve` needs none).
+    nn: OnceLock<NnKernels>,
 }
 
 /// GPU time of the two long loops of one solve, from timestamp queries.
@@ -42,6 +46,7 @@ impl GpuBackend {
             expected_visitation: ExpectedVisitation::new(device)?,
             demonstration: DemonstrationKernels::new(device)?,
             maxent_gradient: MaxentGradient::new(device)?,
+            nn: OnceLock::new(),
             pool: BufferPool::default(),
             ctx,
         })
@@ -80,13 +85,24 @@ impl GpuBackend {
         Ok(GpuTensor { buffer, len })
     }
 
-    fn encoder(&self, label: &str) -> wgpu::CommandEncoder {
+    /// The network-layer kernels, compiling them on first use.
+    pub(crate) fn nn_kernels(&self) -> Result<&NnKernels, BackendError> {
+        if let Some(kernels) = self.nn.get() {
+            return Ok(kernels);
+        }
+        let kernels = NnKernels::new(&self.ctx.device)?;
+        // Another thread may have won the race; either set of kernels serves.
+        let _ = self.nn.set(kernels);
+        Ok(self.nn.get().expect("set above"))
+    }
+
+    pub(crate) fn encoder(&self, label: &str) -> wgpu::CommandEncoder {
         self.ctx
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) })
     }
 
-    fn submit(&self, encoder: wgpu::CommandEncoder) -> Result<(), BackendError> {
+    pub(crate) fn submit(&self, encoder: wgpu::CommandEncoder) -> Result<(), BackendError> {
         self.ctx.queue.submit([encoder.finish()]);
         self.ctx.check()
     }

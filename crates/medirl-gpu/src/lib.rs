@@ -5,6 +5,7 @@
 pub mod backend;
 pub mod context;
 pub mod mdp;
+pub mod nn;
 pub mod pool;
 pub mod shaders;
 pub mod tensor;
@@ -12,4 +13,5 @@ pub mod tensor;
 pub use backend::{GpuBackend, MdpGpuTimes};
 pub use context::{AdapterChoice, GpuContext};
 pub use mdp::GpuProblem;
+pub use nn::{GpuBatchStatistics, GpuTensor4};
 pub use tensor::GpuTensor;

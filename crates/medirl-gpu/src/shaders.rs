@@ -77,3 +77,37 @@ pub fn pipeline(
         None => Ok(pipeline),
     }
 }
+
+/// Shared definitions prepended to every network-layer kernel.
+const NN_COMMON: &str = include_str!("../../../shaders/nn/common.wgsl");
+
+/// The network-layer families, each `shaders/nn/<family>.wgsl` with the common prelude.
+pub fn nn(family: NnFamily) -> String {
+    let body = match family {
+        NnFamily::Pointwise => include_str!("../../../shaders/nn/pointwise.wgsl"),
+        NnFamily::Conv => include_str!("../../../shaders/nn/conv.wgsl"),
+        NnFamily::BatchNorm => include_str!("../../../shaders/nn/batch_norm.wgsl"),
+        NnFamily::Resample => include_str!("../../../shaders/nn/resample.wgsl"),
+    };
+    [NN_COMMON, body].concat()
+}
+
+/// The files of `shaders/nn/`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NnFamily {
+    Pointwise,
+    Conv,
+    BatchNorm,
+    Resample,
+}
+
+impl NnFamily {
+    pub fn file(self) -> &'static str {
+        match self {
+            NnFamily::Pointwise => "nn/pointwise.wgsl",
+            NnFamily::Conv => "nn/conv.wgsl",
+            NnFamily::BatchNorm => "nn/batch_norm.wgsl",
+            NnFamily::Resample => "nn/resample.wgsl",
+        }
+    }
+}

@@ -42,4 +42,6 @@ pub enum NnError {
     Weights(String),
     #[error("device error: {0}")]
     Device(String),
+    #[error("shape mismatch: {0}")]
+    Shape(String),
 }

@@ -1,0 +1,72 @@
+// Shared by every network-layer kernel (prepended by the host). Mirrors `NnParams` in
+// crates/medirl-gpu/src/nn/mod.rs. Tensors are [batch][channel][row][col], f32.
+//
+// Element-wise and gather kernels run one invocation per output value, the flat index
+// spread over a 2-D grid of 256-wide workgroups (65 535 per dimension). Reductions run one
+// 256-invocation workgroup per output value, its id spread the same way.
+
+struct Params {
+    batch: u32,
+    channels: u32,
+    height: u32,
+    width: u32,
+    // Output channels and spatial size, where they differ from the input's.
+    out_channels: u32,
+    out_height: u32,
+    out_width: u32,
+    // The square kernel's side (convolutions).
+    kernel: u32,
+    // Values the kernel writes (element-wise and gather kernels).
+    len: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+    // Per-kernel scalars: learning rates, momenta, ε.
+    a: f32,
+    b: f32,
+    c: f32,
+    d: f32,
+    e: f32,
+    _pad3: f32,
+    _pad4: f32,
+    _pad5: f32,
+}
+
+@group(0) @binding(0) var<uniform> params: Params;
+
+const WORKGROUP: u32 = 256u;
+
+fn flat_index(id: vec3<u32>, groups: vec3<u32>) -> u32 {
+    return id.x + id.y * groups.x * WORKGROUP;
+}
+
+fn flat_group(group: vec3<u32>, groups: vec3<u32>) -> u32 {
+    return group.x + group.y * groups.x;
+}
+
+// (batch, channel, row, col) of a flat index into a tensor of `channels × height × width`.
+fn unflatten(i: u32, channels: u32, height: u32, width: u32) -> vec4<u32> {
+    let col = i % width;
+    let row = (i / width) % height;
+    let channel = (i / (width * height)) % channels;
+    let item = i / (width * height * channels);
+    return vec4<u32>(item, channel, row, col);
+}
+
+var<workgroup> partial: array<f32, 256>;
+
+// The sum of every invocation's `value` over the workgroup, returned to all of them. A
+// tree in a fixed order, so results do not depend on scheduling.
+fn workgroup_sum(local: u32, value: f32) -> f32 {
+    partial[local] = value;
+    workgroupBarrier();
+    for (var stride = WORKGROUP / 2u; stride > 0u; stride = stride / 2u) {
+        if (local < stride) {
+            partial[local] = partial[local] + partial[local + stride];
+        }
+        workgroupBarrier();
+    }
+    let total = partial[0];
+    workgroupBarrier();
+    return total;
+}

@@ -1,0 +1,87 @@
+// 2×2 max pooling (ceil mode), ×2 nearest upsampling cropped to a size, and their
+// backward passes, all gathers. Host: crates/medirl-gpu/src/nn/resample.rs; CPU reference:
+// crates/medirl-core/src/nn/kernels/resample.rs. params.height/width are the larger
+// (unpooled) size, out_height/out_width the pooled one.
+
+@group(0) @binding(1) var<storage, read_write> a: array<f32>;
+@group(0) @binding(2) var<storage, read_write> b: array<f32>;
+@group(0) @binding(3) var<storage, read_write> c: array<f32>;
+
+// The arg-max of the window at pooled (row, col) of the plane starting at `plane` in a, as
+// an index into a. Ties go to the first maximum in raster order, as in PyTorch.
+fn window_argmax(plane: u32, row: u32, col: u32) -> u32 {
+    let w = params.width;
+    var best = plane + 2u * row * w + 2u * col;
+    for (var y = 2u * row; y < min(2u * row + 2u, params.height); y++) {
+        for (var x = 2u * col; x < min(2u * col + 2u, w); x++) {
+            let i = plane + y * w + x;
+            if (a[i] > a[best]) {
+                best = i;
+            }
+        }
+    }
+    return best;
+}
+
+// pooled (b) = max over each window of a; one invocation per pooled value.
+@compute @workgroup_size(256, 1, 1)
+fn pool_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let i = flat_index(id, groups);
+    if (i >= params.len) { return; }
+    let ph = params.out_height;
+    let pw = params.out_width;
+    let plane = i / (ph * pw);
+    let row = (i / pw) % ph;
+    let col = i % pw;
+    b[i] = a[window_argmax(plane * params.height * params.width, row, col)];
+}
+
+// grad_input (c): the pooled gradient (b) where this cell is its window's arg-max of the
+// input (a), else 0; one invocation per input value.
+@compute @workgroup_size(256, 1, 1)
+fn pool_backward_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let i = flat_index(id, groups);
+    if (i >= params.len) { return; }
+    let h = params.height;
+    let w = params.width;
+    let plane = i / (h * w);
+    let row = (i / w) % h;
+    let col = i % w;
+    let pooled = (plane * params.out_height + row / 2u) * params.out_width + col / 2u;
+    c[i] = select(0.0, b[pooled], window_argmax(plane * h * w, row / 2u, col / 2u) == i);
+}
+
+// up (b) = a at (row/2, col/2), over the larger size; one invocation per output value.
+@compute @workgroup_size(256, 1, 1)
+fn upsample_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let i = flat_index(id, groups);
+    if (i >= params.len) { return; }
+    let h = params.height;
+    let w = params.width;
+    let plane = i / (h * w);
+    let row = (i / w) % h;
+    let col = i % w;
+    b[i] = a[(plane * params.out_height + row / 2u) * params.out_width + col / 2u];
+}
+
+// grad_source (b) = Σ of the upsampled gradient (a) over the cells of the 2×2 block that
+// exist in the larger size, in raster order; one invocation per source value.
+@compute @workgroup_size(256, 1, 1)
+fn upsample_backward_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let i = flat_index(id, groups);
+    if (i >= params.len) { return; }
+    let h = params.height;
+    let w = params.width;
+    let ph = params.out_height;
+    let pw = params.out_width;
+    let plane = i / (ph * pw);
+    let row = (i / pw) % ph;
+    let col = i % pw;
+    var sum = 0.0;
+    for (var y = 2u * row; y < min(2u * row + 2u, h); y++) {
+        for (var x = 2u * col; x < min(2u * col + 2u, w); x++) {
+            sum = sum + a[(plane * h + y) * w + x];
+        }
+    }
+    b[i] = sum;
+}
