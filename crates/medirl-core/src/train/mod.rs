@@ -13,7 +13,7 @@ mod tests;
 
 pub use config::{ConfigError, NetworkConfig, OptimizerConfig, OptimizerKind, TrainConfig};
 pub use dataset::{Dataset, Sample};
-pub use step::{maxent_step, StepOutcome};
+pub use step::{maxent_step, StepOutcome, TrainingBackend};
 pub use trainer::{evaluate, evaluate_batch, mean_nll_under_reward, StepReport, Trainer};
 
 use crate::backend::BackendError;

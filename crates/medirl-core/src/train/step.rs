@@ -3,11 +3,58 @@
 //! gradient `∂(−L)/∂r = −(μ_D − E[μ])` → through the softplus into z → backprop.
 //!
 //! The loss is the mean over the batch of `−L`, `L` the discounted log-likelihood.
+//! Every map stays on the backend's device; the host sees the reward once (to check it)
+//! and the per-map scores.
 
 use super::TrainError;
-use crate::backend::Backend;
-use crate::nn::{LayerBackend, Mode, Network, Shape4};
+use crate::backend::{Backend, BackendError};
+use crate::cpu::CpuBackend;
+use crate::nn::{HostTensor, LayerBackend, Mode, Network, Shape4};
 use crate::problem::ProblemSpec;
+
+/// A backend that runs both halves of a step, the network and the MDP, and hands maps
+/// between them without leaving its device.
+pub trait TrainingBackend: Backend + LayerBackend<Scalar = f32> {
+    /// The reward `−cost` of a `[map][1][row][col]` cost tensor, as an MDP tensor
+    /// (`[map][row][col]`).
+    fn reward_of_cost(
+        &self,
+        cost: &<Self as LayerBackend>::Tensor,
+    ) -> Result<<Self as Backend>::Tensor, BackendError>;
+
+    /// `scale · grid` of an MDP tensor as a layer tensor of `shape`.
+    fn layer_of_grid(
+        &self,
+        grid: &<Self as Backend>::Tensor,
+        shape: Shape4,
+        scale: f32,
+    ) -> Result<<Self as LayerBackend>::Tensor, BackendError>;
+}
+
+impl TrainingBackend for CpuBackend {
+    fn reward_of_cost(&self, cost: &HostTensor<f32>) -> Result<Vec<f32>, BackendError> {
+        Ok(cost.data.iter().map(|c| -c).collect())
+    }
+
+    fn layer_of_grid(
+        &self,
+        grid: &Vec<f32>,
+        shape: Shape4,
+        scale: f32,
+    ) -> Result<HostTensor<f32>, BackendError> {
+        if grid.len() != shape.len() {
+            return Err(BackendError::Length {
+                what: "grid",
+                got: grid.len(),
+                expected: shape.len(),
+            });
+        }
+        Ok(HostTensor {
+            shape,
+            data: grid.iter().map(|g| g * scale).collect(),
+        })
+    }
+}
 
 /// The result of one forward-backward pass.
 pub struct StepOutcome<T> {
@@ -20,34 +67,29 @@ pub struct StepOutcome<T> {
 }
 
 /// The reward map `−softplus(z)` of a batch on the host, checked, and the cost tensor.
-pub fn reward_of<B>(
+pub fn reward_of<B: LayerBackend<Scalar = f32>>(
     backend: &B,
     z: &<B as LayerBackend>::Tensor,
-) -> Result<(Vec<f32>, <B as LayerBackend>::Tensor), TrainError>
-where
-    B: LayerBackend<Scalar = f32>,
-{
+) -> Result<(Vec<f32>, <B as LayerBackend>::Tensor), TrainError> {
     let cost = backend.softplus(z)?;
     let reward = backend.to_host(&cost)?.iter().map(|c| -c).collect();
     Ok((reward, cost))
 }
 
 /// Computes the loss and its gradient for one mini-batch (training-mode BN).
-pub fn maxent_step<B>(
+pub fn maxent_step<B: TrainingBackend>(
     backend: &B,
     network: &mut Network<B>,
     features: <B as LayerBackend>::Tensor,
     spec: &ProblemSpec,
-) -> Result<StepOutcome<<B as LayerBackend>::Tensor>, TrainError>
-where
-    B: Backend<Tensor = Vec<f32>> + LayerBackend<Scalar = f32>,
-{
+) -> Result<StepOutcome<<B as LayerBackend>::Tensor>, TrainError> {
     let tape = network.forward(backend, features, Mode::Train)?;
     let z = tape.output();
-    let (reward, _) = reward_of(backend, z)?;
-    spec.check_reward(&reward)?;
+    let cost = backend.softplus(z)?;
+    let reward = backend.reward_of_cost(&cost)?;
+    // A diverging network shows here, named by map and cell, rather than as a NaN loss.
+    spec.check_reward(&Backend::download(backend, &reward)?)?;
     let problem = backend.prepare(spec)?;
-    let reward = Backend::upload(backend, &reward)?;
     let values = backend.soft_value_iteration(&problem, &reward)?;
     let policy = backend.policy(&problem, &reward, &values)?;
     let expected = backend.expected_visitation(&problem, &policy)?;
@@ -55,15 +97,11 @@ where
     // μ_D − E[μ] = ∂L/∂r; with r = −cost and loss = −mean L, ∂loss/∂cost = (μ_D − E[μ])/N.
     let gradient = backend.maxent_gradient(&demonstrated, &expected)?;
     let scores = backend.demonstration_scores(&problem, &policy)?;
-    let n = spec.maps() as f32;
-    let grad_cost: Vec<f32> = Backend::download(backend, &gradient)?
-        .iter()
-        .map(|g| g / n)
-        .collect();
     let shape = spec.shape();
-    let grad_cost = backend.tensor(
+    let grad_cost = backend.layer_of_grid(
+        &gradient,
         Shape4::new(spec.maps(), 1, shape.height, shape.width),
-        &grad_cost,
+        1.0 / spec.maps() as f32,
     )?;
     let grad_z = backend.softplus_backward(z, &grad_cost)?;
     let gradients = network.backward(backend, &tape, &grad_z)?;

@@ -4,7 +4,7 @@
 use super::config::TrainConfig;
 use super::dataset::Dataset;
 use super::optimizer::Optimizer;
-use super::step::{maxent_step, reward_of};
+use super::step::{maxent_step, reward_of, TrainingBackend};
 use super::TrainError;
 use crate::backend::Backend;
 use crate::nn::{LayerBackend, Mode, Network};
@@ -31,10 +31,7 @@ pub struct Trainer<B: LayerBackend> {
     epochs_done: usize,
 }
 
-impl<B> Trainer<B>
-where
-    B: Backend<Tensor = Vec<f32>> + LayerBackend<Scalar = f32>,
-{
+impl<B: TrainingBackend> Trainer<B> {
     /// A freshly initialised network for `channels` input channels.
     pub fn new(backend: &B, config: TrainConfig, channels: usize) -> Result<Self, TrainError> {
         config.check()?;
@@ -117,7 +114,7 @@ where
 }
 
 /// Mean NLL of every sample of `dataset` under `reward` (`[sample][row][col]`).
-pub fn mean_nll_under_reward<B: Backend<Tensor = Vec<f32>>>(
+pub fn mean_nll_under_reward<B: Backend>(
     backend: &B,
     spec: &ProblemSpec,
     reward: &[f32],
@@ -140,7 +137,7 @@ pub fn evaluate<B>(
     iterations: usize,
 ) -> Result<(Vec<f32>, f64), TrainError>
 where
-    B: Backend<Tensor = Vec<f32>> + LayerBackend<Scalar = f32>,
+    B: TrainingBackend,
 {
     let (features, spec) = dataset.batch(backend, samples, discount, iterations)?;
     evaluate_batch(backend, network, features, &spec)
@@ -154,7 +151,7 @@ pub fn evaluate_batch<B>(
     spec: &ProblemSpec,
 ) -> Result<(Vec<f32>, f64), TrainError>
 where
-    B: Backend<Tensor = Vec<f32>> + LayerBackend<Scalar = f32>,
+    B: TrainingBackend,
 {
     let tape = network.forward(backend, features, Mode::Inference)?;
     let (reward, cost) = reward_of(backend, tape.output())?;

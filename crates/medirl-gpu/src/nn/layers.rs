@@ -5,10 +5,12 @@
 use super::{launch, GpuBatchStatistics, GpuTensor4, Grid, Kernel, NnKernels, NnParams, CONV_TAPS};
 use crate::backend::GpuBackend;
 use crate::context::GpuContext;
+use crate::tensor::GpuTensor;
 use medirl_core::nn::kernels::pointwise::AdamStep;
 use medirl_core::nn::kernels::resample::pooled;
 use medirl_core::nn::layer_backend::GradientTriple;
 use medirl_core::nn::{LayerBackend, NnError, Shape4};
+use medirl_core::train::TrainingBackend;
 use medirl_core::{Backend, BackendError};
 use std::sync::Arc;
 
@@ -739,5 +741,59 @@ fn resample_params(large: Shape4, small: Shape4, len: usize) -> NnParams {
         out_height: small.height as u32,
         out_width: small.width as u32,
         ..NnParams::of(large, len)
+    }
+}
+
+/// The MaxEnt step's hand-overs between the network and the MDP, by the `scale` kernel of
+/// shaders/nn/pointwise.wgsl: the reward `−cost` and the batch-mean cost gradient.
+impl TrainingBackend for GpuBackend {
+    fn reward_of_cost(&self, cost: &GpuTensor4) -> Result<GpuTensor, BackendError> {
+        let len = cost.shape.len();
+        let reward = self.tensor(len, "reward")?;
+        self.scaled(&cost.data, &reward, len, -1.0)?;
+        Ok(reward)
+    }
+
+    fn layer_of_grid(
+        &self,
+        grid: &GpuTensor,
+        shape: Shape4,
+        scale: f32,
+    ) -> Result<GpuTensor4, BackendError> {
+        grid.check_len("grid", shape.len())?;
+        let out = self.tensor(shape.len(), "grid as a layer tensor")?;
+        self.scaled(grid, &out, shape.len(), scale)?;
+        Ok(GpuTensor4 {
+            data: Arc::new(out),
+            shape,
+        })
+    }
+}
+
+impl GpuBackend {
+    /// `out = scale · input` over `len` values.
+    fn scaled(
+        &self,
+        input: &GpuTensor,
+        out: &GpuTensor,
+        len: usize,
+        scale: f32,
+    ) -> Result<(), BackendError> {
+        let kernels = self.nn_kernels()?;
+        let mut encoder = self.encoder("scale");
+        let p = NnParams {
+            len: len as u32,
+            a: scale,
+            ..NnParams::default()
+        };
+        launch(
+            self.context(),
+            &mut encoder,
+            &kernels.scale,
+            &p,
+            &[(1, input), (2, out)],
+            Grid::Values(len),
+        );
+        self.submit(encoder)
     }
 }

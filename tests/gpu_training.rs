@@ -1,0 +1,169 @@
+//! The whole MaxEnt deep IRL step and a short training run on the GPU (network and MDP on
+//! the device) against the CPU reference, for each of the paper's three presets.
+//!
+//! Tolerances: the MDP parity suite (backend_parity.rs) bounds the GPU's log-likelihoods
+//! to relative 1e-4 and μ_D − E[μ] to 1e-4·(1 + max E[μ]) absolute; the network's layers
+//! add only f32 summation error (gpu_layers.rs). The loss is held to the MDP's 1e-4. A
+//! parameter gradient is a linear map of the cost gradient, so its error relative to its
+//! largest entry is that of the cost gradient, which for these batches (E[μ] ≤ ~3 where
+//! the gradient's largest entries are ~0.5) is ≤ 1e-4·4/0.5 ≈ 1e-3: held to 1e-3.
+
+mod common;
+
+use common::gpu;
+use medirl_core::nn::{LayerBackend, Network};
+use medirl_core::train::synthetic::{generate, SyntheticConfig};
+use medirl_core::train::{
+    maxent_step, NetworkConfig, OptimizerKind, TrainConfig, Trainer, TrainingBackend,
+};
+use medirl_core::CpuBackend;
+
+fn world() -> medirl_core::train::synthetic::SyntheticWorld {
+    generate(&SyntheticConfig {
+        maps: 4,
+        height: 13,
+        width: 17,
+        demonstrations_per_map: 1,
+        objects_per_map: 3,
+        max_object_side: 4,
+        min_distance: 5,
+        iterations: 40,
+        seed: 9,
+        ..SyntheticConfig::default()
+    })
+    .unwrap()
+}
+
+struct Step {
+    loss: f64,
+    nll: f64,
+    gradients: Vec<Vec<f32>>,
+}
+
+fn step<B: TrainingBackend>(backend: &B, preset: &str) -> Step {
+    let world = world();
+    let data = &world.dataset;
+    let network = NetworkConfig {
+        preset: preset.into(),
+        initial_cost: Some(3.0),
+        ..NetworkConfig::default()
+    };
+    let mut net =
+        Network::initialise(backend, network.architecture(data.channels).unwrap(), 4).unwrap();
+    net.set_initial_cost(backend, 3.0).unwrap();
+    let (features, spec) = data.batch(backend, &[0, 1, 2], 0.99, 40).unwrap();
+    let outcome = maxent_step(backend, &mut net, features, &spec).unwrap();
+    Step {
+        loss: outcome.loss,
+        nll: outcome.nll,
+        gradients: outcome
+            .gradients
+            .iter()
+            .map(|g| LayerBackend::to_host(backend, g).unwrap())
+            .collect(),
+    }
+}
+
+#[test]
+fn the_maxent_step_matches_the_cpu_for_every_preset() {
+    for preset in ["fcn", "pool-fcn", "ms-fcn"] {
+        let on_gpu = step(gpu(), preset);
+        let on_cpu = step(&CpuBackend::new(), preset);
+        assert!(on_cpu.loss.is_finite(), "{preset}: loss {}", on_cpu.loss);
+        let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
+        assert!(
+            rel(on_gpu.loss, on_cpu.loss) < 1e-4,
+            "{preset}: loss {} vs {}",
+            on_gpu.loss,
+            on_cpu.loss
+        );
+        assert!(rel(on_gpu.nll, on_cpu.nll) < 1e-4, "{preset}: nll");
+        assert_eq!(on_gpu.gradients.len(), on_cpu.gradients.len());
+        let mut worst = 0f64;
+        for (p, (g, c)) in on_gpu.gradients.iter().zip(&on_cpu.gradients).enumerate() {
+            let scale = c.iter().fold(0f32, |m, v| m.max(v.abs())) as f64;
+            let diff = g
+                .iter()
+                .zip(c)
+                .fold(0f64, |m, (a, b)| m.max((a - b).abs() as f64));
+            worst = worst.max(diff / scale.max(f64::MIN_POSITIVE));
+            assert!(
+                diff <= 1e-3 * scale,
+                "{preset}: parameter {p} gradient differs by {diff:e} (largest entry {scale:e})"
+            );
+        }
+        println!(
+            "{preset}: loss {:.6} vs {:.6}, worst relative gradient error {worst:.2e}",
+            on_gpu.loss, on_cpu.loss
+        );
+    }
+}
+
+/// Losses of each step, and how far each parameter moved.
+fn train<B: TrainingBackend>(backend: &B) -> (Vec<f64>, Vec<Vec<f32>>) {
+    let world = world();
+    let mut config = TrainConfig {
+        seed: 2,
+        epochs: 2,
+        batch_size: 2,
+        iterations: 40,
+        network: NetworkConfig {
+            preset: "pool-fcn".into(),
+            initial_cost: Some(3.0),
+            ..NetworkConfig::default()
+        },
+        ..TrainConfig::default()
+    };
+    // SGD, whose update is linear in the gradient. Adam divides by √v, which turns the
+    // rounding noise of a gradient entry near 0 into a step of ±lr either way.
+    config.optimizer.kind = OptimizerKind::Sgd;
+    config.optimizer.learning_rate = 0.01;
+    config.optimizer.momentum = 0.9;
+    let mut trainer = Trainer::new(backend, config, world.dataset.channels).unwrap();
+    let host = |trainer: &Trainer<B>| -> Vec<Vec<f32>> {
+        trainer
+            .network
+            .parameters()
+            .iter()
+            .map(|(_, t)| LayerBackend::to_host(backend, t).unwrap())
+            .collect()
+    };
+    let before = host(&trainer);
+    let mut losses = Vec::new();
+    trainer
+        .train(backend, &world.dataset, |r| losses.push(r.loss))
+        .unwrap();
+    let moved = host(&trainer)
+        .iter()
+        .zip(&before)
+        .map(|(after, before)| after.iter().zip(before).map(|(a, b)| a - b).collect())
+        .collect();
+    (losses, moved)
+}
+
+#[test]
+fn training_on_the_gpu_follows_the_cpu() {
+    let (gpu_losses, gpu_weights) = train(gpu());
+    let (cpu_losses, cpu_weights) = train(&CpuBackend::new());
+    assert_eq!(gpu_losses.len(), 4);
+    // Four Adam steps: each moves a weight by at most lr = 0.01, so weights agree to a small
+    // fraction of that; the losses as the step's.
+    for (step, (g, c)) in gpu_losses.iter().zip(&cpu_losses).enumerate() {
+        assert!(
+            (g - c).abs() < 1e-4 * c.abs(),
+            "step {step}: loss {g} vs {c}"
+        );
+    }
+    for (p, (g, c)) in gpu_weights.iter().zip(&cpu_weights).enumerate() {
+        for (a, b) in g.iter().zip(c) {
+            assert!(
+                (a - b).abs() < 1e-3 * 0.01 * 4.0 + 1e-6,
+                "parameter {p}: {a} vs {b}"
+            );
+        }
+    }
+    assert!(
+        gpu_losses.last() < gpu_losses.first(),
+        "the GPU run learns: {gpu_losses:?}"
+    );
+}
