@@ -92,10 +92,12 @@ fn conv<B: LayerBackend<Scalar = f32>>(
 #[test]
 fn convolution_forward_and_gradients_match_within_the_summation_bound() {
     let cpu = CpuBackend;
-    // Non-square, odd sizes, a kernel wider than the map's border, 1×1, and a 5×5 kernel
-    // whose 25 taps take three weight-gradient workgroups.
+    // Non-square, odd sizes, a kernel wider than the map's border, 1×1, a 5×5 kernel whose
+    // 25 taps take seven weight-gradient workgroups of four (the last partial), and channel
+    // counts spanning several blocks of 8 with a partial last one.
     for (case, (batch, c_in, c_out, h, w, k)) in [
         (2, 3, 4, 13, 17, 3),
+        (2, 10, 17, 6, 9, 3),
         (1, 2, 3, 7, 11, 5),
         (3, 5, 2, 9, 6, 1),
         (2, 2, 2, 4, 5, 7),

@@ -1,13 +1,13 @@
 //! `medirl bench train-step`: the time of one full training step (network forward and
 //! backward, soft VI, forward pass, optimiser update) as one JSON line.
 
-use crate::input_bail;
-use crate::select::BackendKind;
+use crate::select::{self, BackendKind};
+use crate::{input_bail, with_backend};
 use anyhow::Result;
 use clap::Args;
-use medirl_core::nn::{Architecture, PRESETS};
-use medirl_core::train::{Dataset, NetworkConfig, Sample, TrainConfig, Trainer};
-use medirl_core::{Backend, Cell, CpuBackend, Demonstration, GridShape};
+use medirl_core::nn::{Architecture, LayerBackend, PRESETS};
+use medirl_core::train::{Dataset, NetworkConfig, Sample, TrainConfig, Trainer, TrainingBackend};
+use medirl_core::{Backend, Cell, Demonstration, GridShape};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -33,9 +33,12 @@ pub struct TrainStepArgs {
     /// Timed steps after one warm-up; the median is reported.
     #[arg(long, default_value_t = 3)]
     repeats: usize,
-    /// The network layers exist on the CPU reference only so far.
+    /// Where the whole step runs: network layers and MDP both.
     #[arg(long, value_enum, default_value_t = BackendKind::Cpu)]
     backend: BackendKind,
+    /// Adapter name substring (also MEDIRL_ADAPTER) for --backend gpu/auto.
+    #[arg(long)]
+    adapter: Option<String>,
     #[arg(long, default_value_t = 1)]
     seed: u64,
 }
@@ -107,6 +110,31 @@ fn random_dataset(args: &TrainStepArgs) -> Dataset {
     }
 }
 
+/// Milliseconds of each of `repeats` training steps after one warm-up.
+fn time_steps<B: TrainingBackend>(
+    backend: &B,
+    config: TrainConfig,
+    data: &Dataset,
+    channels: usize,
+    repeats: usize,
+) -> Result<Vec<f64>> {
+    let mut trainer = Trainer::new(backend, config, channels)?;
+    let mut times = Vec::new();
+    for i in 0..=repeats.max(1) {
+        let t = Instant::now();
+        // One epoch over exactly one batch is one training step. Reading a parameter
+        // back waits for the optimiser's updates, the step's last work on a device.
+        trainer.epoch(backend, data, |_| {})?;
+        if let Some((_, parameter)) = trainer.network.parameters().first() {
+            LayerBackend::to_host(backend, parameter)?;
+        }
+        if i > 0 {
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    Ok(times)
+}
+
 pub fn run(args: TrainStepArgs) -> Result<()> {
     if Architecture::preset(&args.arch, 1).is_err() {
         input_bail!(
@@ -125,9 +153,6 @@ pub fn run(args: TrainStepArgs) -> Result<()> {
             args.size - 1
         );
     }
-    if args.backend != BackendKind::Cpu {
-        eprintln!("note: the network's layers run on the CPU reference backend only so far");
-    }
     let data = random_dataset(&args);
     let config = TrainConfig {
         seed: args.seed,
@@ -140,20 +165,13 @@ pub fn run(args: TrainStepArgs) -> Result<()> {
         },
         ..TrainConfig::default()
     };
-    let cpu = CpuBackend::new();
-    let mut trainer = Trainer::new(&cpu, config, args.channels)?;
-    let mut times = Vec::new();
-    for i in 0..=args.repeats.max(1) {
-        let t = Instant::now();
-        // One epoch over exactly one batch is one training step.
-        trainer.epoch(&cpu, &data, |_| {})?;
-        if i > 0 {
-            times.push(t.elapsed().as_secs_f64() * 1e3);
-        }
-    }
+    let backend = select::open(args.backend, args.adapter.as_deref())?;
+    let (info, mut times) = with_backend!(&backend, |b| (
+        b.info(),
+        time_steps(b, config, &data, args.channels, args.repeats)?
+    ));
     times.sort_by(f64::total_cmp);
     let median = times[times.len() / 2];
-    let info = cpu.info();
     let report = TrainStepReport {
         arch: args.arch,
         backend: info.backend,

@@ -2,7 +2,10 @@
 //! and submits it; nothing is read back unless the caller asks for host values. Grouped
 //! by the shader family that runs them; the binding numbers are those of the shader.
 
-use super::{launch, GpuBatchStatistics, GpuTensor4, Grid, Kernel, NnKernels, NnParams, CONV_TAPS};
+use super::{
+    launch, GpuBatchStatistics, GpuTensor4, Grid, Kernel, NnKernels, NnParams, CONV_BLOCK,
+    CONV_TAPS,
+};
 use crate::backend::GpuBackend;
 use crate::context::GpuContext;
 use crate::tensor::GpuTensor;
@@ -48,6 +51,17 @@ impl GpuBackend {
             data: Arc::new(self.tensor(shape.len(), label).map_err(device)?),
             shape,
         })
+    }
+
+    /// Whether a conv over `input` fits one dispatch of `planes` rows of 256-cell groups.
+    fn check_planes(&self, input: Shape4, planes: usize) -> Result<(), NnError> {
+        let max = self.context().limits.max_compute_workgroups_per_dimension as usize;
+        if input.plane().div_ceil(256) > max || planes > max {
+            return Err(NnError::Shape(format!(
+                "a convolution over {input} needs more than this adapter's {max} workgroups per dimension"
+            )));
+        }
+        Ok(())
     }
 
     /// Makes `tensor` the only owner of its buffer, copying a shared one.
@@ -182,9 +196,21 @@ impl LayerBackend for GpuBackend {
         check_conv(s, w)?;
         check_shape("conv bias", bias.shape, Shape4::vector(w.batch))?;
         let out_shape = s.with_channels(w.batch);
+        let planes = s.batch * w.batch.div_ceil(CONV_BLOCK);
+        self.check_planes(s, planes)?;
         let out = self.alloc(out_shape, "conv output")?;
         let p = conv_params(s, w, out_shape.len());
+        let packed_len = w.channels * w.height * w.width * w.batch.next_multiple_of(CONV_BLOCK);
+        let packed = self.alloc(Shape4::vector(packed_len), "conv weights packed by input")?;
         self.run("conv2d", |k, ctx, encoder| {
+            launch(
+                ctx,
+                encoder,
+                &k.conv_pack_by_input,
+                &conv_params(s, w, packed_len / 4),
+                &[(2, &weight.data), (5, &packed.data)],
+                Grid::Values(packed_len / 4),
+            );
             launch(
                 ctx,
                 encoder,
@@ -192,11 +218,14 @@ impl LayerBackend for GpuBackend {
                 &p,
                 &[
                     (1, &input.data),
-                    (2, &weight.data),
+                    (5, &packed.data),
                     (3, &bias.data),
                     (4, &out.data),
                 ],
-                Grid::Values(out_shape.len()),
+                Grid::Planes {
+                    cells: s.plane(),
+                    planes,
+                },
             );
         })?;
         Ok(out)
@@ -219,18 +248,33 @@ impl LayerBackend for GpuBackend {
         let grad_weight = self.alloc(w, "conv weight gradient")?;
         let grad_bias = self.alloc(Shape4::vector(w.batch), "conv bias gradient")?;
         let chunks = (w.height * w.width).div_ceil(CONV_TAPS);
+        let planes = s.batch * s.channels.div_ceil(CONV_BLOCK);
+        self.check_planes(s, planes)?;
+        let packed_len = w.batch * w.height * w.width * w.channels.next_multiple_of(CONV_BLOCK);
+        let packed = self.alloc(Shape4::vector(packed_len), "conv weights packed by output")?;
         self.run("conv2d backward", |k, ctx, encoder| {
+            launch(
+                ctx,
+                encoder,
+                &k.conv_pack_by_output,
+                &conv_params(s, w, packed_len / 4),
+                &[(1, &weight.data), (5, &packed.data)],
+                Grid::Values(packed_len / 4),
+            );
             launch(
                 ctx,
                 encoder,
                 &k.conv_input_gradient,
                 &conv_params(s, w, s.len()),
                 &[
-                    (1, &weight.data),
+                    (5, &packed.data),
                     (2, &grad_out.data),
                     (3, &grad_input.data),
                 ],
-                Grid::Values(s.len()),
+                Grid::Planes {
+                    cells: s.plane(),
+                    planes,
+                },
             );
             launch(
                 ctx,
@@ -242,7 +286,7 @@ impl LayerBackend for GpuBackend {
                     (2, &grad_out.data),
                     (3, &grad_weight.data),
                 ],
-                Grid::Groups(w.batch * w.channels * chunks),
+                Grid::Groups(w.batch.div_ceil(CONV_BLOCK) * w.channels * chunks),
             );
             launch(
                 ctx,

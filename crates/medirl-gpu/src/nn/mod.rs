@@ -66,6 +66,8 @@ pub enum Grid {
     Values(usize),
     /// One 256-invocation workgroup per value reduced.
     Groups(usize),
+    /// Workgroups of 256 cells of a plane in x, one row of them per plane in y.
+    Planes { cells: usize, planes: usize },
 }
 
 /// A tensor of the network on the device: a flat f32 buffer and its shape.
@@ -113,6 +115,8 @@ pub struct NnKernels {
     pub elastic_net: Kernel,
     pub sgd: Kernel,
     pub adam: Kernel,
+    pub conv_pack_by_input: Kernel,
+    pub conv_pack_by_output: Kernel,
     pub conv_forward: Kernel,
     pub conv_input_gradient: Kernel,
     pub conv_weight_gradient: Kernel,
@@ -128,7 +132,9 @@ pub struct NnKernels {
 }
 
 /// Taps one conv weight-gradient workgroup sums (`TAPS` in shaders/nn/conv.wgsl).
-pub const CONV_TAPS: usize = 9;
+pub const CONV_TAPS: usize = 4;
+/// Channels one conv invocation accumulates (`BLOCK` in shaders/nn/conv.wgsl).
+pub const CONV_BLOCK: usize = 8;
 
 impl NnKernels {
     pub fn new(device: &wgpu::Device) -> Result<Self, BackendError> {
@@ -154,6 +160,8 @@ impl NnKernels {
             elastic_net: kernel(&pointwise, "elastic net", "elastic_net_main")?,
             sgd: kernel(&pointwise, "sgd momentum", "sgd_main")?,
             adam: kernel(&pointwise, "adam", "adam_main")?,
+            conv_pack_by_input: kernel(&conv, "conv pack by input", "pack_by_input_main")?,
+            conv_pack_by_output: kernel(&conv, "conv pack by output", "pack_by_output_main")?,
             conv_forward: kernel(&conv, "conv forward", "forward_main")?,
             conv_input_gradient: kernel(&conv, "conv input gradient", "input_gradient_main")?,
             conv_weight_gradient: kernel(&conv, "conv weight gradient", "weight_gradient_main")?,
@@ -201,6 +209,7 @@ pub fn launch(
     let max = ctx.limits.max_compute_workgroups_per_dimension;
     let (x, y) = match grid {
         Grid::Values(len) => elementwise_workgroups(len, max),
+        Grid::Planes { cells, planes } => ((cells as u32).div_ceil(256).max(1), planes as u32),
         Grid::Groups(count) => {
             let count = count.max(1) as u32;
             if count <= max {
