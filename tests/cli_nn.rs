@@ -96,11 +96,24 @@ fn infer_writes_maps_that_match_the_library() {
         .output()
         .unwrap();
     assert!(stderr.status.success());
-    assert!(String::from_utf8_lossy(&stderr.stderr).contains("CPU reference"));
-    assert_eq!(
-        read_npy(&out2.join("cost.npy")).0,
-        vec![2, h as u64, w as u64]
+    assert!(
+        String::from_utf8_lossy(&stderr.stderr).contains("network on gpu"),
+        "{}",
+        String::from_utf8_lossy(&stderr.stderr)
     );
+    let (shape, on_gpu) = read_npy(&out2.join("cost.npy"));
+    assert_eq!(shape, vec![2, h as u64, w as u64]);
+    // The GPU's layers are held to the CPU's by tests/gpu_layers.rs; through pool-fcn's
+    // seven layers the costs (of order 1) agree to 1e-4.
+    let x = cpu
+        .tensor(Shape4::new(2, 3, h, w), &features(2, 3, h, w))
+        .unwrap();
+    let on_cpu = cpu.to_host(&net.cost(&cpu, x).unwrap()).unwrap();
+    let worst = on_gpu
+        .iter()
+        .zip(&on_cpu)
+        .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+    assert!(worst < 1e-4, "GPU and CPU costs differ by {worst}");
     assert!(out2.join("cost_000.png").is_file() && out2.join("cost_001.png").is_file());
 }
 
@@ -266,6 +279,38 @@ fn train_writes_weights_that_infer_reads() {
             .arg(&f)
             .arg("--out")
             .arg(dir.path().join("inferred")),
+    );
+}
+
+#[test]
+fn training_on_the_gpu_gives_the_cpu_result() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("t.toml");
+    std::fs::write(&config, SMALL_TRAINING).unwrap();
+    let summary = |backend: &str| -> serde_json::Value {
+        let out = dir.path().join(backend);
+        let stdout = run_ok(
+            medirl()
+                .args(["train", "--backend", backend, "--config"])
+                .arg(&config)
+                .arg("--out")
+                .arg(&out),
+        );
+        serde_json::from_str(stdout.trim()).unwrap()
+    };
+    let (gpu, cpu) = (summary("gpu"), summary("cpu"));
+    assert_eq!(gpu["backend"], "gpu");
+    assert_eq!(cpu["backend"], "cpu");
+    // One epoch of Adam: its first steps move each weight by about ±lr whatever the
+    // gradient's size, so the two runs' weights differ where a gradient is rounding noise;
+    // the held-out NLL they give agrees to 1e-3 (tests/gpu_training.rs bounds the steps).
+    let (g, c) = (
+        gpu["held_out_nll"].as_f64().unwrap(),
+        cpu["held_out_nll"].as_f64().unwrap(),
+    );
+    assert!(
+        (g - c).abs() < 1e-3 * c.abs(),
+        "held-out NLL {g} on the GPU, {c} on the CPU"
     );
 }
 

@@ -1,17 +1,17 @@
 //! `medirl infer`: run trained weights on feature maps and write the reward and cost maps
 //! (`.npy`) and a colour picture of each cost map.
 
-use crate::input_bail;
 use crate::input_error::input;
 use crate::npy::read_float_array;
 use crate::output::StagedDir;
-use crate::select::BackendKind;
+use crate::select::{self, BackendKind};
+use crate::{input_bail, with_backend};
 use anyhow::{Context, Result};
 use clap::Args;
 use medirl_core::nn::weights::{self, Standardisation};
 use medirl_core::nn::{LayerBackend, Network, Shape4};
 use medirl_core::picture::Image;
-use medirl_core::CpuBackend;
+use medirl_core::Backend;
 use std::path::{Path, PathBuf};
 
 #[derive(Args, Debug)]
@@ -33,9 +33,12 @@ pub struct InferArgs {
     /// Output directory.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
-    /// The network layers exist on the CPU reference only so far; gpu and auto use it too.
+    /// Where the network runs; auto takes a hardware GPU, else the CPU reference.
     #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
     backend: BackendKind,
+    /// Adapter name substring (also MEDIRL_ADAPTER) for --backend gpu/auto.
+    #[arg(long)]
+    adapter: Option<String>,
     /// Replace a non-empty output directory.
     #[arg(long)]
     force: bool,
@@ -43,10 +46,13 @@ pub struct InferArgs {
 
 /// Reads a network and the input standardisation it was trained with (if any) from a
 /// safetensors file; every problem with the file exits with code 2.
-pub fn read_network(path: &Path) -> Result<(Network<CpuBackend>, Option<Standardisation>)> {
+pub fn read_network<B: LayerBackend>(
+    backend: &B,
+    path: &Path,
+) -> Result<(Network<B>, Option<Standardisation>)> {
     let name = path.display();
     let bytes = std::fs::read(path).map_err(input(format!("{name}: cannot read")))?;
-    let network = weights::from_safetensors(&CpuBackend::new(), &bytes).map_err(input(&name))?;
+    let network = weights::from_safetensors(backend, &bytes).map_err(input(&name))?;
     let standardisation = weights::read_standardisation(&bytes).map_err(input(&name))?;
     if let Some(s) = &standardisation {
         let channels = network.architecture().input_channels;
@@ -134,7 +140,12 @@ fn read_shard_features(
 }
 
 pub fn run(args: InferArgs) -> Result<()> {
-    let (mut network, standardisation) = read_network(&args.weights)?;
+    let backend = select::open_for_network(args.backend, args.adapter.as_deref())?;
+    with_backend!(&backend, |b| infer_on(b, &args))
+}
+
+fn infer_on<B: LayerBackend<Scalar = f32> + Backend>(backend: &B, args: &InferArgs) -> Result<()> {
+    let (mut network, standardisation) = read_network(backend, &args.weights)?;
     let (source, (shape, mut features, batched), demos) = match (&args.features, &args.shard) {
         (Some(f), _) => (f, read_features(f)?, Vec::new()),
         (None, Some(shard)) => {
@@ -153,29 +164,22 @@ pub fn run(args: InferArgs) -> Result<()> {
             network.architecture().name
         );
     }
-    if args.backend != BackendKind::Cpu {
-        eprintln!(
-            "note: the network's layers run on the CPU reference backend (the GPU backend has \
-             no network layers yet)"
-        );
-    }
     // Raw features, as `dataset export` and the shards hold them: standardised as in
     // training.
     if let Some(s) = &standardisation {
         s.apply(&mut features, shape.plane());
     }
     let out = StagedDir::new(&args.out, args.force)?;
-    let cpu = CpuBackend::new();
     // Eight maps at a time, so memory does not grow with the number of maps.
     let per_map = shape.channels * shape.plane();
     let mut cost = Vec::with_capacity(shape.batch * shape.plane());
     for chunk in features.chunks(8 * per_map) {
         let n = chunk.len() / per_map;
-        let input = cpu.tensor(
+        let input = backend.tensor(
             Shape4::new(n, shape.channels, shape.height, shape.width),
             chunk,
         )?;
-        cost.extend(cpu.to_host(&network.cost(&cpu, input)?)?);
+        cost.extend(backend.to_host(&network.cost(backend, input)?)?);
     }
     let reward: Vec<f32> = cost.iter().map(|c| -c).collect();
     let dims: Vec<usize> = if batched {
@@ -203,10 +207,13 @@ pub fn run(args: InferArgs) -> Result<()> {
             .with_context(|| format!("writing {file}"))?;
     }
     let dir = out.commit()?;
+    let info = backend.info();
     eprintln!(
-        "wrote reward.npy, cost.npy and {} picture(s) to {}",
+        "wrote reward.npy, cost.npy and {} picture(s) to {} (network on {}: {})",
         shape.batch,
-        dir.display()
+        dir.display(),
+        info.backend,
+        info.adapter
     );
     Ok(())
 }

@@ -54,3 +54,25 @@ pub fn open(kind: BackendKind, adapter: Option<&str>) -> Result<AnyBackend> {
         },
     }
 }
+
+/// Opens a backend for work dominated by the network's layers (`train`, `infer`). As
+/// [`open`], except that `auto` passes over a software adapter for the CPU reference: on
+/// this project's 2-core machine lavapipe runs a whole training step 3.4–4.1× slower than
+/// the CPU reference (`medirl bench train-step`, docs/benchmarks.md), while the MDP alone
+/// is about even.
+pub fn open_for_network(kind: BackendKind, adapter: Option<&str>) -> Result<AnyBackend> {
+    let backend = open(kind, adapter)?;
+    if kind == BackendKind::Auto {
+        if let AnyBackend::Gpu(gpu) = &backend {
+            if gpu.is_software() && !AdapterChoice::from_flag_or_env(adapter).is_explicit() {
+                eprintln!(
+                    "note: {} is a software adapter, slower than the CPU reference for the \
+                     network; using the CPU reference (--backend gpu to insist)",
+                    gpu.context().adapter_description()
+                );
+                return Ok(AnyBackend::Cpu(CpuBackend::new()));
+            }
+        }
+    }
+    Ok(backend)
+}

@@ -4,6 +4,8 @@
 
 use crate::input_error::{input, InputError};
 use crate::output::StagedDir;
+use crate::select::{self, BackendKind};
+use crate::with_backend;
 use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -11,8 +13,11 @@ use medirl_core::metrics::rank_correlation;
 use medirl_core::nn::weights::{self, Standardisation};
 use medirl_core::train::config::describe_toml_error;
 use medirl_core::train::synthetic::{generate, SyntheticConfig};
-use medirl_core::train::{evaluate_batch, mean_nll_under_reward, Dataset, TrainConfig, Trainer};
-use medirl_core::{Backend, CpuBackend};
+use medirl_core::train::{
+    evaluate_batch, mean_nll_under_reward, Dataset, StepReport, TrainConfig, Trainer,
+    TrainingBackend,
+};
+use medirl_core::BackendInfo;
 use medirl_data::ground_truth::SampleTruth;
 use medirl_data::training::{channel_statistics, known_cells, read_training_set};
 use serde::{Deserialize, Serialize};
@@ -35,6 +40,13 @@ pub struct TrainArgs {
     /// Replace a non-empty output directory.
     #[arg(long)]
     force: bool,
+    /// Where the network and the MDP run; auto takes a hardware GPU, else the CPU
+    /// reference (a software adapter trains slower than it here).
+    #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
+    backend: BackendKind,
+    /// Adapter name substring (also MEDIRL_ADAPTER) for --backend gpu/auto.
+    #[arg(long)]
+    adapter: Option<String>,
 }
 
 /// The training file.
@@ -99,7 +111,7 @@ struct HiddenCostSummary {
 
 #[derive(Serialize)]
 struct Summary {
-    /// Training runs on the CPU reference (network and MDP) so far.
+    /// Where the network and the MDP ran.
     backend: String,
     adapter: String,
     /// "synthetic" or the dataset directory.
@@ -238,42 +250,23 @@ pub fn run(args: TrainArgs) -> Result<()> {
     };
     let out = StagedDir::new(&args.out, args.force)?;
     let config = file.training;
-    let cpu = CpuBackend::new();
-    let mut trainer =
-        Trainer::new(&cpu, config.clone(), data.train.channels).map_err(input(&name))?;
-    let steps_per_epoch = data.train.samples.len().div_ceil(config.batch_size);
-    let bar = ProgressBar::new((steps_per_epoch * config.epochs) as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} steps, {msg} [{elapsed} < {eta}]")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    let mut history = Vec::new();
-    trainer
-        .train(&cpu, &data.train, |report| {
-            bar.set_message(format!("NLL {:.3}", report.nll));
-            bar.inc(1);
-            history.push(report);
-        })
-        .map_err(input(&name))?;
-    bar.finish_and_clear();
-    let scores = score_held_out(&cpu, &mut trainer, &data, &config)?;
-
-    let bytes =
-        weights::to_safetensors_with(&cpu, &trainer.network, data.standardisation.as_ref())?;
+    let backend = select::open_for_network(args.backend, args.adapter.as_deref())?;
+    let trained = with_backend!(&backend, |b| train_on(b, &config, &data, &name)?);
     let mut w = out.create("weights.safetensors")?;
-    w.write_all(&bytes).context("writing weights.safetensors")?;
+    w.write_all(&trained.weights)
+        .context("writing weights.safetensors")?;
     w.flush().context("writing weights.safetensors")?;
     drop(w);
-    out.write_json("history.json", &history)?;
-    let info = cpu.info();
+    out.write_json("history.json", &trained.history)?;
+    let scores = trained.scores;
     let summary = Summary {
-        backend: info.backend,
-        adapter: info.adapter,
+        backend: trained.info.backend,
+        adapter: trained.info.adapter,
         data: data.source.clone(),
-        architecture: trainer.network.architecture().name.clone(),
+        architecture: trained.architecture,
         train_demonstrations: data.train.samples.len(),
         held_out_demonstrations: data.test.samples.len(),
-        steps: history.len() as u64,
+        steps: trained.history.len() as u64,
         held_out_nll: scores.nll,
         held_out_nll_constant_cost: scores.constant,
         held_out_nll_true_reward: scores.true_reward,
@@ -284,6 +277,52 @@ pub fn run(args: TrainArgs) -> Result<()> {
     println!("{}", serde_json::to_string(&summary)?);
     eprintln!("wrote {}", dir.display());
     Ok(())
+}
+
+/// What training on one backend produced.
+struct Trained {
+    info: BackendInfo,
+    architecture: String,
+    weights: Vec<u8>,
+    history: Vec<StepReport>,
+    scores: Scores,
+}
+
+/// Trains on `data.train` with a progress bar, scores the held-out split and serialises
+/// the weights, all on `backend`.
+fn train_on<B: TrainingBackend>(
+    backend: &B,
+    config: &TrainConfig,
+    data: &Prepared,
+    name: &str,
+) -> Result<Trained> {
+    let mut trainer =
+        Trainer::new(backend, config.clone(), data.train.channels).map_err(input(name))?;
+    let steps_per_epoch = data.train.samples.len().div_ceil(config.batch_size);
+    let bar = ProgressBar::new((steps_per_epoch * config.epochs) as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} steps, {msg} [{elapsed} < {eta}]")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut history = Vec::new();
+    trainer
+        .train(backend, &data.train, |report| {
+            bar.set_message(format!("NLL {:.3}", report.nll));
+            bar.inc(1);
+            history.push(report);
+        })
+        .map_err(input(name))?;
+    bar.finish_and_clear();
+    let scores = score_held_out(backend, &mut trainer, data, config)?;
+    let weights =
+        weights::to_safetensors_with(backend, &trainer.network, data.standardisation.as_ref())?;
+    Ok(Trained {
+        info: backend.info(),
+        architecture: trainer.network.architecture().name.clone(),
+        weights,
+        history,
+        scores,
+    })
 }
 
 struct Scores {
@@ -313,9 +352,9 @@ impl Mean {
 
 /// The learned cost's held-out NLL and the references, a mini-batch of held-out samples
 /// at a time so memory does not grow with the test split.
-fn score_held_out(
-    cpu: &CpuBackend,
-    trainer: &mut Trainer<CpuBackend>,
+fn score_held_out<B: TrainingBackend>(
+    backend: &B,
+    trainer: &mut Trainer<B>,
     data: &Prepared,
     config: &TrainConfig,
 ) -> Result<Scores> {
@@ -336,17 +375,17 @@ fn score_held_out(
     let all: Vec<usize> = (0..test.samples.len()).collect();
     for chunk in all.chunks(config.batch_size) {
         let (discount, iterations) = (config.discount, config.iterations);
-        let (features, spec) = test.batch(cpu, chunk, discount, iterations)?;
-        let (cost, nll) = evaluate_batch(cpu, &mut trainer.network, features, &spec)?;
+        let (features, spec) = test.batch(backend, chunk, discount, iterations)?;
+        let (cost, nll) = evaluate_batch(backend, &mut trainer.network, features, &spec)?;
         learned.add(nll, chunk.len());
         for (c, mean) in CONSTANT_COSTS.iter().zip(&mut constant) {
             let reward = vec![-c; chunk.len() * plane];
-            mean.add(mean_nll_under_reward(cpu, &spec, &reward)?, chunk.len());
+            mean.add(mean_nll_under_reward(backend, &spec, &reward)?, chunk.len());
         }
         match &data.truth {
             Truth::Reward(rewards) => {
                 let reward: Vec<f32> = chunk.iter().flat_map(|&i| rewards[i].clone()).collect();
-                true_reward.add(mean_nll_under_reward(cpu, &spec, &reward)?, chunk.len());
+                true_reward.add(mean_nll_under_reward(backend, &spec, &reward)?, chunk.len());
             }
             Truth::HiddenCost(truth) => {
                 // Only the samples that carry ground truth enter these references.
@@ -386,11 +425,14 @@ fn score_held_out(
                     let spec = if subset.len() == chunk.len() {
                         spec.clone()
                     } else {
-                        test.batch(cpu, &subset, discount, iterations)?.1
+                        test.batch(backend, &subset, discount, iterations)?.1
                     };
                     for (s, mean) in HIDDEN_COST_SCALES.iter().zip(&mut scaled) {
                         let reward: Vec<f32> = hidden.iter().map(|c| -c * s).collect();
-                        mean.add(mean_nll_under_reward(cpu, &spec, &reward)?, subset.len());
+                        mean.add(
+                            mean_nll_under_reward(backend, &spec, &reward)?,
+                            subset.len(),
+                        );
                     }
                 }
             }
