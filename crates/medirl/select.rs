@@ -57,7 +57,7 @@ pub fn open(kind: BackendKind, adapter: Option<&str>) -> Result<AnyBackend> {
 
 /// Opens a backend for work dominated by the network's layers (`train`, `infer`). As
 /// [`open`], except that `auto` passes over a software adapter for the CPU reference: on
-/// this project's 2-core machine lavapipe runs a whole training step 3.4–4.1× slower than
+/// this project's 2-core machine lavapipe runs a whole training step 3.4–4.5× slower than
 /// the CPU reference (`medirl bench train-step`, docs/benchmarks.md), while the MDP alone
 /// is about even.
 pub fn open_for_network(kind: BackendKind, adapter: Option<&str>) -> Result<AnyBackend> {
