@@ -5,6 +5,7 @@ mod bench;
 mod bench_train;
 mod data_args;
 mod dataset_cmd;
+mod evaluate;
 mod infer;
 mod ingest_bench;
 mod input_error;
@@ -39,6 +40,8 @@ enum Command {
     Infer(infer::InferArgs),
     /// Train a network by MaxEnt deep IRL from a TOML file.
     Train(train::TrainArgs),
+    /// Score trained weights on a shard against the handcrafted baseline: NLL, MHD, FNR.
+    Evaluate(evaluate::EvaluateArgs),
     /// Inspect a log (MCAP file or rosbag2 directory).
     #[command(subcommand)]
     Log(log_cmd::LogCommand),
@@ -82,6 +85,7 @@ fn main() -> ExitCode {
         Command::Solve(args) => solve::run(args),
         Command::Infer(args) => infer::run(args),
         Command::Train(args) => train::run(args),
+        Command::Evaluate(args) => evaluate::run(args),
         Command::Log(command) => log_cmd::run(command),
         Command::Map(args) => map_cmd::run(args),
         Command::Dataset(command) => dataset_cmd::run(command),

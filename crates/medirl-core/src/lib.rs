@@ -5,6 +5,7 @@
 //! (soft value iteration → policy → expected visitation → MaxEnt gradient) → [`metrics`].
 
 pub mod backend;
+pub mod baseline;
 pub mod cpu;
 pub mod grid;
 pub mod mdp;

@@ -1,5 +1,6 @@
 //! Evaluation metrics: the Modified Hausdorff Distance between demonstrated and sampled
-//! paths, and the rank correlation between a learned and a true cost map.
+//! paths, the rank correlation between a learned and a true cost map, and the paper's
+//! trajectory classification (collision or not, by the cost along a path).
 
 use crate::grid::{Cell, GridShape};
 use crate::mdp::{sample_path, Real};
@@ -72,6 +73,110 @@ pub fn rank_correlation(a: &[f32], b: &[f32]) -> Option<f64> {
     (va > 0.0 && vb > 0.0).then(|| cov / (va * vb).sqrt())
 }
 
+/// The cost along a path, per cell: the mean over its cells on the grid (0 for none). A
+/// trajectory "collides" when this passes a threshold. The mean, not the highest cell, so
+/// that one expensive cell a demonstration grazes does not set the threshold for every
+/// trajectory; not the sum, so that long demonstrations do not set it either.
+pub fn path_cost(cost: &[f32], shape: GridShape, path: &[Cell]) -> f32 {
+    let on_grid: Vec<f32> = path
+        .iter()
+        .filter(|c| shape.contains(**c))
+        .map(|&c| cost[shape.state(c)])
+        .collect();
+    if on_grid.is_empty() {
+        return 0.0;
+    }
+    on_grid.iter().sum::<f32>() / on_grid.len() as f32
+}
+
+/// The paper's trajectory classification at a 0 % false-positive rate.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Classification {
+    /// The highest score of a normal trajectory: the lowest threshold that calls none of
+    /// them a collision.
+    pub threshold: f32,
+    /// Share of the collision trajectories scoring at or below the threshold (missed).
+    pub false_negative_rate: f64,
+    pub normal: usize,
+    pub collisions: usize,
+}
+
+/// Classifies by score (e.g. [`path_cost`]) with the threshold set so that no normal
+/// trajectory is a collision. None without trajectories of both kinds.
+pub fn classify_at_zero_false_positives(
+    normal: &[f32],
+    collisions: &[f32],
+) -> Option<Classification> {
+    if normal.is_empty() || collisions.is_empty() {
+        return None;
+    }
+    let threshold = normal.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let missed = collisions.iter().filter(|&&s| s <= threshold).count();
+    Some(Classification {
+        threshold,
+        false_negative_rate: missed as f64 / collisions.len() as f64,
+        normal: normal.len(),
+        collisions: collisions.len(),
+    })
+}
+
+/// The 8-connected line of cells from `a` to `b` (both included), diagonal moves first.
+pub fn straight_path(a: Cell, b: Cell) -> Vec<Cell> {
+    let mut path = vec![a];
+    let (mut r, mut c) = (a.row as isize, a.col as isize);
+    let (tr, tc) = (b.row as isize, b.col as isize);
+    let (dr, dc) = ((tr - r).abs(), (tc - c).abs());
+    let (sr, sc) = ((tr - r).signum(), (tc - c).signum());
+    // Bresenham over the longer axis, so the line stays within half a cell of the segment.
+    let mut error = dr - dc;
+    while (r, c) != (tr, tc) {
+        let twice = 2 * error;
+        if twice > -dc {
+            error -= dc;
+            r += sr;
+        }
+        if twice < dr {
+            error += dr;
+            c += sc;
+        }
+        path.push(Cell::new(r as usize, c as usize));
+    }
+    path
+}
+
+/// The paper's artificial collision trajectories for one demonstration: the demonstration
+/// shifted by each of `offsets` cells along rows and along columns, and the straight line
+/// from its start to its goal, each kept when it stays on the grid and enters a cell
+/// `blocked` marks (a ground truth's non-traversable cells).
+pub fn collision_trajectories(
+    shape: GridShape,
+    demonstration: &[Cell],
+    blocked: &[bool],
+    offsets: &[isize],
+) -> Vec<Vec<Cell>> {
+    let mut candidates = Vec::new();
+    for &d in offsets {
+        for (dr, dc) in [(d, 0), (0, d)] {
+            let moved: Option<Vec<Cell>> = demonstration
+                .iter()
+                .map(|c| {
+                    let (r, k) = (c.row as isize + dr, c.col as isize + dc);
+                    let cell = (r >= 0 && k >= 0).then(|| Cell::new(r as usize, k as usize))?;
+                    shape.contains(cell).then_some(cell)
+                })
+                .collect();
+            candidates.extend(moved);
+        }
+    }
+    if let (Some(&a), Some(&b)) = (demonstration.first(), demonstration.last()) {
+        candidates.push(straight_path(a, b));
+    }
+    candidates
+        .into_iter()
+        .filter(|path| path.iter().any(|&c| blocked[shape.state(c)]))
+        .collect()
+}
+
 /// 1-based ranks, ties given the mean of the ranks they span.
 fn ranks(values: &[f32]) -> Vec<f64> {
     let mut order: Vec<usize> = (0..values.len()).collect();
@@ -95,6 +200,51 @@ fn ranks(values: &[f32]) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn classification_sets_the_threshold_at_the_highest_normal_score() {
+        let c = classify_at_zero_false_positives(&[1.0, 3.0, 2.0], &[2.5, 3.0, 4.0, 9.0]).unwrap();
+        assert_eq!(c.threshold, 3.0);
+        // 2.5 and 3.0 are missed: at or below the threshold.
+        assert_eq!(c.false_negative_rate, 0.5);
+        assert_eq!((c.normal, c.collisions), (3, 4));
+        assert!(classify_at_zero_false_positives(&[], &[1.0]).is_none());
+    }
+
+    #[test]
+    fn straight_paths_are_8_connected_and_end_where_asked() {
+        for (a, b) in [
+            ((0, 0), (3, 7)),
+            ((5, 2), (0, 0)),
+            ((2, 2), (2, 2)),
+            ((4, 1), (4, 6)),
+        ] {
+            let (a, b) = (Cell::new(a.0, a.1), Cell::new(b.0, b.1));
+            let path = straight_path(a, b);
+            assert_eq!((path[0], *path.last().unwrap()), (a, b));
+            let steps = path.len() - 1;
+            let chebyshev = a.row.abs_diff(b.row).max(a.col.abs_diff(b.col));
+            assert_eq!(steps, chebyshev, "{a:?} → {b:?}: {path:?}");
+            for w in path.windows(2) {
+                assert!(w[0].row.abs_diff(w[1].row) <= 1 && w[0].col.abs_diff(w[1].col) <= 1);
+            }
+        }
+    }
+
+    #[test]
+    fn collision_trajectories_are_shifts_and_lines_that_enter_blocked_cells() {
+        let shape = GridShape::new(6, 8);
+        let demo: Vec<Cell> = (0..8).map(|c| Cell::new(2, c)).collect();
+        let mut blocked = vec![false; shape.cells()];
+        blocked[shape.state(Cell::new(4, 3))] = true;
+        // Row shifts of +2 reach row 4; −3 leaves the grid; column shifts leave it too.
+        let paths = collision_trajectories(shape, &demo, &blocked, &[2, -3]);
+        assert_eq!(paths.len(), 1);
+        assert!(paths[0].iter().all(|c| c.row == 4));
+        let mut cost = vec![1.0; 48];
+        cost[shape.state(Cell::new(4, 3))] = 9.0;
+        assert_eq!(path_cost(&cost, shape, &paths[0]), 2.0);
+    }
 
     #[test]
     fn rank_correlation_ignores_scale_and_counts_ties_once() {

@@ -1,0 +1,345 @@
+//! `medirl evaluate`: the paper's evaluation (its Tables I–IV) of trained weights on a
+//! dataset shard, side by side with the handcrafted baseline: the demonstrations' NLL, the
+//! Modified Hausdorff Distance between each demonstration and paths sampled from the
+//! policy, and trajectory classification — demonstrations against artificial collision
+//! trajectories (the demonstration shifted sideways, or the straight line to its goal,
+//! wherever the shard's ground truth says they enter a non-traversable cell), scored by the
+//! mean cost along them (`metrics::path_cost`) — as the false-negative rate at a
+//! false-positive rate of 0.
+
+use crate::infer::read_network;
+use crate::input_error::{input, InputError};
+use crate::output::StagedDir;
+use crate::select::{self, BackendKind};
+use crate::{input_bail, with_backend};
+use anyhow::{Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use medirl_core::baseline::Handcrafted;
+use medirl_core::metrics::{
+    classify_at_zero_false_positives, collision_trajectories, mean_sampled_mhd, path_cost,
+    Classification,
+};
+use medirl_core::nn::Shape4;
+use medirl_core::picture::Image;
+use medirl_core::train::TrainingBackend;
+use medirl_core::{solve, BackendInfo, GridShape, MapTask, ProblemSpec};
+use medirl_data::training::{known_cells, read_training_set};
+use serde::Serialize;
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct EvaluateArgs {
+    /// Trained weights (`medirl train`).
+    #[arg(long, value_name = "W.safetensors")]
+    weights: PathBuf,
+    /// The held-out samples, e.g. DIR/test.shard from `medirl dataset build`.
+    #[arg(long, value_name = "S.shard")]
+    shard: PathBuf,
+    /// Output directory: summary.json and pictures of the first maps.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// γ of the MDP the demonstrations are scored under (as in training).
+    #[arg(long, default_value_t = 0.99)]
+    discount: f64,
+    /// K: soft value iteration sweeps and forward steps; also the longest sampled path.
+    #[arg(long, default_value_t = 150)]
+    iterations: usize,
+    /// Paths sampled from each policy per demonstration for the MHD (the paper's 10).
+    #[arg(long, default_value_t = 10)]
+    samples: usize,
+    /// Seed of the sampled paths.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// The handcrafted baseline's settings (TOML: variance_threshold_m2,
+    /// inflation_radius_m, free_cost, obstacle_cost); defaults otherwise.
+    #[arg(long, value_name = "B.toml")]
+    baseline: Option<PathBuf>,
+    /// Pictures of this many samples: learned and handcrafted cost with the demonstration.
+    #[arg(long, default_value_t = 4)]
+    pictures: usize,
+    /// Where the network and the MDP run; auto takes a hardware GPU, else the CPU reference.
+    #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
+    backend: BackendKind,
+    /// Adapter name substring (also MEDIRL_ADAPTER) for --backend gpu/auto.
+    #[arg(long)]
+    adapter: Option<String>,
+    /// Replace a non-empty output directory.
+    #[arg(long)]
+    force: bool,
+}
+
+/// Scales tried on the handcrafted map for its NLL: a planner needs its costs in the
+/// demonstrators' units, which the map does not know; the best of these is reported.
+const BASELINE_SCALES: [f32; 7] = [0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0];
+/// Sideways shifts of a demonstration, in cells, that make collision candidates (0.5 m
+/// and 1 m at the default 0.25 m cells, either side).
+const COLLISION_SHIFTS: [isize; 4] = [-4, -2, 2, 4];
+/// Maps evaluated together.
+const CHUNK: usize = 8;
+
+#[derive(Serialize)]
+struct CostMapScores {
+    /// Mean undiscounted NLL of the demonstrations (nats).
+    nll: f64,
+    /// Mean over demonstrations of the mean MHD to `samples` sampled paths (metres).
+    mhd_m: f64,
+    /// Null when the shard has no ground truth or no collision trajectory was found.
+    classification: Option<Classification>,
+}
+
+#[derive(Serialize)]
+struct BaselineScores {
+    /// The scale on the handcrafted costs that explained the demonstrations best.
+    scale: f32,
+    #[serde(flatten)]
+    scores: CostMapScores,
+    settings: Handcrafted,
+}
+
+#[derive(Serialize)]
+struct Summary {
+    backend: String,
+    adapter: String,
+    weights: String,
+    shard: String,
+    demonstrations: usize,
+    discount: f64,
+    iterations: usize,
+    mhd_samples: usize,
+    /// Samples whose shard entry carries ground truth (for the classification).
+    with_ground_truth: usize,
+    collision_trajectories: usize,
+    learned: CostMapScores,
+    handcrafted: BaselineScores,
+}
+
+/// Running per-sample sums.
+#[derive(Default)]
+struct Sums {
+    nll: f64,
+    mhd: f64,
+}
+
+pub fn run(args: EvaluateArgs) -> Result<()> {
+    if args.samples == 0 || args.iterations == 0 {
+        input_bail!("--samples and --iterations must be at least 1");
+    }
+    if !(args.discount > 0.0 && args.discount <= 1.0) {
+        input_bail!("--discount {} is not in (0, 1]", args.discount);
+    }
+    let baseline = match &args.baseline {
+        Some(path) => {
+            let name = path.display().to_string();
+            let text =
+                std::fs::read_to_string(path).map_err(input(format!("{name}: cannot read")))?;
+            let settings: Handcrafted = toml::from_str(&text).map_err(input(&name))?;
+            settings.check().map_err(input(&name))?;
+            settings
+        }
+        None => Handcrafted::default(),
+    };
+    let backend = select::open_for_network(args.backend, args.adapter.as_deref())?;
+    with_backend!(&backend, |b| evaluate_on(b, &args, baseline))
+}
+
+fn evaluate_on<B: TrainingBackend>(
+    backend: &B,
+    args: &EvaluateArgs,
+    baseline: Handcrafted,
+) -> Result<()> {
+    let (mut network, standardisation) = read_network(backend, &args.weights)?;
+    let shard = args.shard.display().to_string();
+    let set = read_training_set(&args.shard).map_err(input(&shard))?;
+    let data = &set.dataset;
+    if data.samples.is_empty() {
+        input_bail!("{shard}: the shard holds no samples");
+    }
+    if data.channels != network.architecture().input_channels {
+        input_bail!(
+            "{shard}: {} feature channels, but {} expects {}",
+            data.channels,
+            args.weights.display(),
+            network.architecture().input_channels
+        );
+    }
+    let channel = |name: &str| {
+        set.channel_names
+            .iter()
+            .position(|c| c == name)
+            .ok_or_else(|| {
+                InputError(format!(
+                    "{shard}: the handcrafted baseline needs a {name:?} channel; the shard has {:?}",
+                    set.channel_names
+                ))
+            })
+    };
+    let (variance_channel, visibility_channel) =
+        (channel("height_variance")?, channel("visibility")?);
+    let shape = data.shape;
+    let plane = shape.cells();
+    let cell_m = f64::from(set.cell_size_m);
+    let out = StagedDir::new(&args.out, args.force)?;
+
+    let handcrafted: Vec<Vec<f32>> = data
+        .samples
+        .iter()
+        .map(|s| {
+            let map = &data.maps[s.map];
+            let at = |c: usize| &map[c * plane..(c + 1) * plane];
+            baseline.cost_map(shape, at(variance_channel), at(visibility_channel), cell_m)
+        })
+        .collect::<Result<_, _>>()
+        .map_err(input(&shard))?;
+
+    let mut learned = Sums::default();
+    let mut scaled: Vec<Sums> = BASELINE_SCALES.iter().map(|_| Sums::default()).collect();
+    let (mut normal_learned, mut normal_handcrafted) = (Vec::new(), Vec::new());
+    let (mut collide_learned, mut collide_handcrafted) = (Vec::new(), Vec::new());
+    let mut with_truth = 0;
+    let bar = ProgressBar::new(data.samples.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} demonstrations evaluated [{eta}]")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let all: Vec<usize> = (0..data.samples.len()).collect();
+    for chunk in all.chunks(CHUNK) {
+        let tasks: Vec<MapTask> = chunk
+            .iter()
+            .map(|&i| {
+                MapTask::from_demonstration(data.samples[i].demonstration.clone(), args.discount)
+            })
+            .collect();
+        let spec = ProblemSpec::new(shape, tasks, args.iterations).map_err(input(&shard))?;
+        // The network sees the features standardised as in training.
+        let mut features: Vec<f32> = chunk
+            .iter()
+            .flat_map(|&i| data.maps[data.samples[i].map].iter().copied())
+            .collect();
+        if let Some(s) = &standardisation {
+            s.apply(&mut features, plane);
+        }
+        let input_tensor = backend.tensor(
+            Shape4::new(chunk.len(), data.channels, shape.height, shape.width),
+            &features,
+        )?;
+        let cost = backend.to_host(&network.cost(backend, input_tensor)?)?;
+        let reward: Vec<f32> = cost.iter().map(|c| -c).collect();
+        let scores = |reward: &[f32], sums: &mut Sums| -> Result<()> {
+            let solution = solve(backend, &spec, reward)?;
+            let demo = solution
+                .demonstration
+                .context("every task carries its demonstration")?;
+            for (k, &i) in chunk.iter().enumerate() {
+                sums.nll += demo.scores[k].nll;
+                let policy = &solution.policy[k * plane * 8..(k + 1) * plane * 8];
+                sums.mhd += mean_sampled_mhd(
+                    shape,
+                    policy,
+                    data.samples[i].demonstration.cells(),
+                    args.iterations,
+                    args.samples,
+                    cell_m,
+                    args.seed.wrapping_add(i as u64),
+                );
+            }
+            Ok(())
+        };
+        scores(&reward, &mut learned)?;
+        for (s, sums) in BASELINE_SCALES.iter().zip(&mut scaled) {
+            let reward: Vec<f32> = chunk
+                .iter()
+                .flat_map(|&i| handcrafted[i].iter().map(move |c| -c * s))
+                .collect();
+            scores(&reward, sums)?;
+        }
+        for (k, &i) in chunk.iter().enumerate() {
+            let cells = data.samples[i].demonstration.cells();
+            let own = &cost[k * plane..(k + 1) * plane];
+            normal_learned.push(path_cost(own, shape, cells));
+            normal_handcrafted.push(path_cost(&handcrafted[i], shape, cells));
+            let Some(truth) = &set.truth[i] else { continue };
+            with_truth += 1;
+            let mut blocked = vec![false; plane];
+            for c in known_cells(truth) {
+                blocked[c] = truth.traversable[c] == 0;
+            }
+            for path in collision_trajectories(shape, cells, &blocked, &COLLISION_SHIFTS) {
+                collide_learned.push(path_cost(own, shape, &path));
+                collide_handcrafted.push(path_cost(&handcrafted[i], shape, &path));
+            }
+            if i < args.pictures {
+                let drawn: Vec<(usize, usize)> = cells.iter().map(|c| (c.row, c.col)).collect();
+                picture(&out, &format!("learned_{i:03}.png"), own, shape, &drawn)?;
+                picture(
+                    &out,
+                    &format!("handcrafted_{i:03}.png"),
+                    &handcrafted[i],
+                    shape,
+                    &drawn,
+                )?;
+            }
+        }
+        bar.inc(chunk.len() as u64);
+    }
+    bar.finish_and_clear();
+
+    let n = data.samples.len() as f64;
+    let (best, best_sums) = BASELINE_SCALES
+        .iter()
+        .zip(&scaled)
+        .min_by(|a, b| a.1.nll.total_cmp(&b.1.nll))
+        .expect("scales are listed");
+    let info: BackendInfo = backend.info();
+    let summary = Summary {
+        backend: info.backend,
+        adapter: info.adapter,
+        weights: args.weights.display().to_string(),
+        shard,
+        demonstrations: data.samples.len(),
+        discount: args.discount,
+        iterations: args.iterations,
+        mhd_samples: args.samples,
+        with_ground_truth: with_truth,
+        collision_trajectories: collide_learned.len(),
+        learned: CostMapScores {
+            nll: learned.nll / n,
+            mhd_m: learned.mhd / n,
+            classification: classify_at_zero_false_positives(&normal_learned, &collide_learned),
+        },
+        handcrafted: BaselineScores {
+            scale: *best,
+            scores: CostMapScores {
+                nll: best_sums.nll / n,
+                mhd_m: best_sums.mhd / n,
+                classification: classify_at_zero_false_positives(
+                    &normal_handcrafted,
+                    &collide_handcrafted,
+                ),
+            },
+            settings: baseline,
+        },
+    };
+    out.write_json("summary.json", &summary)?;
+    let dir = out.commit()?;
+    println!("{}", serde_json::to_string(&summary)?);
+    eprintln!("wrote {}", dir.display());
+    Ok(())
+}
+
+/// A cost map as a colour picture, the demonstration drawn, upscaled for small maps.
+fn picture(
+    out: &StagedDir,
+    file: &str,
+    cost: &[f32],
+    shape: GridShape,
+    demonstration: &[(usize, usize)],
+) -> Result<()> {
+    let factor = (256 / shape.height.max(shape.width)).clamp(1, 8);
+    let mut image = Image::from_field(cost, shape.height, shape.width);
+    image.draw_demonstration(demonstration);
+    image
+        .upscale(factor)
+        .write_png(&out.path(file))
+        .with_context(|| format!("writing {file}"))
+}

@@ -1,0 +1,217 @@
+//! `medirl evaluate` end to end on a shard built by hand: a wall the ground truth calls
+//! non-traversable and the height variance shows, demonstrations alongside it. The learned
+//! NLL and the handcrafted baseline's best-scale NLL must be what the library gives, the
+//! collision trajectories exactly the ones the wall makes, and bad input exit code 2.
+
+mod cli_common;
+
+use cli_common::medirl;
+use medirl_core::baseline::Handcrafted;
+use medirl_core::nn::{weights, Architecture, LayerBackend, Network, Shape4};
+use medirl_core::{solve, Cell, CpuBackend, Demonstration, GridShape, MapTask, ProblemSpec};
+use medirl_data::ground_truth::SampleTruth;
+use medirl_data::shard::{ShardHeader, ShardSample, ShardWriter};
+use medirl_data::static_map::CHANNEL_NAMES;
+use std::path::Path;
+use std::process::Output;
+
+const ROWS: usize = 12;
+const COLS: usize = 14;
+const WALL: [usize; 2] = [6, 7];
+
+/// Features `[mean height, height variance, visibility, point count]` of the wall map.
+fn features() -> Vec<f32> {
+    let plane = ROWS * COLS;
+    let mut f = vec![0f32; 4 * plane];
+    for i in 0..plane {
+        let wall = WALL.contains(&(i / COLS));
+        f[i] = if wall { 1.5 } else { 0.0 };
+        f[plane + i] = if wall { 0.5 } else { 1e-4 };
+        f[2 * plane + i] = 1.0;
+        f[3 * plane + i] = 10.0;
+    }
+    f
+}
+
+/// Along row 2 from column 1 + k, ten cells east.
+fn demonstration(k: usize) -> Vec<Cell> {
+    (0..10).map(|c| Cell::new(2, 1 + k + c)).collect()
+}
+
+fn write_shard(path: &Path, channels: Vec<String>) {
+    let header = ShardHeader {
+        rows: ROWS,
+        cols: COLS,
+        cell_size_m: 0.25,
+        channel_names: channels,
+    };
+    let mut w = ShardWriter::create(path, header).unwrap();
+    for k in 0..3 {
+        w.push(&ShardSample {
+            start_ns: k as i64,
+            features: features(),
+            cells: demonstration(k),
+            source_log: "log.mcap".into(),
+            driver_id: "1".into(),
+            cut: false,
+            ground_truth: Some(SampleTruth {
+                hidden_cost: vec![1.0; ROWS * COLS],
+                traversable: (0..ROWS * COLS)
+                    .map(|i| u8::from(!WALL.contains(&(i / COLS))))
+                    .collect(),
+            }),
+        })
+        .unwrap();
+    }
+    w.finish().unwrap();
+}
+
+#[test]
+fn evaluate_scores_the_learned_and_the_handcrafted_map_as_the_library_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let shard = dir.path().join("test.shard");
+    write_shard(
+        &shard,
+        CHANNEL_NAMES.iter().map(|s| s.to_string()).collect(),
+    );
+    let cpu = CpuBackend::new();
+    let net = Network::initialise(&cpu, Architecture::preset("fcn", 4).unwrap(), 5).unwrap();
+    let weights_path = dir.path().join("w.safetensors");
+    std::fs::write(&weights_path, weights::to_safetensors(&cpu, &net).unwrap()).unwrap();
+    // A one-cell inflation: the wall's obstacles span rows 5–8.
+    let baseline = dir.path().join("b.toml");
+    std::fs::write(&baseline, "inflation_radius_m = 0.25\n").unwrap();
+    let out = dir.path().join("eval");
+    let result = medirl()
+        .args([
+            "evaluate",
+            "--backend",
+            "cpu",
+            "--iterations",
+            "40",
+            "--weights",
+        ])
+        .arg(&weights_path)
+        .arg("--shard")
+        .arg(&shard)
+        .arg("--baseline")
+        .arg(&baseline)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(result.status.success(), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&result.stdout).trim()).unwrap();
+    assert_eq!(summary["demonstrations"], 3);
+    assert_eq!(summary["with_ground_truth"], 3);
+    // Per sample, only the shift of +4 rows (onto row 6) enters the wall; −4 leaves the
+    // grid, ±2 rows and every column shift stay clear, the straight line is the demo.
+    assert_eq!(summary["collision_trajectories"], 3, "{summary}");
+    let hand = &summary["handcrafted"];
+    // The demonstrations cost 1 a cell, the shifted paths 20: all three are caught.
+    assert_eq!(hand["classification"]["threshold"], 1.0, "{summary}");
+    assert_eq!(hand["classification"]["false_negative_rate"], 0.0);
+
+    // The library's NLLs for the same maps.
+    let shape = GridShape::new(ROWS, COLS);
+    let tasks: Vec<MapTask> = (0..3)
+        .map(|k| {
+            let demo = Demonstration::from_cells(shape, demonstration(k)).unwrap();
+            MapTask::from_demonstration(demo, 0.99)
+        })
+        .collect();
+    let spec = ProblemSpec::new(shape, tasks, 40).unwrap();
+    let mean_nll = |reward: &[f32]| {
+        let scores = solve(&cpu, &spec, reward)
+            .unwrap()
+            .demonstration
+            .unwrap()
+            .scores;
+        scores.iter().map(|s| s.nll).sum::<f64>() / 3.0
+    };
+    let mut net = net;
+    let x = cpu
+        .tensor(Shape4::new(3, 4, ROWS, COLS), &features().repeat(3))
+        .unwrap();
+    let cost = cpu.to_host(&net.cost(&cpu, x).unwrap()).unwrap();
+    let learned: Vec<f32> = cost.iter().map(|c| -c).collect();
+    let got = summary["learned"]["nll"].as_f64().unwrap();
+    let expected = mean_nll(&learned);
+    assert!(
+        (got - expected).abs() < 1e-9 * expected,
+        "{got} vs {expected}"
+    );
+
+    let settings = Handcrafted {
+        inflation_radius_m: 0.25,
+        ..Handcrafted::default()
+    };
+    let f = features();
+    let plane = ROWS * COLS;
+    let hand_cost = settings
+        .cost_map(shape, &f[plane..2 * plane], &f[2 * plane..3 * plane], 0.25)
+        .unwrap();
+    let best = [0.25f32, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0]
+        .iter()
+        .map(|s| {
+            let reward: Vec<f32> = hand_cost.iter().map(|c| -c * s).collect();
+            mean_nll(&reward.repeat(3))
+        })
+        .fold(f64::INFINITY, f64::min);
+    let got = hand["nll"].as_f64().unwrap();
+    assert!((got - best).abs() < 1e-9 * best, "{got} vs {best}");
+    for who in ["learned", "handcrafted"] {
+        let mhd = summary[who]["mhd_m"].as_f64().unwrap();
+        assert!(mhd.is_finite() && mhd >= 0.0, "{who}: {summary}");
+    }
+    for file in ["summary.json", "learned_000.png", "handcrafted_002.png"] {
+        assert!(out.join(file).is_file(), "{file}");
+    }
+}
+
+#[test]
+fn bad_input_exits_with_code_2_and_names_what_is_wrong() {
+    let dir = tempfile::tempdir().unwrap();
+    let cpu = CpuBackend::new();
+    let net = Network::initialise(&cpu, Architecture::preset("fcn", 4).unwrap(), 5).unwrap();
+    let weights_path = dir.path().join("w.safetensors");
+    std::fs::write(&weights_path, weights::to_safetensors(&cpu, &net).unwrap()).unwrap();
+    let good = dir.path().join("good.shard");
+    write_shard(&good, CHANNEL_NAMES.iter().map(|s| s.to_string()).collect());
+    let unnamed = dir.path().join("unnamed.shard");
+    write_shard(&unnamed, ["a", "b", "c", "d"].map(String::from).to_vec());
+    let unknown_key = dir.path().join("b.toml");
+    std::fs::write(&unknown_key, "inflation_m = 1.0\n").unwrap();
+    let negative = dir.path().join("n.toml");
+    std::fs::write(&negative, "free_cost = -1.0\n").unwrap();
+    let out = dir.path().join("never");
+    let evaluate = |shard: &Path, extra: &[&str], baseline: Option<&Path>| -> Output {
+        let mut c = medirl();
+        c.args(["evaluate", "--backend", "cpu", "--weights"])
+            .arg(&weights_path)
+            .arg("--shard")
+            .arg(shard)
+            .args(extra);
+        if let Some(b) = baseline {
+            c.arg("--baseline").arg(b);
+        }
+        c.arg("--out").arg(&out).output().unwrap()
+    };
+    for (result, needle) in [
+        (evaluate(&unnamed, &[], None), "height_variance"),
+        (evaluate(&good, &[], Some(&unknown_key)), "inflation_m"),
+        (evaluate(&good, &[], Some(&negative)), "free_cost"),
+        (evaluate(&good, &["--samples", "0"], None), "--samples"),
+        (evaluate(&good, &["--discount", "1.5"], None), "--discount"),
+    ] {
+        let stderr = String::from_utf8_lossy(&result.stderr);
+        assert_eq!(result.status.code(), Some(2), "{needle}: {stderr}");
+        assert!(
+            stderr.contains(needle) && !stderr.contains("panicked"),
+            "{stderr}"
+        );
+        assert!(!out.exists());
+    }
+}
