@@ -9,7 +9,8 @@
 //!   for the |V| ≲ 100 used here.
 //! - E[μ], μ_D − E[μ]: absolute 1e-4·(1 + max E[μ]): K steps each add one rounding of the
 //!   running occupancy.
-//! - log-likelihood and NLL: relative 1e-4 (sums of ≤ 40 logs of f32 probabilities).
+//! - log-likelihood and NLL: relative 1e-4 (sums of ≤ 40 log-probabilities Q − V, each with
+//!   V's relative error).
 //! - Reachability (values at −∞ / ≤ −1e30) must agree exactly.
 
 mod common;
@@ -151,6 +152,55 @@ fn check_operations_compose<B: Backend>(backend: &B) {
     assert_eq!(backend.download(&r).unwrap(), reward);
 }
 
+/// A demonstration straight through a wall of cost 150 a cell that has a gap at its end:
+/// its move into the wall is far less likely than f32's smallest probability (e⁻¹⁰³), and
+/// still scores the finite log π the f64 reference gives (scores are Q − logsumexp Q, not
+/// ln π).
+fn check_unlikely_moves_score_finite<B: Backend>(backend: &B) {
+    use medirl_core::{Cell, Demonstration, MapTask};
+    let shape = GridShape::new(7, 12);
+    let mut reward = vec![-0.2f32; shape.cells()];
+    for row in 0..6 {
+        reward[shape.state(Cell::new(row, 6))] = -150.0;
+    }
+    let demo =
+        Demonstration::from_cells(shape, (1..11).map(|c| Cell::new(3, c)).collect()).unwrap();
+    let spec = ProblemSpec::new(shape, vec![MapTask::from_demonstration(demo, 0.95)], 40).unwrap();
+    let want = reference(&spec, &reward).scores.unwrap()[0];
+    let got = solve(backend, &spec, &reward)
+        .unwrap()
+        .demonstration
+        .unwrap()
+        .scores[0];
+    // The move from (3, 5) into the wall, in f64: below what an f32 probability can hold.
+    let reward64: Vec<f64> = reward.iter().map(|&r| r as f64).collect();
+    let goal = shape.state(Cell::new(3, 10));
+    let (mut v, mut scratch) = (vec![0.0; shape.cells()], vec![0.0; shape.cells()]);
+    medirl_core::mdp::soft_value_iteration(shape, &reward64, goal, 0.95, 40, &mut v, &mut scratch);
+    let into_wall = medirl_core::mdp::log_move_probability(
+        shape,
+        &reward64,
+        &v,
+        goal,
+        0.95,
+        Cell::new(3, 5),
+        medirl_core::Move::ALL[2],
+    );
+    assert!(
+        into_wall < -104.0 && want.nll.is_finite(),
+        "{into_wall}, {want:?}"
+    );
+    for (what, a, b) in [
+        ("nll", got.nll, want.nll),
+        ("log-likelihood", got.log_likelihood, want.log_likelihood),
+    ] {
+        assert!(
+            (a - b).abs() <= 1e-4 * b.abs(),
+            "{what}: {a} vs the reference's {b}"
+        );
+    }
+}
+
 macro_rules! backend_tests {
     ($module:ident, $backend:expr) => {
         mod $module {
@@ -164,6 +214,11 @@ macro_rules! backend_tests {
             #[test]
             fn operations_compose() {
                 check_operations_compose($backend);
+            }
+
+            #[test]
+            fn unlikely_moves_score_finite() {
+                check_unlikely_moves_score_finite($backend);
             }
         }
     };

@@ -378,13 +378,9 @@ fn an_existing_output_is_kept_unless_forced() {
     assert!(out.join("value.npy").exists());
 }
 
-/// A demonstration through a move whose probability underflows to 0 in f32 (into a cell
-/// costing 1000 beside a cheap corridor) has NLL = +inf: summary.json records null and
-/// stderr says why.
-#[test]
-fn an_impossible_demonstration_move_is_reported() {
-    let dir = tempfile::tempdir().unwrap();
-    let reward = dir.path().join("reward.npy");
+/// Runs `solve` on the 7×11 map below with `demo` (K = 40); returns (stderr, summary).
+fn solve_corridor(dir: &Path, start: &str, demo: &str) -> (String, serde_json::Value) {
+    let reward = dir.join("reward.npy");
     let data: Vec<f32> = (0..77)
         .map(|i| match (i / 11, i % 11) {
             (2, 0) => -1000.0,
@@ -393,22 +389,18 @@ fn an_impossible_demonstration_move_is_reported() {
         })
         .collect();
     write_npy(&reward, &[7, 11], &data);
-    let demo = demo_file(
-        dir.path(),
-        "[[3,0],[2,0],[3,1],[3,2],[3,3],[3,4],[3,5],[3,6],[3,7],[3,8],[3,9],[3,10]]",
-    );
-    let out_dir = dir.path().join("out");
+    let demo = demo_file(dir, demo);
+    let out_dir = dir.join("out");
     let out = medirl()
+        .args(["solve", "--backend", "cpu", "--iterations", "40"])
         .args([
-            "solve",
-            "--backend",
-            "cpu",
-            "--iterations",
-            "40",
             "--start",
-            "3,0",
+            start,
+            "--goal",
+            "3,10",
+            "--reward",
+            reward.to_str().unwrap(),
         ])
-        .args(["--goal", "3,10", "--reward", reward.to_str().unwrap()])
         .args([
             "--demo",
             demo.to_str().unwrap(),
@@ -417,18 +409,27 @@ fn an_impossible_demonstration_move_is_reported() {
         ])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        stderr.contains("is 0 in float32") && stderr.contains("NLL = +inf"),
-        "{stderr}"
-    );
-    let summary: serde_json::Value =
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{stderr}");
+    let summary =
         serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap())
             .unwrap();
-    assert!(summary["nll"].is_null(), "{summary}");
+    (stderr, summary)
+}
+
+/// A move into a cell costing 1000 beside a cheap corridor is about e⁻¹⁰⁰⁰ likely, far
+/// below an f32 probability, and still scores a finite NLL (log π = Q − logsumexp Q; it
+/// used to be +inf). A valid demonstration has no move of probability 0: K is at least its
+/// length, so the goal is in reach from every cell it visits.
+#[test]
+fn unlikely_moves_score_a_finite_nll() {
+    let dir = tempfile::tempdir().unwrap();
+    let (stderr, summary) = solve_corridor(
+        dir.path(),
+        "3,0",
+        "[[3,0],[2,0],[3,1],[3,2],[3,3],[3,4],[3,5],[3,6],[3,7],[3,8],[3,9],[3,10]]",
+    );
+    let nll = summary["nll"].as_f64().unwrap();
+    assert!(nll > 900.0 && nll.is_finite(), "{summary}");
+    assert!(!stderr.contains("NLL = +inf"), "{stderr}");
 }

@@ -195,9 +195,9 @@ pub fn run(args: SolveArgs) -> Result<()> {
     if summary.nll.is_some_and(f64::is_infinite) {
         // JSON has no infinity: serde writes null, so say what the null means.
         eprintln!(
-            "warning: the demonstration takes a move whose probability under π is 0 in float32 \
-             (NLL = +inf, written as null in summary.json): the reward map makes that move \
-             more than ~100 nats worse than the best one"
+            "warning: the demonstration takes a move whose probability under π is 0 \
+             (NLL = +inf, written as null in summary.json): from its target the goal cannot \
+             be reached within --iterations moves, or it leaves the goal"
         );
     }
     let dir = out.commit()?;

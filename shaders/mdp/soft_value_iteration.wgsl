@@ -1,6 +1,8 @@
-// Soft value iteration (K sweeps of V ← logsumexp_a Q) and the policy π from V_K.
+// Soft value iteration (K sweeps of V ← logsumexp_a Q), the policy π from V_K, and the
+// demonstrations' scores log π = Q − logsumexp Q from V_K.
 // Host: crates/medirl-gpu/src/mdp/soft_value_iteration.rs. `initialise` and `policy`: one
-// invocation per cell, x = column, y = row, z = map; `sweep`: one per strip of a row.
+// invocation per cell, x = column, y = row, z = map; `sweep`: one per strip of a row;
+// `score`: one per map.
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<storage, read> tasks: array<Task>;
@@ -8,6 +10,11 @@
 @group(0) @binding(3) var<storage, read> values_in: array<f32>;
 @group(0) @binding(4) var<storage, read_write> values_out: array<f32>;
 @group(0) @binding(5) var<storage, read_write> policy_out: array<f32>;
+// s_i and a_i of every map's demonstration, concatenated.
+@group(0) @binding(6) var<storage, read> demo_states: array<u32>;
+@group(0) @binding(7) var<storage, read> demo_moves: array<u32>;
+// Per map: discounted log-likelihood, NLL over the moves with π > 0, count of moves with π = 0.
+@group(0) @binding(8) var<storage, read_write> scores: array<f32>;
 
 // V(r, c) as a Q term needs it: UNREACHABLE when the cell lies off the grid. The load
 // index is clamped so that every lane loads in bounds and the select discards what it
@@ -163,4 +170,71 @@ fn policy(@builtin(global_invocation_id) id: vec3<u32>) {
     policy_out[out + 5u] = move_probability(sq.q5, v);
     policy_out[out + 6u] = move_probability(sq.q6, v);
     policy_out[out + 7u] = move_probability(sq.q7, v);
+}
+
+// Q of move a from a cell's eight.
+fn move_q(sq: SoftQ, a: u32) -> f32 {
+    switch a {
+        case 0u: { return sq.q0; }
+        case 1u: { return sq.q1; }
+        case 2u: { return sq.q2; }
+        case 3u: { return sq.q3; }
+        case 4u: { return sq.q4; }
+        case 5u: { return sq.q5; }
+        case 6u: { return sq.q6; }
+        default: { return sq.q7; }
+    }
+}
+
+// Each map's demonstration scored in log space: log π(a|s) = Q(s,a) − logsumexp Q(s,·),
+// −ln n for the uniform policy of a state with no reachable move, and π = 0 (counted,
+// turned into ∓∞ by the host) at the goal or for a move with an unreachable target. The
+// same numbers as log of `policy`'s output, without exp, which underflows below e⁻¹⁰³.
+// One invocation per map walks its moves in order (γ^i).
+@compute @workgroup_size(64, 1, 1)
+fn score(@builtin(global_invocation_id) id: vec3<u32>) {
+    let map = id.x;
+    if (map >= params.maps) {
+        return;
+    }
+    let task = tasks[map];
+    var weight = 1.0;
+    var log_likelihood = 0.0;
+    var nll = 0.0;
+    var impossible = 0.0;
+    for (var i = 0u; i < task.demo_moves; i++) {
+        let k = task.demo_offset + i;
+        let s = demo_states[k];
+        let a = demo_moves[k];
+        let row = s / params.width;
+        let col = s % params.width;
+        var possible = s != task.goal;
+        var log_p = 0.0;
+        if (possible) {
+            let sq = soft_q(map, row, col, task.discount);
+            let v = soft_max(sq);
+            if (v <= REACHABLE_ABOVE) {
+                var existing = 0.0;
+                for (var b = 0u; b < 8u; b++) {
+                    existing += select(0.0, 1.0, neighbour(row, col, b) >= 0);
+                }
+                log_p = -log(existing);
+            } else {
+                let q = move_q(sq, a);
+                possible = q > REACHABLE_ABOVE;
+                log_p = q - v;
+            }
+        }
+        if (possible) {
+            log_likelihood += weight * log_p;
+            nll -= log_p;
+        } else {
+            // log 0 = −∞ cannot be stored; the host turns a count > 0 into ∓∞.
+            impossible += 1.0;
+        }
+        weight *= task.discount;
+    }
+    scores[map * 3u] = log_likelihood;
+    scores[map * 3u + 1u] = nll;
+    scores[map * 3u + 2u] = impossible;
 }

@@ -137,7 +137,14 @@ pub fn reference(spec: &ProblemSpec, reward: &[f32]) -> Reference {
                 task.discount,
                 &mut dv[m * cells..(m + 1) * cells],
             );
-            scores.push(mdp::demonstration_score(shape, pi, demo, task.discount));
+            scores.push(mdp::demonstration_score(
+                shape,
+                &r,
+                v,
+                goal,
+                demo,
+                task.discount,
+            ));
         }
     }
     out

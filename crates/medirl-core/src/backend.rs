@@ -81,11 +81,14 @@ pub trait Backend {
         problem: &Self::Problem,
     ) -> Result<Self::Tensor, BackendError>;
 
-    /// Discounted log-likelihood and NLL of each map's demonstration under π.
+    /// Discounted log-likelihood and NLL of each map's demonstration under π, in log space
+    /// from the reward and `V_K` (`log π = Q − logsumexp Q`), so a move too unlikely for an
+    /// f32 probability still scores a finite number.
     fn demonstration_scores(
         &self,
         problem: &Self::Problem,
-        policy: &Self::Tensor,
+        reward: &Self::Tensor,
+        values: &Self::Tensor,
     ) -> Result<Vec<DemonstrationScore>, BackendError>;
 
     /// The MaxEnt gradient `∂L/∂r = μ_D − E[μ]`.
@@ -143,7 +146,7 @@ pub fn solve<B: Backend>(
         let gradient = backend.maxent_gradient(&demo_visitation, &visitation)?;
         Some(DemonstrationResult {
             gradient: backend.download(&gradient)?,
-            scores: backend.demonstration_scores(&problem, &policy)?,
+            scores: backend.demonstration_scores(&problem, &reward, &values)?,
         })
     } else {
         None

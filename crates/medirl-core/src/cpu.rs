@@ -158,21 +158,26 @@ impl Backend for CpuBackend {
     fn demonstration_scores(
         &self,
         problem: &ProblemSpec,
-        policy: &Vec<f32>,
+        reward: &Vec<f32>,
+        values: &Vec<f32>,
     ) -> Result<Vec<DemonstrationScore>, BackendError> {
         let shape = problem.shape();
-        check_len("policy", policy.len(), problem.grid_len() * MOVE_COUNT)?;
-        policy
-            .chunks(shape.cells() * MOVE_COUNT)
+        check_len("reward", reward.len(), problem.grid_len())?;
+        check_len("values", values.len(), problem.grid_len())?;
+        reward
+            .chunks(shape.cells())
+            .zip(values.chunks(shape.cells()))
             .zip(problem.tasks())
-            .map(|(policy, task)| {
+            .map(|((reward, values), task)| {
                 let demo = task
                     .demonstration
                     .as_ref()
                     .ok_or(BackendError::NoDemonstration("demonstration scores"))?;
                 Ok(mdp::demonstration_score(
                     shape,
-                    policy,
+                    reward,
+                    values,
+                    shape.state(task.goal),
                     demo,
                     task.discount as f32,
                 ))

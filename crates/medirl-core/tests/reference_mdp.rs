@@ -70,8 +70,8 @@ fn score(
     gamma: f64,
     k: usize,
 ) -> DemonstrationScore {
-    let pi = policy(shape, reward, demo.end(), gamma, k);
-    mdp::demonstration_score(shape, &pi, demo, gamma)
+    let v = values(shape, reward, demo.end(), gamma, k);
+    mdp::demonstration_score(shape, reward, &v, shape.state(demo.end()), demo, gamma)
 }
 
 fn random_reward(shape: GridShape, seed: u64, low: f64, high: f64) -> Vec<f64> {
@@ -363,7 +363,8 @@ fn nll_and_log_likelihood_by_definition() {
     let reward = random_reward(shape, 9, -1.0, -0.1);
     let gamma = 0.9;
     let pi = policy(shape, &reward, demo.end(), gamma, 50);
-    let s = mdp::demonstration_score(shape, &pi, &demo, gamma);
+    let v = values(shape, &reward, demo.end(), gamma, 50);
+    let s = mdp::demonstration_score(shape, &reward, &v, shape.state(demo.end()), &demo, gamma);
     let logs: Vec<f64> = demo
         .cells()
         .iter()

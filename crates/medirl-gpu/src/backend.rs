@@ -3,10 +3,10 @@
 //! unless the caller downloads a tensor.
 
 use crate::context::{AdapterChoice, GpuContext};
-use crate::mdp::demonstration::{DemonstrationKernels, SCORE_FIELDS};
+use crate::mdp::demonstration::DemonstrationKernels;
 use crate::mdp::expected_visitation::ExpectedVisitation;
 use crate::mdp::maxent_gradient::MaxentGradient;
-use crate::mdp::soft_value_iteration::SoftValueIteration;
+use crate::mdp::soft_value_iteration::{SoftValueIteration, SCORE_FIELDS};
 use crate::mdp::GpuProblem;
 use crate::nn::NnKernels;
 use crate::pool::{BufferPool, TENSOR_USAGE};
@@ -337,16 +337,24 @@ impl Backend for GpuBackend {
     fn demonstration_scores(
         &self,
         problem: &GpuProblem,
-        policy: &GpuTensor,
+        reward: &GpuTensor,
+        values: &GpuTensor,
     ) -> Result<Vec<DemonstrationScore>, BackendError> {
         if !problem.spec.has_demonstrations() {
             return Err(BackendError::NoDemonstration("demonstration scores"));
         }
-        policy.check_len("policy", problem.spec.grid_len() * MOVE_COUNT)?;
+        problem.check_grid("reward", reward)?;
+        problem.check_grid("values", values)?;
         let scores = self.tensor(problem.spec.maps() * SCORE_FIELDS, "demonstration scores")?;
         let mut encoder = self.encoder("demonstration scores");
-        self.demonstration
-            .record_scores(&self.ctx, &mut encoder, problem, policy, &scores);
+        self.soft_value_iteration.record_scores(
+            &self.ctx,
+            &mut encoder,
+            problem,
+            reward,
+            values,
+            &scores,
+        );
         self.submit(encoder)?;
         let host = self.download(&scores)?;
         Ok(host

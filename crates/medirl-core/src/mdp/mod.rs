@@ -9,7 +9,7 @@ mod sampling;
 mod soft_value_iteration;
 mod visitation;
 
-pub use likelihood::{demonstration_score, DemonstrationScore};
+pub use likelihood::{demonstration_score, log_move_probability, DemonstrationScore};
 pub use policy::policy;
 pub use sampling::sample_path;
 pub use soft_value_iteration::soft_value_iteration;

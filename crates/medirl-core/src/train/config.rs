@@ -50,7 +50,7 @@ pub struct NetworkConfig {
     /// When set, the output layer's bias starts at softplus⁻¹ of this, so every cell
     /// starts near this cost. Soft value iteration over an open grid rewards wandering
     /// while a step costs less than about ln 8 (eight moves a cell), which makes the goal
-    /// unattractive and the demonstrations' likelihood underflow; starting above that
+    /// unattractive and the demonstrations' likelihood vanishingly small; starting above that
     /// keeps the first steps meaningful. Unset: the bias starts at 0 (cost ≈ 0.69).
     pub initial_cost: Option<f64>,
 }

@@ -96,7 +96,7 @@ pub fn maxent_step<B: TrainingBackend>(
     let demonstrated = backend.demonstration_visitation(&problem)?;
     // μ_D − E[μ] = ∂L/∂r; with r = −cost and loss = −mean L, ∂loss/∂cost = (μ_D − E[μ])/N.
     let gradient = backend.maxent_gradient(&demonstrated, &expected)?;
-    let scores = backend.demonstration_scores(&problem, &policy)?;
+    let scores = backend.demonstration_scores(&problem, &reward, &values)?;
     let shape = spec.shape();
     let grad_cost = backend.layer_of_grid(
         &gradient,

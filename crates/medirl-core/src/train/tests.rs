@@ -6,7 +6,7 @@ use super::dataset::{Dataset, Sample};
 use super::step::maxent_step;
 use super::trainer::Trainer;
 use crate::cpu::CpuBackend;
-use crate::grid::{Cell, GridShape, MOVE_COUNT};
+use crate::grid::{Cell, GridShape};
 use crate::mdp;
 use crate::nn::{Architecture, CpuF64Backend, HostTensor, Layer, Mode, Network, Op, Shape4};
 use crate::problem::Demonstration;
@@ -106,9 +106,8 @@ fn loss_f64(
             &mut values,
             &mut scratch,
         );
-        let mut policy = vec![0.0; cells * MOVE_COUNT];
-        mdp::policy(shape, &reward, &values, goal, discount, &mut policy);
-        total += mdp::demonstration_score(shape, &policy, demo, discount).log_likelihood;
+        total +=
+            mdp::demonstration_score(shape, &reward, &values, goal, demo, discount).log_likelihood;
     }
     -total / data.samples.len() as f64
 }

@@ -1,5 +1,6 @@
 //! Host side of `shaders/mdp/soft_value_iteration.wgsl`: V_0, K sweeps ping-ponging
-//! between two buffers inside one compute pass, and the policy from V_K.
+//! between two buffers inside one compute pass, the policy from V_K, and the
+//! demonstrations' scores from V_K.
 
 use super::GpuProblem;
 use crate::context::GpuContext;
@@ -11,7 +12,11 @@ pub struct SoftValueIteration {
     initialise: wgpu::ComputePipeline,
     sweep: wgpu::ComputePipeline,
     policy: wgpu::ComputePipeline,
+    score: wgpu::ComputePipeline,
 }
+
+/// Floats per map in the scores buffer: log-likelihood, NLL, moves with π = 0.
+pub const SCORE_FIELDS: usize = 3;
 
 impl SoftValueIteration {
     pub fn new(device: &wgpu::Device) -> Result<Self, BackendError> {
@@ -24,6 +29,7 @@ impl SoftValueIteration {
             initialise: shaders::pipeline(device, &module, "svi initialise", "initialise")?,
             sweep: shaders::pipeline(device, &module, "svi sweep", "sweep")?,
             policy: shaders::pipeline(device, &module, "svi policy", "policy")?,
+            score: shaders::pipeline(device, &module, "demo score", "score")?,
         })
     }
 
@@ -112,5 +118,38 @@ impl SoftValueIteration {
         pass.set_pipeline(&self.policy);
         pass.set_bind_group(0, &group, &[]);
         pass.dispatch_workgroups(x, y, z);
+    }
+
+    /// Records the scores of every map into `scores` ([`SCORE_FIELDS`] floats per map),
+    /// from the reward and `V_K`.
+    pub fn record_scores(
+        &self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        problem: &GpuProblem,
+        reward: &GpuTensor,
+        values: &GpuTensor,
+        scores: &GpuTensor,
+    ) {
+        let group = ctx.bind(
+            &self.score,
+            "demo score",
+            &[
+                (0, problem.params.as_entire_binding()),
+                (1, problem.tasks.as_entire_binding()),
+                (2, reward.binding()),
+                (3, values.binding()),
+                (6, problem.demo_states.as_entire_binding()),
+                (7, problem.demo_moves.as_entire_binding()),
+                (8, scores.binding()),
+            ],
+        );
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("demonstration score"),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(&self.score);
+        pass.set_bind_group(0, &group, &[]);
+        pass.dispatch_workgroups((problem.spec.maps() as u32).div_ceil(64), 1, 1);
     }
 }
