@@ -153,10 +153,16 @@ fn evaluate_scores_the_learned_and_the_handcrafted_map_as_the_library_does() {
     let hand_cost = settings
         .cost_map(shape, &f[plane..2 * plane], &f[2 * plane..3 * plane], 0.25)
         .unwrap();
-    let best = [0.25f32, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0]
+    // Every (free cost, obstacle ÷ free) pair evaluate tries (BASELINE_FREE_COSTS ×
+    // BASELINE_OBSTACLE_RATIOS in crates/medirl/evaluate.rs).
+    let obstacle = |i: usize| hand_cost[i] > settings.free_cost;
+    let best = [0.25f32, 0.5, 1.0, 2.0, 3.0, 5.0]
         .iter()
-        .map(|s| {
-            let reward: Vec<f32> = hand_cost.iter().map(|c| -c * s).collect();
+        .flat_map(|&f| [1.5f32, 3.0, 10.0, 30.0].map(|r| (f, f * r)))
+        .map(|(free, blocked)| {
+            let reward: Vec<f32> = (0..plane)
+                .map(|i| if obstacle(i) { -blocked } else { -free })
+                .collect();
             mean_nll(&reward.repeat(3))
         })
         .fold(f64::INFINITY, f64::min);

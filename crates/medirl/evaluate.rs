@@ -69,9 +69,12 @@ pub struct EvaluateArgs {
     force: bool,
 }
 
-/// Scales tried on the handcrafted map for its NLL: a planner needs its costs in the
-/// demonstrators' units, which the map does not know; the best of these is reported.
-const BASELINE_SCALES: [f32; 7] = [0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0];
+/// Costs tried on the handcrafted map for its NLL, as (free cost, obstacle ÷ free): the
+/// map says which cells are obstacles, not what a cell costs in the demonstrators' units,
+/// so every pair of these is scored and the best reported. Classification does not depend
+/// on them (a path's mean cost grows with its share of obstacle cells whatever they cost).
+const BASELINE_FREE_COSTS: [f32; 6] = [0.25, 0.5, 1.0, 2.0, 3.0, 5.0];
+const BASELINE_OBSTACLE_RATIOS: [f32; 4] = [1.5, 3.0, 10.0, 30.0];
 /// Sideways shifts of a demonstration, in cells, that make collision candidates (0.5 m
 /// and 1 m at the default 0.25 m cells, either side).
 const COLLISION_SHIFTS: [isize; 4] = [-4, -2, 2, 4];
@@ -90,8 +93,10 @@ struct CostMapScores {
 
 #[derive(Serialize)]
 struct BaselineScores {
-    /// The scale on the handcrafted costs that explained the demonstrations best.
-    scale: f32,
+    /// The costs that explained the demonstrations best (of BASELINE_FREE_COSTS ×
+    /// BASELINE_OBSTACLE_RATIOS).
+    free_cost: f32,
+    obstacle_cost: f32,
     #[serde(flatten)]
     scores: CostMapScores,
     settings: Handcrafted,
@@ -193,7 +198,11 @@ fn evaluate_on<B: TrainingBackend>(
         .map_err(input(&shard))?;
 
     let mut learned = Sums::default();
-    let mut scaled: Vec<Sums> = BASELINE_SCALES.iter().map(|_| Sums::default()).collect();
+    let pairs: Vec<(f32, f32)> = BASELINE_FREE_COSTS
+        .iter()
+        .flat_map(|&f| BASELINE_OBSTACLE_RATIOS.iter().map(move |&r| (f, f * r)))
+        .collect();
+    let mut scaled: Vec<Sums> = pairs.iter().map(|_| Sums::default()).collect();
     let (mut normal_learned, mut normal_handcrafted) = (Vec::new(), Vec::new());
     let (mut collide_learned, mut collide_handcrafted) = (Vec::new(), Vec::new());
     let mut with_truth = 0;
@@ -246,10 +255,18 @@ fn evaluate_on<B: TrainingBackend>(
             Ok(())
         };
         scores(&reward, &mut learned)?;
-        for (s, sums) in BASELINE_SCALES.iter().zip(&mut scaled) {
+        for (&(free, obstacle), sums) in pairs.iter().zip(&mut scaled) {
             let reward: Vec<f32> = chunk
                 .iter()
-                .flat_map(|&i| handcrafted[i].iter().map(move |c| -c * s))
+                .flat_map(|&i| {
+                    handcrafted[i].iter().map(move |&c| {
+                        if c > baseline.free_cost {
+                            -obstacle
+                        } else {
+                            -free
+                        }
+                    })
+                })
                 .collect();
             scores(&reward, sums)?;
         }
@@ -285,11 +302,11 @@ fn evaluate_on<B: TrainingBackend>(
     bar.finish_and_clear();
 
     let n = data.samples.len() as f64;
-    let (best, best_sums) = BASELINE_SCALES
+    let (best, best_sums) = pairs
         .iter()
         .zip(&scaled)
         .min_by(|a, b| a.1.nll.total_cmp(&b.1.nll))
-        .expect("scales are listed");
+        .expect("cost pairs are listed");
     let info: BackendInfo = backend.info();
     let summary = Summary {
         backend: info.backend,
@@ -308,7 +325,8 @@ fn evaluate_on<B: TrainingBackend>(
             classification: classify_at_zero_false_positives(&normal_learned, &collide_learned),
         },
         handcrafted: BaselineScores {
-            scale: *best,
+            free_cost: best.0,
+            obstacle_cost: best.1,
             scores: CostMapScores {
                 nll: best_sums.nll / n,
                 mhd_m: best_sums.mhd / n,

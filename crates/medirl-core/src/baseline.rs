@@ -64,6 +64,12 @@ impl Handcrafted {
                 return Err(bad(what, v));
             }
         }
+        if self.obstacle_cost <= self.free_cost {
+            return Err(BaselineError::Setting(format!(
+                "baseline obstacle_cost {} must exceed free_cost {}",
+                self.obstacle_cost, self.free_cost
+            )));
+        }
         Ok(())
     }
 
@@ -196,6 +202,11 @@ mod tests {
             ..Handcrafted::default()
         };
         assert!(bad.check().unwrap_err().to_string().contains("free_cost"));
+        let inverted = Handcrafted {
+            obstacle_cost: 0.5,
+            ..Handcrafted::default()
+        };
+        assert!(inverted.check().unwrap_err().to_string().contains("must exceed"));
         let shape = GridShape::new(2, 2);
         let error = Handcrafted::default()
             .obstacles(shape, &[0.0; 3], 0.25)
