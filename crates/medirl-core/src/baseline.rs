@@ -206,7 +206,11 @@ mod tests {
             obstacle_cost: 0.5,
             ..Handcrafted::default()
         };
-        assert!(inverted.check().unwrap_err().to_string().contains("must exceed"));
+        assert!(inverted
+            .check()
+            .unwrap_err()
+            .to_string()
+            .contains("must exceed"));
         let shape = GridShape::new(2, 2);
         let error = Handcrafted::default()
             .obstacles(shape, &[0.0; 3], 0.25)
