@@ -10,7 +10,7 @@
 use crate::infer::read_network;
 use crate::input_error::{input, InputError};
 use crate::output::StagedDir;
-use crate::select::{self, BackendKind};
+use crate::select::NetworkBackendArgs;
 use crate::{input_bail, with_backend};
 use anyhow::{Context, Result};
 use clap::Args;
@@ -58,12 +58,8 @@ pub struct EvaluateArgs {
     /// Pictures of this many samples: learned and handcrafted cost with the demonstration.
     #[arg(long, default_value_t = 4)]
     pictures: usize,
-    /// Where the network and the MDP run; auto takes a hardware GPU, else the CPU reference.
-    #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
-    backend: BackendKind,
-    /// Adapter name substring (also MEDIRL_ADAPTER) for --backend gpu/auto.
-    #[arg(long)]
-    adapter: Option<String>,
+    #[command(flatten)]
+    backend: NetworkBackendArgs,
     /// Replace a non-empty output directory.
     #[arg(long)]
     force: bool,
@@ -144,7 +140,7 @@ pub fn run(args: EvaluateArgs) -> Result<()> {
         }
         None => Handcrafted::default(),
     };
-    let backend = select::open_for_network(args.backend, args.adapter.as_deref())?;
+    let backend = args.backend.open()?;
     with_backend!(&backend, |b| evaluate_on(b, &args, baseline))
 }
 

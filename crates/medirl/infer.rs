@@ -4,7 +4,7 @@
 use crate::input_error::input;
 use crate::npy::read_float_array;
 use crate::output::StagedDir;
-use crate::select::{self, BackendKind};
+use crate::select::NetworkBackendArgs;
 use crate::{input_bail, with_backend};
 use anyhow::{Context, Result};
 use clap::Args;
@@ -33,12 +33,8 @@ pub struct InferArgs {
     /// Output directory.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
-    /// Where the network runs; auto takes a hardware GPU, else the CPU reference.
-    #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
-    backend: BackendKind,
-    /// Adapter name substring (also MEDIRL_ADAPTER) for --backend gpu/auto.
-    #[arg(long)]
-    adapter: Option<String>,
+    #[command(flatten)]
+    backend: NetworkBackendArgs,
     /// Replace a non-empty output directory.
     #[arg(long)]
     force: bool,
@@ -140,7 +136,7 @@ fn read_shard_features(
 }
 
 pub fn run(args: InferArgs) -> Result<()> {
-    let backend = select::open_for_network(args.backend, args.adapter.as_deref())?;
+    let backend = args.backend.open()?;
     with_backend!(&backend, |b| infer_on(b, &args))
 }
 

@@ -76,3 +76,22 @@ pub fn open_for_network(kind: BackendKind, adapter: Option<&str>) -> Result<AnyB
     }
     Ok(backend)
 }
+
+/// `--backend` and `--adapter` of the commands whose work is mostly the network (`train`,
+/// `infer`, `evaluate`).
+#[derive(clap::Args, Debug)]
+pub struct NetworkBackendArgs {
+    /// Where the network and the MDP run; auto takes a hardware GPU, else the CPU
+    /// reference (a software adapter runs the network slower than it here).
+    #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
+    pub backend: BackendKind,
+    /// Adapter name substring (also MEDIRL_ADAPTER) for --backend gpu/auto.
+    #[arg(long)]
+    pub adapter: Option<String>,
+}
+
+impl NetworkBackendArgs {
+    pub fn open(&self) -> Result<AnyBackend> {
+        open_for_network(self.backend, self.adapter.as_deref())
+    }
+}

@@ -4,7 +4,7 @@
 
 use crate::input_error::{input, InputError};
 use crate::output::StagedDir;
-use crate::select::{self, BackendKind};
+use crate::select::NetworkBackendArgs;
 use crate::with_backend;
 use anyhow::{Context, Result};
 use clap::Args;
@@ -40,13 +40,8 @@ pub struct TrainArgs {
     /// Replace a non-empty output directory.
     #[arg(long)]
     force: bool,
-    /// Where the network and the MDP run; auto takes a hardware GPU, else the CPU
-    /// reference (a software adapter trains slower than it here).
-    #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
-    backend: BackendKind,
-    /// Adapter name substring (also MEDIRL_ADAPTER) for --backend gpu/auto.
-    #[arg(long)]
-    adapter: Option<String>,
+    #[command(flatten)]
+    backend: NetworkBackendArgs,
 }
 
 /// The training file.
@@ -250,7 +245,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     };
     let out = StagedDir::new(&args.out, args.force)?;
     let config = file.training;
-    let backend = select::open_for_network(args.backend, args.adapter.as_deref())?;
+    let backend = args.backend.open()?;
     let trained = with_backend!(&backend, |b| train_on(b, &config, &data, &name)?);
     let mut w = out.create("weights.safetensors")?;
     w.write_all(&trained.weights)

@@ -95,6 +95,20 @@ impl GpuBackend {
         self.submit(encoder).map_err(device)
     }
 
+    /// Runs one launch of the kernel `kernel` picks, in its own submission.
+    fn launch_one(
+        &self,
+        label: &str,
+        kernel: fn(&NnKernels) -> &Kernel,
+        params: &NnParams,
+        tensors: &[(u32, &GpuTensor)],
+        grid: Grid,
+    ) -> Result<(), NnError> {
+        self.run(label, |k, ctx, encoder| {
+            launch(ctx, encoder, kernel(k), params, tensors, grid)
+        })
+    }
+
     /// A new tensor of `x`'s shape from an element-wise kernel of `x` (binding 1) and
     /// `y` (binding 2, when given), written at the next binding.
     fn elementwise(
@@ -326,16 +340,13 @@ impl LayerBackend for GpuBackend {
         check_shape("added tensor", b.shape, a.shape)?;
         self.make_unique(a)?;
         let p = params(a.shape, a.shape.len(), [0.0; 5]);
-        self.run("add assign", |k, ctx, encoder| {
-            launch(
-                ctx,
-                encoder,
-                &k.add_assign,
-                &p,
-                &[(1, &a.data), (2, &b.data)],
-                Grid::Values(a.shape.len()),
-            );
-        })
+        self.launch_one(
+            "add assign",
+            |k| &k.add_assign,
+            &p,
+            &[(1, &a.data), (2, &b.data)],
+            Grid::Values(a.shape.len()),
+        )
     }
 
     fn elastic_net(
@@ -348,16 +359,13 @@ impl LayerBackend for GpuBackend {
         check_shape("elastic net parameter", param.shape, grad.shape)?;
         self.make_unique(grad)?;
         let p = params(grad.shape, grad.shape.len(), [l1, 2.0 * l2, 0.0, 0.0, 0.0]);
-        self.run("elastic net", |k, ctx, encoder| {
-            launch(
-                ctx,
-                encoder,
-                &k.elastic_net,
-                &p,
-                &[(1, &grad.data), (2, &param.data)],
-                Grid::Values(grad.shape.len()),
-            );
-        })
+        self.launch_one(
+            "elastic net",
+            |k| &k.elastic_net,
+            &p,
+            &[(1, &grad.data), (2, &param.data)],
+            Grid::Values(grad.shape.len()),
+        )
     }
 
     fn sgd_momentum(
@@ -377,16 +385,13 @@ impl LayerBackend for GpuBackend {
             param.shape.len(),
             [learning_rate, momentum, 0.0, 0.0, 0.0],
         );
-        self.run("sgd momentum", |k, ctx, encoder| {
-            launch(
-                ctx,
-                encoder,
-                &k.sgd,
-                &p,
-                &[(1, &param.data), (2, &grad.data), (3, &velocity.data)],
-                Grid::Values(param.shape.len()),
-            );
-        })
+        self.launch_one(
+            "sgd momentum",
+            |k| &k.sgd,
+            &p,
+            &[(1, &param.data), (2, &grad.data), (3, &velocity.data)],
+            Grid::Values(param.shape.len()),
+        )
     }
 
     fn adam(
@@ -417,21 +422,18 @@ impl LayerBackend for GpuBackend {
                 c2.sqrt(),
             ],
         );
-        self.run("adam", |k, ctx, encoder| {
-            launch(
-                ctx,
-                encoder,
-                &k.adam,
-                &p,
-                &[
-                    (1, &param.data),
-                    (2, &grad.data),
-                    (3, &first_moment.data),
-                    (4, &second_moment.data),
-                ],
-                Grid::Values(param.shape.len()),
-            );
-        })
+        self.launch_one(
+            "adam",
+            |k| &k.adam,
+            &p,
+            &[
+                (1, &param.data),
+                (2, &grad.data),
+                (3, &first_moment.data),
+                (4, &second_moment.data),
+            ],
+            Grid::Values(param.shape.len()),
+        )
     }
 
     // ---- shaders/nn/batch_norm.wgsl ----
@@ -534,22 +536,19 @@ impl LayerBackend for GpuBackend {
             ],
         )?;
         let out = self.alloc(s, "batch norm output")?;
-        self.run("batch norm inference", |k, ctx, encoder| {
-            launch(
-                ctx,
-                encoder,
-                &k.bn_normalise,
-                &params(s, s.len(), [0.0, epsilon, 0.0, 0.0, 0.0]),
-                &[
-                    (1, &input.data),
-                    (2, &gamma.data),
-                    (3, &beta.data),
-                    (4, &statistics.data),
-                    (5, &out.data),
-                ],
-                Grid::Values(s.len()),
-            );
-        })?;
+        self.launch_one(
+            "batch norm inference",
+            |k| &k.bn_normalise,
+            &params(s, s.len(), [0.0, epsilon, 0.0, 0.0, 0.0]),
+            &[
+                (1, &input.data),
+                (2, &gamma.data),
+                (3, &beta.data),
+                (4, &statistics.data),
+                (5, &out.data),
+            ],
+            Grid::Values(s.len()),
+        )?;
         Ok(out)
     }
 
@@ -618,16 +617,13 @@ impl LayerBackend for GpuBackend {
         let out_shape = s.with_size(pooled(s.height), pooled(s.width));
         let out = self.alloc(out_shape, "max pool output")?;
         let p = resample_params(s, out_shape, out_shape.len());
-        self.run("max pool", |k, ctx, encoder| {
-            launch(
-                ctx,
-                encoder,
-                &k.pool,
-                &p,
-                &[(1, &input.data), (2, &out.data)],
-                Grid::Values(out_shape.len()),
-            );
-        })?;
+        self.launch_one(
+            "max pool",
+            |k| &k.pool,
+            &p,
+            &[(1, &input.data), (2, &out.data)],
+            Grid::Values(out_shape.len()),
+        )?;
         Ok(out)
     }
 
@@ -641,16 +637,13 @@ impl LayerBackend for GpuBackend {
         check_shape("max pool gradient", grad.shape, pooled_shape)?;
         let out = self.alloc(s, "max pool input gradient")?;
         let p = resample_params(s, pooled_shape, s.len());
-        self.run("max pool backward", |k, ctx, encoder| {
-            launch(
-                ctx,
-                encoder,
-                &k.pool_backward,
-                &p,
-                &[(1, &input.data), (2, &grad.data), (3, &out.data)],
-                Grid::Values(s.len()),
-            );
-        })?;
+        self.launch_one(
+            "max pool backward",
+            |k| &k.pool_backward,
+            &p,
+            &[(1, &input.data), (2, &grad.data), (3, &out.data)],
+            Grid::Values(s.len()),
+        )?;
         Ok(out)
     }
 
@@ -669,16 +662,13 @@ impl LayerBackend for GpuBackend {
         )?;
         let out = self.alloc(out_shape, "upsample output")?;
         let p = resample_params(out_shape, s, out_shape.len());
-        self.run("upsample", |k, ctx, encoder| {
-            launch(
-                ctx,
-                encoder,
-                &k.upsample,
-                &p,
-                &[(1, &input.data), (2, &out.data)],
-                Grid::Values(out_shape.len()),
-            );
-        })?;
+        self.launch_one(
+            "upsample",
+            |k| &k.upsample,
+            &p,
+            &[(1, &input.data), (2, &out.data)],
+            Grid::Values(out_shape.len()),
+        )?;
         Ok(out)
     }
 
@@ -697,16 +687,13 @@ impl LayerBackend for GpuBackend {
         )?;
         let out = self.alloc(out_shape, "upsample source gradient")?;
         let p = resample_params(g, out_shape, out_shape.len());
-        self.run("upsample backward", |k, ctx, encoder| {
-            launch(
-                ctx,
-                encoder,
-                &k.upsample_backward,
-                &p,
-                &[(1, &grad.data), (2, &out.data)],
-                Grid::Values(out_shape.len()),
-            );
-        })?;
+        self.launch_one(
+            "upsample backward",
+            |k| &k.upsample_backward,
+            &p,
+            &[(1, &grad.data), (2, &out.data)],
+            Grid::Values(out_shape.len()),
+        )?;
         Ok(out)
     }
 
