@@ -39,10 +39,14 @@ fn demonstration(k: usize) -> Vec<Cell> {
 }
 
 fn write_shard(path: &Path, channels: Vec<String>) {
+    write_shard_with(path, channels, 0.25, true);
+}
+
+fn write_shard_with(path: &Path, channels: Vec<String>, cell_size_m: f32, truth: bool) {
     let header = ShardHeader {
         rows: ROWS,
         cols: COLS,
-        cell_size_m: 0.25,
+        cell_size_m,
         channel_names: channels,
     };
     let mut w = ShardWriter::create(path, header).unwrap();
@@ -54,7 +58,7 @@ fn write_shard(path: &Path, channels: Vec<String>) {
             source_log: "log.mcap".into(),
             driver_id: "1".into(),
             cut: false,
-            ground_truth: Some(SampleTruth {
+            ground_truth: truth.then(|| SampleTruth {
                 hidden_cost: vec![1.0; ROWS * COLS],
                 traversable: (0..ROWS * COLS)
                     .map(|i| u8::from(!WALL.contains(&(i / COLS))))
@@ -175,6 +179,34 @@ fn evaluate_scores_the_learned_and_the_handcrafted_map_as_the_library_does() {
     for file in ["summary.json", "learned_000.png", "handcrafted_002.png"] {
         assert!(out.join(file).is_file(), "{file}");
     }
+
+    // A shard without ground truth (a user's own log): no classification, same pictures.
+    let bare = dir.path().join("bare.shard");
+    let names = CHANNEL_NAMES.iter().map(|s| s.to_string()).collect();
+    write_shard_with(&bare, names, 0.25, false);
+    let out = dir.path().join("eval-bare");
+    let result = medirl()
+        .args([
+            "evaluate",
+            "--backend",
+            "cpu",
+            "--iterations",
+            "40",
+            "--weights",
+        ])
+        .arg(&weights_path)
+        .arg("--shard")
+        .arg(&bare)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(result.status.success());
+    let summary: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&result.stdout).trim()).unwrap();
+    assert_eq!(summary["with_ground_truth"], 0);
+    assert!(summary["learned"]["classification"].is_null(), "{summary}");
+    assert!(out.join("learned_000.png").is_file() && out.join("handcrafted_001.png").is_file());
 }
 
 #[test]
@@ -188,6 +220,21 @@ fn bad_input_exits_with_code_2_and_names_what_is_wrong() {
     write_shard(&good, CHANNEL_NAMES.iter().map(|s| s.to_string()).collect());
     let unnamed = dir.path().join("unnamed.shard");
     write_shard(&unnamed, ["a", "b", "c", "d"].map(String::from).to_vec());
+    // Weights trained on other channels (their standardisation names them).
+    let other = weights::Standardisation {
+        channels: ["a", "b", "c", "d"].map(String::from).to_vec(),
+        mean: vec![0.0; 4],
+        std: vec![1.0; 4],
+    };
+    let other_weights = dir.path().join("other.safetensors");
+    std::fs::write(
+        &other_weights,
+        weights::to_safetensors_with(&cpu, &net, Some(&other)).unwrap(),
+    )
+    .unwrap();
+    let flat = dir.path().join("flat.shard");
+    let names: Vec<String> = CHANNEL_NAMES.iter().map(|s| s.to_string()).collect();
+    write_shard_with(&flat, names, 0.0, true);
     let unknown_key = dir.path().join("b.toml");
     std::fs::write(&unknown_key, "inflation_m = 1.0\n").unwrap();
     let negative = dir.path().join("n.toml");
@@ -205,8 +252,19 @@ fn bad_input_exits_with_code_2_and_names_what_is_wrong() {
         }
         c.arg("--out").arg(&out).output().unwrap()
     };
+    let mismatched = medirl()
+        .args(["evaluate", "--backend", "cpu", "--weights"])
+        .arg(&other_weights)
+        .arg("--shard")
+        .arg(&good)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
     for (result, needle) in [
+        (mismatched, "trained on"),
         (evaluate(&unnamed, &[], None), "height_variance"),
+        (evaluate(&flat, &[], None), "cell_size_m"),
         (evaluate(&good, &[], Some(&unknown_key)), "inflation_m"),
         (evaluate(&good, &[], Some(&negative)), "free_cost"),
         (evaluate(&good, &["--samples", "0"], None), "--samples"),

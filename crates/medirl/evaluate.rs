@@ -2,10 +2,10 @@
 //! dataset shard, side by side with the handcrafted baseline: the demonstrations' NLL, the
 //! Modified Hausdorff Distance between each demonstration and paths sampled from the
 //! policy, and trajectory classification — demonstrations against artificial collision
-//! trajectories (the demonstration shifted sideways, or the straight line to its goal,
-//! wherever the shard's ground truth says they enter a non-traversable cell), scored by the
-//! mean cost along them (`metrics::path_cost`) — as the false-negative rate at a
-//! false-positive rate of 0.
+//! trajectories (the demonstration shifted along rows and along columns, or the straight
+//! line to its goal, wherever the shard's ground truth says they enter a non-traversable
+//! cell), scored by the mean cost along them (`metrics::path_cost`) — as the
+//! false-negative rate at a false-positive rate of 0.
 
 use crate::infer::read_network;
 use crate::input_error::{input, InputError};
@@ -156,6 +156,16 @@ fn evaluate_on<B: TrainingBackend>(
     if data.samples.is_empty() {
         input_bail!("{shard}: the shard holds no samples");
     }
+    if let Some(s) = standardisation.as_ref().filter(|s| !s.channels.is_empty()) {
+        if s.channels != set.channel_names {
+            input_bail!(
+                "{shard}: channels {:?}, but {} was trained on {:?}",
+                set.channel_names,
+                args.weights.display(),
+                s.channels
+            );
+        }
+    }
     if data.channels != network.architecture().input_channels {
         input_bail!(
             "{shard}: {} feature channels, but {} expects {}",
@@ -180,6 +190,9 @@ fn evaluate_on<B: TrainingBackend>(
     let shape = data.shape;
     let plane = shape.cells();
     let cell_m = f64::from(set.cell_size_m);
+    if !(cell_m.is_finite() && cell_m > 0.0) {
+        input_bail!("{shard}: cell_size_m {cell_m} is not a positive length");
+    }
     let out = StagedDir::new(&args.out, args.force)?;
 
     let handcrafted: Vec<Vec<f32>> = data
@@ -271,16 +284,6 @@ fn evaluate_on<B: TrainingBackend>(
             let own = &cost[k * plane..(k + 1) * plane];
             normal_learned.push(path_cost(own, shape, cells));
             normal_handcrafted.push(path_cost(&handcrafted[i], shape, cells));
-            let Some(truth) = &set.truth[i] else { continue };
-            with_truth += 1;
-            let mut blocked = vec![false; plane];
-            for c in known_cells(truth) {
-                blocked[c] = truth.traversable[c] == 0;
-            }
-            for path in collision_trajectories(shape, cells, &blocked, &COLLISION_SHIFTS) {
-                collide_learned.push(path_cost(own, shape, &path));
-                collide_handcrafted.push(path_cost(&handcrafted[i], shape, &path));
-            }
             if i < args.pictures {
                 let drawn: Vec<(usize, usize)> = cells.iter().map(|c| (c.row, c.col)).collect();
                 picture(&out, &format!("learned_{i:03}.png"), own, shape, &drawn)?;
@@ -291,6 +294,16 @@ fn evaluate_on<B: TrainingBackend>(
                     shape,
                     &drawn,
                 )?;
+            }
+            let Some(truth) = &set.truth[i] else { continue };
+            with_truth += 1;
+            let mut blocked = vec![false; plane];
+            for c in known_cells(truth) {
+                blocked[c] = truth.traversable[c] == 0;
+            }
+            for path in collision_trajectories(shape, cells, &blocked, &COLLISION_SHIFTS) {
+                collide_learned.push(path_cost(own, shape, &path));
+                collide_handcrafted.push(path_cost(&handcrafted[i], shape, &path));
             }
         }
         bar.inc(chunk.len() as u64);

@@ -11,13 +11,15 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use medirl_core::metrics::rank_correlation;
 use medirl_core::nn::weights::{self, Standardisation};
+use medirl_core::nn::NnError;
 use medirl_core::train::config::describe_toml_error;
 use medirl_core::train::synthetic::{generate, SyntheticConfig};
+use medirl_core::train::TrainError;
 use medirl_core::train::{
     evaluate_batch, mean_nll_under_reward, Dataset, StepReport, TrainConfig, Trainer,
     TrainingBackend,
 };
-use medirl_core::BackendInfo;
+use medirl_core::{BackendError, BackendInfo};
 use medirl_data::ground_truth::SampleTruth;
 use medirl_data::training::{channel_statistics, known_cells, read_training_set};
 use serde::{Deserialize, Serialize};
@@ -274,6 +276,18 @@ pub fn run(args: TrainArgs) -> Result<()> {
     Ok(())
 }
 
+/// A training failure as an input error naming the config (exit 2), unless the device
+/// failed (exit 1): out of memory or a lost device is not the config's fault.
+fn blame(e: TrainError, name: &str) -> anyhow::Error {
+    match e {
+        TrainError::Backend(
+            BackendError::Device(_) | BackendError::OutOfMemory(_) | BackendError::Unavailable(_),
+        )
+        | TrainError::Network(NnError::Device(_)) => anyhow::Error::new(e),
+        other => input(name)(other),
+    }
+}
+
 /// What training on one backend produced.
 struct Trained {
     info: BackendInfo,
@@ -306,7 +320,7 @@ fn train_on<B: TrainingBackend>(
             bar.inc(1);
             history.push(report);
         })
-        .map_err(input(name))?;
+        .map_err(|e| blame(e, name))?;
     bar.finish_and_clear();
     let scores = score_held_out(backend, &mut trainer, data, config)?;
     let weights =

@@ -2,8 +2,9 @@
 // crates/medirl-gpu/src/nn/mod.rs. Tensors are [batch][channel][row][col], f32.
 //
 // Element-wise and gather kernels run one invocation per output value, the flat index
-// spread over a 2-D grid of 256-wide workgroups (65 535 per dimension). Reductions run one
-// 256-invocation workgroup per output value, its id spread the same way.
+// spread over a 2-D grid of 256-wide workgroups (65 535 per dimension); the conv gathers
+// one per cell and block of channels. Reductions run one 256-invocation workgroup per
+// reduced value or block of values, its id spread the same way.
 
 struct Params {
     batch: u32,

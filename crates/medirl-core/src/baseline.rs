@@ -82,7 +82,14 @@ impl Handcrafted {
         cell_size_m: f64,
     ) -> Result<Vec<bool>, BaselineError> {
         check_len("height variance", shape, height_variance.len())?;
-        let radius = self.inflation_radius_m / cell_size_m;
+        if !(cell_size_m.is_finite() && cell_size_m > 0.0) {
+            return Err(BaselineError::Setting(format!(
+                "cell size {cell_size_m} m is not a positive length"
+            )));
+        }
+        // No disk wider than the grid: beyond that every cell is covered anyway.
+        let radius =
+            (self.inflation_radius_m / cell_size_m).min((shape.height + shape.width) as f64);
         let reach = radius.floor() as isize;
         // Cells within the radius of a cell centre, centre to centre.
         let disk: Vec<(isize, isize)> = (-reach..=reach)
