@@ -1,6 +1,7 @@
 //! How likely a demonstration is under π: the training objective and the reported NLL.
 
-use super::{existing_moves, logsumexp, q_values, Real};
+use super::policy::{cell_policy, CellPolicy};
+use super::Real;
 use crate::grid::{Cell, GridShape, Move};
 use crate::problem::Demonstration;
 use serde::Serialize;
@@ -32,22 +33,23 @@ pub fn log_move_probability<T: Real>(
     if shape.state(cell) == goal {
         return f64::NEG_INFINITY;
     }
-    let q = q_values(shape, reward, values, discount, cell.row, cell.col);
-    let v = logsumexp(&q);
-    if v == T::neg_infinity() {
-        let exists = existing_moves(shape, cell.row, cell.col);
-        let n = exists.iter().filter(|&&e| e).count() as f64;
-        return if exists[mv.index()] {
-            -n.ln()
-        } else {
-            f64::NEG_INFINITY
-        };
-    }
-    let qa = q[mv.index()];
-    if qa == T::neg_infinity() {
-        f64::NEG_INFINITY
-    } else {
-        as_f64(qa - v)
+    match cell_policy(shape, reward, values, discount, cell.row, cell.col) {
+        CellPolicy::Uniform(exists) => {
+            let n = exists.iter().filter(|&&e| e).count() as f64;
+            if exists[mv.index()] {
+                -n.ln()
+            } else {
+                f64::NEG_INFINITY
+            }
+        }
+        CellPolicy::Soft { q, v } => {
+            let qa = q[mv.index()];
+            if qa == T::neg_infinity() {
+                f64::NEG_INFINITY
+            } else {
+                as_f64(qa - v)
+            }
+        }
     }
 }
 

@@ -24,23 +24,48 @@ pub fn policy<T: Real>(
                 out.fill(T::zero());
                 continue;
             }
-            let q = q_values(shape, reward, values, discount, row, col);
-            let v = logsumexp(&q);
-            if v == T::neg_infinity() {
-                let exists = existing_moves(shape, row, col);
-                let n = T::of(exists.iter().filter(|&&e| e).count() as f64);
-                for (p, e) in out.iter_mut().zip(exists) {
-                    *p = if e { T::one() / n } else { T::zero() };
+            match cell_policy(shape, reward, values, discount, row, col) {
+                CellPolicy::Uniform(exists) => {
+                    let n = T::of(exists.iter().filter(|&&e| e).count() as f64);
+                    for (p, e) in out.iter_mut().zip(exists) {
+                        *p = if e { T::one() / n } else { T::zero() };
+                    }
                 }
-            } else {
-                for (p, qa) in out.iter_mut().zip(q) {
-                    *p = if qa > T::neg_infinity() {
-                        (qa - v).exp()
-                    } else {
-                        T::zero()
-                    };
+                CellPolicy::Soft { q, v } => {
+                    for (p, qa) in out.iter_mut().zip(q) {
+                        *p = if qa > T::neg_infinity() {
+                            (qa - v).exp()
+                        } else {
+                            T::zero()
+                        };
+                    }
                 }
             }
         }
+    }
+}
+
+/// π at one cell that is not the goal, before exponentiation: the soft Q values and their
+/// logsumexp, or — when no move reaches the goal — the uniform policy over the moves that
+/// exist. The policy and the log-space demonstration score both read π from here.
+pub(crate) enum CellPolicy<T> {
+    Soft { q: [T; MOVE_COUNT], v: T },
+    Uniform([bool; MOVE_COUNT]),
+}
+
+pub(crate) fn cell_policy<T: Real>(
+    shape: GridShape,
+    reward: &[T],
+    values: &[T],
+    discount: T,
+    row: usize,
+    col: usize,
+) -> CellPolicy<T> {
+    let q = q_values(shape, reward, values, discount, row, col);
+    let v = logsumexp(&q);
+    if v == T::neg_infinity() {
+        CellPolicy::Uniform(existing_moves(shape, row, col))
+    } else {
+        CellPolicy::Soft { q, v }
     }
 }
