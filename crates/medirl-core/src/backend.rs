@@ -128,6 +128,23 @@ pub struct DemonstrationResult {
     pub scores: Vec<DemonstrationScore>,
 }
 
+/// The demonstrations' scores under `reward` alone: soft value iteration and the scores,
+/// without the policy, visitation and gradient that [`solve`] also computes.
+pub fn score_demonstrations<B: Backend>(
+    backend: &B,
+    spec: &ProblemSpec,
+    reward: &[f32],
+) -> Result<Vec<DemonstrationScore>, BackendError> {
+    if !spec.has_demonstrations() {
+        return Err(BackendError::NoDemonstration("demonstration scores"));
+    }
+    spec.check_reward(reward)?;
+    let problem = backend.prepare(spec)?;
+    let reward = backend.upload(reward)?;
+    let values = backend.soft_value_iteration(&problem, &reward)?;
+    backend.demonstration_scores(&problem, &reward, &values)
+}
+
 /// Runs value iteration, the policy, the forward pass and (with demonstrations) the
 /// scores and gradient on any backend, downloading each result once at the end.
 pub fn solve<B: Backend>(

@@ -15,7 +15,7 @@ pub mod picture;
 pub mod problem;
 pub mod train;
 
-pub use backend::{solve, Backend, BackendError, BackendInfo, Solution};
+pub use backend::{score_demonstrations, solve, Backend, BackendError, BackendInfo, Solution};
 pub use cpu::CpuBackend;
 pub use grid::{Cell, GridShape, Move};
 pub use problem::{Demonstration, MapTask, ProblemSpec};

@@ -66,16 +66,6 @@ pub struct StepOutcome<T> {
     pub gradients: Vec<T>,
 }
 
-/// The reward map `−softplus(z)` of a batch on the host, checked, and the cost tensor.
-pub fn reward_of<B: LayerBackend<Scalar = f32>>(
-    backend: &B,
-    z: &<B as LayerBackend>::Tensor,
-) -> Result<(Vec<f32>, <B as LayerBackend>::Tensor), TrainError> {
-    let cost = backend.softplus(z)?;
-    let reward = backend.to_host(&cost)?.iter().map(|c| -c).collect();
-    Ok((reward, cost))
-}
-
 /// Computes the loss and its gradient for one mini-batch (training-mode BN).
 pub fn maxent_step<B: TrainingBackend>(
     backend: &B,

@@ -4,7 +4,7 @@
 use super::config::TrainConfig;
 use super::dataset::Dataset;
 use super::optimizer::Optimizer;
-use super::step::{maxent_step, reward_of, TrainingBackend};
+use super::step::{maxent_step, TrainingBackend};
 use super::TrainError;
 use crate::backend::Backend;
 use crate::nn::{LayerBackend, Mode, Network};
@@ -119,11 +119,7 @@ pub fn mean_nll_under_reward<B: Backend>(
     spec: &ProblemSpec,
     reward: &[f32],
 ) -> Result<f64, TrainError> {
-    let solution = crate::backend::solve(backend, spec, reward)?;
-    let scores = solution
-        .demonstration
-        .ok_or(TrainError::Data("evaluation needs demonstrations".into()))?
-        .scores;
+    let scores = crate::backend::score_demonstrations(backend, spec, reward)?;
     Ok(scores.iter().map(|s| s.nll).sum::<f64>() / scores.len() as f64)
 }
 
@@ -154,7 +150,8 @@ where
     B: TrainingBackend,
 {
     let tape = network.forward(backend, features, Mode::Inference)?;
-    let (reward, cost) = reward_of(backend, tape.output())?;
+    let cost = LayerBackend::to_host(backend, &backend.softplus(tape.output())?)?;
+    let reward: Vec<f32> = cost.iter().map(|c| -c).collect();
     let nll = mean_nll_under_reward(backend, spec, &reward)?;
-    Ok((LayerBackend::to_host(backend, &cost)?, nll))
+    Ok((cost, nll))
 }
