@@ -7,7 +7,7 @@
 //! cell), scored by the mean cost along them (`metrics::path_cost`) — as the
 //! false-negative rate at a false-positive rate of 0.
 
-use crate::infer::read_network;
+use crate::infer::{check_trained_channels, read_network, write_map_picture};
 use crate::input_error::{input, InputError};
 use crate::output::StagedDir;
 use crate::select::NetworkBackendArgs;
@@ -15,15 +15,14 @@ use crate::{input_bail, with_backend};
 use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use medirl_core::baseline::Handcrafted;
+use medirl_core::baseline::{costs, Handcrafted};
 use medirl_core::metrics::{
     classify_at_zero_false_positives, collision_trajectories, mean_sampled_mhd, path_cost,
     Classification,
 };
 use medirl_core::nn::Shape4;
-use medirl_core::picture::Image;
 use medirl_core::train::TrainingBackend;
-use medirl_core::{solve, BackendInfo, GridShape, MapTask, ProblemSpec};
+use medirl_core::{score_demonstrations, solve, BackendInfo, MapTask, ProblemSpec};
 use medirl_data::training::{known_cells, read_training_set};
 use serde::Serialize;
 use std::path::PathBuf;
@@ -111,8 +110,28 @@ struct Summary {
     /// Samples whose shard entry carries ground truth (for the classification).
     with_ground_truth: usize,
     collision_trajectories: usize,
+    /// Of the ground truth's traversable cells (samples with ground truth), the share with
+    /// a return: the rest the handcrafted map blocks as unseen.
+    traversable_cells_seen: Option<f64>,
+    /// Of those seen, the share whose height variance passes the baseline's threshold:
+    /// drivable cells it takes for obstacles (before inflation).
+    seen_traversable_cells_rough: Option<f64>,
     learned: CostMapScores,
     handcrafted: BaselineScores,
+}
+
+/// Counts of ground-truth traversable cells: all, seen, and seen but rough.
+#[derive(Default)]
+struct GroundTally {
+    traversable: usize,
+    seen: usize,
+    rough: usize,
+}
+
+impl GroundTally {
+    fn share(&self, part: usize, whole: usize) -> Option<f64> {
+        (whole > 0).then(|| part as f64 / whole as f64)
+    }
 }
 
 /// Running per-sample sums.
@@ -156,16 +175,7 @@ fn evaluate_on<B: TrainingBackend>(
     if data.samples.is_empty() {
         input_bail!("{shard}: the shard holds no samples");
     }
-    if let Some(s) = standardisation.as_ref().filter(|s| !s.channels.is_empty()) {
-        if s.channels != set.channel_names {
-            input_bail!(
-                "{shard}: channels {:?}, but {} was trained on {:?}",
-                set.channel_names,
-                args.weights.display(),
-                s.channels
-            );
-        }
-    }
+    check_trained_channels(&args.shard, &set.channel_names, standardisation.as_ref())?;
     if data.channels != network.architecture().input_channels {
         input_bail!(
             "{shard}: {} feature channels, but {} expects {}",
@@ -195,40 +205,86 @@ fn evaluate_on<B: TrainingBackend>(
     }
     let out = StagedDir::new(&args.out, args.force)?;
 
-    let handcrafted: Vec<Vec<f32>> = data
+    let blocked: Vec<Vec<bool>> = data
         .samples
         .iter()
         .map(|s| {
             let map = &data.maps[s.map];
             let at = |c: usize| &map[c * plane..(c + 1) * plane];
-            baseline.cost_map(shape, at(variance_channel), at(visibility_channel), cell_m)
+            baseline.blocked(shape, at(variance_channel), at(visibility_channel), cell_m)
         })
         .collect::<Result<_, _>>()
         .map_err(input(&shard))?;
+    // The handcrafted map at its settings' costs: what classification and pictures use.
+    let handcrafted: Vec<Vec<f32>> = blocked
+        .iter()
+        .map(|b| costs(b, baseline.free_cost, baseline.obstacle_cost))
+        .collect();
+    let spec_of = |chunk: &[usize]| {
+        let tasks = chunk
+            .iter()
+            .map(|&i| {
+                MapTask::from_demonstration(data.samples[i].demonstration.clone(), args.discount)
+            })
+            .collect();
+        ProblemSpec::new(shape, tasks, args.iterations).map_err(input(&shard))
+    };
+    let reward_of = |chunk: &[usize], (free, obstacle): (f32, f32)| -> Vec<f32> {
+        chunk
+            .iter()
+            .flat_map(|&i| costs(&blocked[i], -free, -obstacle))
+            .collect()
+    };
+    // Summed over the chunk's demonstrations: the NLL, and the mean MHD to paths sampled
+    // from π (one solve gives both).
+    let solved_sums = |chunk: &[usize], spec: &ProblemSpec, reward: &[f32]| -> Result<Sums> {
+        let solution = solve(backend, spec, reward)?;
+        let scores = solution
+            .demonstration
+            .context("every task carries its demonstration")?
+            .scores;
+        let mut sums = Sums::default();
+        for (k, &i) in chunk.iter().enumerate() {
+            sums.nll += scores[k].nll;
+            sums.mhd += mean_sampled_mhd(
+                shape,
+                &solution.policy[k * plane * 8..(k + 1) * plane * 8],
+                data.samples[i].demonstration.cells(),
+                args.iterations,
+                args.samples,
+                cell_m,
+                args.seed.wrapping_add(i as u64),
+            );
+        }
+        Ok(sums)
+    };
+    let nll_sum = |spec: &ProblemSpec, reward: &[f32]| -> Result<f64> {
+        Ok(score_demonstrations(backend, spec, reward)?
+            .iter()
+            .map(|s| s.nll)
+            .sum())
+    };
 
     let mut learned = Sums::default();
     let pairs: Vec<(f32, f32)> = BASELINE_FREE_COSTS
         .iter()
         .flat_map(|&f| BASELINE_OBSTACLE_RATIOS.iter().map(move |&r| (f, f * r)))
         .collect();
-    let mut scaled: Vec<Sums> = pairs.iter().map(|_| Sums::default()).collect();
+    let mut pair_nll = vec![0.0; pairs.len()];
     let (mut normal_learned, mut normal_handcrafted) = (Vec::new(), Vec::new());
     let (mut collide_learned, mut collide_handcrafted) = (Vec::new(), Vec::new());
     let mut with_truth = 0;
-    let bar = ProgressBar::new(data.samples.len() as u64);
+    let mut ground = GroundTally::default();
+    let bar = ProgressBar::new(2 * data.samples.len() as u64);
     bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} demonstrations evaluated [{eta}]")
+        ProgressStyle::with_template("{bar:40} {pos}/{len} demonstration passes [{eta}]")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let all: Vec<usize> = (0..data.samples.len()).collect();
+    // Pass 1: the learned map's NLL and MHD, the handcrafted map's NLL at every cost pair,
+    // and the classification scores.
     for chunk in all.chunks(CHUNK) {
-        let tasks: Vec<MapTask> = chunk
-            .iter()
-            .map(|&i| {
-                MapTask::from_demonstration(data.samples[i].demonstration.clone(), args.discount)
-            })
-            .collect();
-        let spec = ProblemSpec::new(shape, tasks, args.iterations).map_err(input(&shard))?;
+        let spec = spec_of(chunk)?;
         // The network sees the features standardised as in training.
         let mut features: Vec<f32> = chunk
             .iter()
@@ -243,41 +299,11 @@ fn evaluate_on<B: TrainingBackend>(
         )?;
         let cost = backend.to_host(&network.cost(backend, input_tensor)?)?;
         let reward: Vec<f32> = cost.iter().map(|c| -c).collect();
-        let scores = |reward: &[f32], sums: &mut Sums| -> Result<()> {
-            let solution = solve(backend, &spec, reward)?;
-            let demo = solution
-                .demonstration
-                .context("every task carries its demonstration")?;
-            for (k, &i) in chunk.iter().enumerate() {
-                sums.nll += demo.scores[k].nll;
-                let policy = &solution.policy[k * plane * 8..(k + 1) * plane * 8];
-                sums.mhd += mean_sampled_mhd(
-                    shape,
-                    policy,
-                    data.samples[i].demonstration.cells(),
-                    args.iterations,
-                    args.samples,
-                    cell_m,
-                    args.seed.wrapping_add(i as u64),
-                );
-            }
-            Ok(())
-        };
-        scores(&reward, &mut learned)?;
-        for (&(free, obstacle), sums) in pairs.iter().zip(&mut scaled) {
-            let reward: Vec<f32> = chunk
-                .iter()
-                .flat_map(|&i| {
-                    handcrafted[i].iter().map(move |&c| {
-                        if c > baseline.free_cost {
-                            -obstacle
-                        } else {
-                            -free
-                        }
-                    })
-                })
-                .collect();
-            scores(&reward, sums)?;
+        let sums = solved_sums(chunk, &spec, &reward)?;
+        learned.nll += sums.nll;
+        learned.mhd += sums.mhd;
+        for (pair, nll) in pairs.iter().zip(&mut pair_nll) {
+            *nll += nll_sum(&spec, &reward_of(chunk, *pair))?;
         }
         for (k, &i) in chunk.iter().enumerate() {
             let cells = data.samples[i].demonstration.cells();
@@ -286,36 +312,55 @@ fn evaluate_on<B: TrainingBackend>(
             normal_handcrafted.push(path_cost(&handcrafted[i], shape, cells));
             if i < args.pictures {
                 let drawn: Vec<(usize, usize)> = cells.iter().map(|c| (c.row, c.col)).collect();
-                picture(&out, &format!("learned_{i:03}.png"), own, shape, &drawn)?;
-                picture(
+                let (h, w) = (shape.height, shape.width);
+                write_map_picture(
                     &out,
-                    &format!("handcrafted_{i:03}.png"),
-                    &handcrafted[i],
-                    shape,
-                    &drawn,
+                    &format!("learned_{i:03}.png"),
+                    own,
+                    h,
+                    w,
+                    Some(&drawn),
                 )?;
+                let file = format!("handcrafted_{i:03}.png");
+                write_map_picture(&out, &file, &handcrafted[i], h, w, Some(&drawn))?;
             }
             let Some(truth) = &set.truth[i] else { continue };
             with_truth += 1;
-            let mut blocked = vec![false; plane];
+            let map = &data.maps[data.samples[i].map];
+            let mut blocked_truth = vec![false; plane];
             for c in known_cells(truth) {
-                blocked[c] = truth.traversable[c] == 0;
+                blocked_truth[c] = truth.traversable[c] == 0;
+                if truth.traversable[c] == 1 {
+                    ground.traversable += 1;
+                    if map[visibility_channel * plane + c] > 0.0 {
+                        ground.seen += 1;
+                        if map[variance_channel * plane + c] > baseline.variance_threshold_m2 {
+                            ground.rough += 1;
+                        }
+                    }
+                }
             }
-            for path in collision_trajectories(shape, cells, &blocked, &COLLISION_SHIFTS) {
+            for path in collision_trajectories(shape, cells, &blocked_truth, &COLLISION_SHIFTS) {
                 collide_learned.push(path_cost(own, shape, &path));
                 collide_handcrafted.push(path_cost(&handcrafted[i], shape, &path));
             }
         }
         bar.inc(chunk.len() as u64);
     }
+    let (best, best_nll) = pairs
+        .iter()
+        .zip(&pair_nll)
+        .min_by(|a, b| a.1.total_cmp(b.1))
+        .expect("cost pairs are listed");
+    // Pass 2: the handcrafted map's MHD at the costs that explained the demonstrations best.
+    let mut best_mhd = 0.0;
+    for chunk in all.chunks(CHUNK) {
+        best_mhd += solved_sums(chunk, &spec_of(chunk)?, &reward_of(chunk, *best))?.mhd;
+        bar.inc(chunk.len() as u64);
+    }
     bar.finish_and_clear();
 
     let n = data.samples.len() as f64;
-    let (best, best_sums) = pairs
-        .iter()
-        .zip(&scaled)
-        .min_by(|a, b| a.1.nll.total_cmp(&b.1.nll))
-        .expect("cost pairs are listed");
     let info: BackendInfo = backend.info();
     let summary = Summary {
         backend: info.backend,
@@ -328,6 +373,8 @@ fn evaluate_on<B: TrainingBackend>(
         mhd_samples: args.samples,
         with_ground_truth: with_truth,
         collision_trajectories: collide_learned.len(),
+        traversable_cells_seen: ground.share(ground.seen, ground.traversable),
+        seen_traversable_cells_rough: ground.share(ground.rough, ground.seen),
         learned: CostMapScores {
             nll: learned.nll / n,
             mhd_m: learned.mhd / n,
@@ -337,8 +384,8 @@ fn evaluate_on<B: TrainingBackend>(
             free_cost: best.0,
             obstacle_cost: best.1,
             scores: CostMapScores {
-                nll: best_sums.nll / n,
-                mhd_m: best_sums.mhd / n,
+                nll: best_nll / n,
+                mhd_m: best_mhd / n,
                 classification: classify_at_zero_false_positives(
                     &normal_handcrafted,
                     &collide_handcrafted,
@@ -352,21 +399,4 @@ fn evaluate_on<B: TrainingBackend>(
     println!("{}", serde_json::to_string(&summary)?);
     eprintln!("wrote {}", dir.display());
     Ok(())
-}
-
-/// A cost map as a colour picture, the demonstration drawn, upscaled for small maps.
-fn picture(
-    out: &StagedDir,
-    file: &str,
-    cost: &[f32],
-    shape: GridShape,
-    demonstration: &[(usize, usize)],
-) -> Result<()> {
-    let factor = (256 / shape.height.max(shape.width)).clamp(1, 8);
-    let mut image = Image::from_field(cost, shape.height, shape.width);
-    image.draw_demonstration(demonstration);
-    image
-        .upscale(factor)
-        .write_png(&out.path(file))
-        .with_context(|| format!("writing {file}"))
 }

@@ -99,6 +99,48 @@ fn read_features(path: &Path) -> Result<(Shape4, Vec<f32>, bool)> {
 /// Cells of a demonstration, to draw.
 type Drawn = Vec<(usize, usize)>;
 
+/// Refuses a shard whose channels are not the ones the network was trained on, when the
+/// weights record them.
+pub fn check_trained_channels(
+    path: &Path,
+    channels: &[String],
+    standardisation: Option<&Standardisation>,
+) -> Result<()> {
+    if let Some(s) = standardisation.filter(|s| !s.channels.is_empty()) {
+        if s.channels != channels {
+            input_bail!(
+                "{}: channels {:?}, but the network was trained on {:?}",
+                path.display(),
+                channels,
+                s.channels
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Writes one map as a colour picture, upscaled when small, with a demonstration drawn
+/// when given.
+pub fn write_map_picture(
+    out: &StagedDir,
+    file: &str,
+    map: &[f32],
+    height: usize,
+    width: usize,
+    demonstration: Option<&[(usize, usize)]>,
+) -> Result<()> {
+    // Small maps are hard to see one pixel per cell.
+    let factor = (256 / height.max(width)).clamp(1, 8);
+    let mut image = Image::from_field(map, height, width);
+    if let Some(cells) = demonstration {
+        image.draw_demonstration(cells);
+    }
+    image
+        .upscale(factor)
+        .write_png(&out.path(file))
+        .with_context(|| format!("writing {file}"))
+}
+
 /// Features of every sample of a shard, `[N][C][H][W]`, checked against the channel names
 /// the network was trained on when the weights record them, and the demonstrations.
 fn read_shard_features(
@@ -106,16 +148,7 @@ fn read_shard_features(
     standardisation: Option<&Standardisation>,
 ) -> Result<(Shape4, Vec<f32>, Vec<Drawn>)> {
     let set = medirl_data::training::read_training_set(path).map_err(input(path.display()))?;
-    if let Some(s) = standardisation.filter(|s| !s.channels.is_empty()) {
-        if s.channels != set.channel_names {
-            input_bail!(
-                "{}: channels {:?}, but the network was trained on {:?}",
-                path.display(),
-                set.channel_names,
-                s.channels
-            );
-        }
-    }
+    check_trained_channels(path, &set.channel_names, standardisation)?;
     let d = &set.dataset;
     if d.maps.is_empty() {
         input_bail!("{}: the shard holds no samples", path.display());
@@ -191,16 +224,8 @@ fn infer_on<B: LayerBackend<Scalar = f32> + Backend>(backend: &B, args: &InferAr
         } else {
             "cost.png".to_string()
         };
-        // Small maps are hard to see one pixel per cell.
-        let factor = (256 / shape.height.max(shape.width)).clamp(1, 8);
-        let mut image = Image::from_field(map, shape.height, shape.width);
-        if let Some(cells) = demos.get(i) {
-            image.draw_demonstration(cells);
-        }
-        image
-            .upscale(factor)
-            .write_png(&out.path(&file))
-            .with_context(|| format!("writing {file}"))?;
+        let demo = demos.get(i).map(Vec::as_slice);
+        write_map_picture(&out, &file, map, shape.height, shape.width, demo)?;
     }
     let dir = out.commit()?;
     let info = backend.info();

@@ -113,8 +113,26 @@ impl Handcrafted {
         Ok(inflated)
     }
 
-    /// The cost map (`[row][col]`): `obstacle_cost` on inflated obstacles and on cells
-    /// with no return (`visibility` ≤ 0), `free_cost` elsewhere.
+    /// The cells the map blocks (`[row][col]`): inflated obstacles and cells with no return
+    /// (`visibility` ≤ 0).
+    pub fn blocked(
+        &self,
+        shape: GridShape,
+        height_variance: &[f32],
+        visibility: &[f32],
+        cell_size_m: f64,
+    ) -> Result<Vec<bool>, BaselineError> {
+        check_len("visibility", shape, visibility.len())?;
+        let obstacles = self.obstacles(shape, height_variance, cell_size_m)?;
+        Ok(obstacles
+            .iter()
+            .zip(visibility)
+            .map(|(&o, &seen)| o || seen <= 0.0)
+            .collect())
+    }
+
+    /// The cost map (`[row][col]`): `obstacle_cost` on [`Handcrafted::blocked`] cells,
+    /// `free_cost` elsewhere.
     pub fn cost_map(
         &self,
         shape: GridShape,
@@ -122,20 +140,17 @@ impl Handcrafted {
         visibility: &[f32],
         cell_size_m: f64,
     ) -> Result<Vec<f32>, BaselineError> {
-        check_len("visibility", shape, visibility.len())?;
-        let obstacles = self.obstacles(shape, height_variance, cell_size_m)?;
-        Ok(obstacles
-            .iter()
-            .zip(visibility)
-            .map(|(&o, &seen)| {
-                if o || seen <= 0.0 {
-                    self.obstacle_cost
-                } else {
-                    self.free_cost
-                }
-            })
-            .collect())
+        let blocked = self.blocked(shape, height_variance, visibility, cell_size_m)?;
+        Ok(costs(&blocked, self.free_cost, self.obstacle_cost))
     }
+}
+
+/// A cost map from a blocked-cell mask and the two costs.
+pub fn costs(blocked: &[bool], free_cost: f32, obstacle_cost: f32) -> Vec<f32> {
+    blocked
+        .iter()
+        .map(|&b| if b { obstacle_cost } else { free_cost })
+        .collect()
 }
 
 fn check_len(what: &'static str, shape: GridShape, got: usize) -> Result<(), BaselineError> {
