@@ -15,8 +15,7 @@
 
 // The j-th value (over batch, row, col) of `channel`.
 fn value_index(j: u32, channel: u32) -> u32 {
-    let cells = params.height * params.width;
-    return ((j / cells) * params.channels + channel) * cells + j % cells;
+    return channel_value(j, channel, params.channels, params.height * params.width);
 }
 
 fn channel_of(i: u32) -> u32 {

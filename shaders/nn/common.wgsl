@@ -45,13 +45,21 @@ fn flat_group(group: vec3<u32>, groups: vec3<u32>) -> u32 {
     return group.x + group.y * groups.x;
 }
 
+// (plane, row, col) of a flat index into planes of `height × width`; a plane is one
+// (item, channel) pair, `item · channels + channel`.
+fn plane_cell(i: u32, height: u32, width: u32) -> vec3<u32> {
+    return vec3<u32>(i / (width * height), (i / width) % height, i % width);
+}
+
 // (batch, channel, row, col) of a flat index into a tensor of `channels × height × width`.
 fn unflatten(i: u32, channels: u32, height: u32, width: u32) -> vec4<u32> {
-    let col = i % width;
-    let row = (i / width) % height;
-    let channel = (i / (width * height)) % channels;
-    let item = i / (width * height * channels);
-    return vec4<u32>(item, channel, row, col);
+    let at = plane_cell(i, height, width);
+    return vec4<u32>(at.x / channels, at.x % channels, at.y, at.z);
+}
+
+// The j-th value over (item, cell) of `channel` in a tensor of `channels` planes of `cells`.
+fn channel_value(j: u32, channel: u32, channels: u32, cells: u32) -> u32 {
+    return ((j / cells) * channels + channel) * cells + j % cells;
 }
 
 var<workgroup> partial: array<f32, 256>;

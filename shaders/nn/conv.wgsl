@@ -263,8 +263,7 @@ fn bias_gradient_main(
     let cells = params.height * params.width;
     var sum = 0.0;
     for (var j = local; j < params.batch * cells; j += WORKGROUP) {
-        let n = j / cells;
-        sum = sum + b[(n * params.out_channels + o) * cells + j % cells];
+        sum = sum + b[channel_value(j, o, params.out_channels, cells)];
     }
     let total = workgroup_sum(local, sum);
     if (local == 0u) {

@@ -30,9 +30,10 @@ fn pool_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgrou
     if (i >= params.len) { return; }
     let ph = params.out_height;
     let pw = params.out_width;
-    let plane = i / (ph * pw);
-    let row = (i / pw) % ph;
-    let col = i % pw;
+    let at = plane_cell(i, ph, pw);
+    let plane = at.x;
+    let row = at.y;
+    let col = at.z;
     b[i] = a[window_argmax(plane * params.height * params.width, row, col)];
 }
 
@@ -44,9 +45,10 @@ fn pool_backward_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num
     if (i >= params.len) { return; }
     let h = params.height;
     let w = params.width;
-    let plane = i / (h * w);
-    let row = (i / w) % h;
-    let col = i % w;
+    let at = plane_cell(i, h, w);
+    let plane = at.x;
+    let row = at.y;
+    let col = at.z;
     let pooled = (plane * params.out_height + row / 2u) * params.out_width + col / 2u;
     c[i] = select(0.0, b[pooled], window_argmax(plane * h * w, row / 2u, col / 2u) == i);
 }
@@ -58,9 +60,10 @@ fn upsample_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_work
     if (i >= params.len) { return; }
     let h = params.height;
     let w = params.width;
-    let plane = i / (h * w);
-    let row = (i / w) % h;
-    let col = i % w;
+    let at = plane_cell(i, h, w);
+    let plane = at.x;
+    let row = at.y;
+    let col = at.z;
     b[i] = a[(plane * params.out_height + row / 2u) * params.out_width + col / 2u];
 }
 
@@ -74,9 +77,10 @@ fn upsample_backward_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin
     let w = params.width;
     let ph = params.out_height;
     let pw = params.out_width;
-    let plane = i / (ph * pw);
-    let row = (i / pw) % ph;
-    let col = i % pw;
+    let at = plane_cell(i, ph, pw);
+    let plane = at.x;
+    let row = at.y;
+    let col = at.z;
     var sum = 0.0;
     for (var y = 2u * row; y < min(2u * row + 2u, h); y++) {
         for (var x = 2u * col; x < min(2u * col + 2u, w); x++) {
