@@ -70,6 +70,27 @@ fn write_shard_with(path: &Path, channels: Vec<String>, cell_size_m: f32, truth:
     w.finish().unwrap();
 }
 
+/// `medirl evaluate --backend cpu` of `weights` on `shard` into `out`, with `extra` flags
+/// and an optional `--baseline`.
+fn evaluate(
+    weights: &Path,
+    shard: &Path,
+    extra: &[&str],
+    baseline: Option<&Path>,
+    out: &Path,
+) -> Output {
+    let mut c = medirl();
+    c.args(["evaluate", "--backend", "cpu", "--weights"])
+        .arg(weights)
+        .arg("--shard")
+        .arg(shard)
+        .args(extra);
+    if let Some(b) = baseline {
+        c.arg("--baseline").arg(b);
+    }
+    c.arg("--out").arg(out).output().unwrap()
+}
+
 #[test]
 fn evaluate_scores_the_learned_and_the_handcrafted_map_as_the_library_does() {
     let dir = tempfile::tempdir().unwrap();
@@ -86,24 +107,13 @@ fn evaluate_scores_the_learned_and_the_handcrafted_map_as_the_library_does() {
     let baseline = dir.path().join("b.toml");
     std::fs::write(&baseline, "inflation_radius_m = 0.25\n").unwrap();
     let out = dir.path().join("eval");
-    let result = medirl()
-        .args([
-            "evaluate",
-            "--backend",
-            "cpu",
-            "--iterations",
-            "40",
-            "--weights",
-        ])
-        .arg(&weights_path)
-        .arg("--shard")
-        .arg(&shard)
-        .arg("--baseline")
-        .arg(&baseline)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let result = evaluate(
+        &weights_path,
+        &shard,
+        &["--iterations", "40"],
+        Some(&baseline),
+        &out,
+    );
     let stderr = String::from_utf8_lossy(&result.stderr);
     assert!(result.status.success(), "{stderr}");
     let summary: serde_json::Value =
@@ -185,22 +195,7 @@ fn evaluate_scores_the_learned_and_the_handcrafted_map_as_the_library_does() {
     let names = CHANNEL_NAMES.iter().map(|s| s.to_string()).collect();
     write_shard_with(&bare, names, 0.25, false);
     let out = dir.path().join("eval-bare");
-    let result = medirl()
-        .args([
-            "evaluate",
-            "--backend",
-            "cpu",
-            "--iterations",
-            "40",
-            "--weights",
-        ])
-        .arg(&weights_path)
-        .arg("--shard")
-        .arg(&bare)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let result = evaluate(&weights_path, &bare, &["--iterations", "40"], None, &out);
     assert!(result.status.success());
     let summary: serde_json::Value =
         serde_json::from_str(String::from_utf8_lossy(&result.stdout).trim()).unwrap();
@@ -240,35 +235,18 @@ fn bad_input_exits_with_code_2_and_names_what_is_wrong() {
     let negative = dir.path().join("n.toml");
     std::fs::write(&negative, "free_cost = -1.0\n").unwrap();
     let out = dir.path().join("never");
-    let evaluate = |shard: &Path, extra: &[&str], baseline: Option<&Path>| -> Output {
-        let mut c = medirl();
-        c.args(["evaluate", "--backend", "cpu", "--weights"])
-            .arg(&weights_path)
-            .arg("--shard")
-            .arg(shard)
-            .args(extra);
-        if let Some(b) = baseline {
-            c.arg("--baseline").arg(b);
-        }
-        c.arg("--out").arg(&out).output().unwrap()
+    let run = |shard: &Path, extra: &[&str], baseline: Option<&Path>| {
+        evaluate(&weights_path, shard, extra, baseline, &out)
     };
-    let mismatched = medirl()
-        .args(["evaluate", "--backend", "cpu", "--weights"])
-        .arg(&other_weights)
-        .arg("--shard")
-        .arg(&good)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let mismatched = evaluate(&other_weights, &good, &[], None, &out);
     for (result, needle) in [
         (mismatched, "trained on"),
-        (evaluate(&unnamed, &[], None), "height_variance"),
-        (evaluate(&flat, &[], None), "cell_size_m"),
-        (evaluate(&good, &[], Some(&unknown_key)), "inflation_m"),
-        (evaluate(&good, &[], Some(&negative)), "free_cost"),
-        (evaluate(&good, &["--samples", "0"], None), "--samples"),
-        (evaluate(&good, &["--discount", "1.5"], None), "--discount"),
+        (run(&unnamed, &[], None), "height_variance"),
+        (run(&flat, &[], None), "cell_size_m"),
+        (run(&good, &[], Some(&unknown_key)), "inflation_m"),
+        (run(&good, &[], Some(&negative)), "free_cost"),
+        (run(&good, &["--samples", "0"], None), "--samples"),
+        (run(&good, &["--discount", "1.5"], None), "--discount"),
     ] {
         let stderr = String::from_utf8_lossy(&result.stderr);
         assert_eq!(result.status.code(), Some(2), "{needle}: {stderr}");
