@@ -58,6 +58,21 @@ impl Cell {
     pub fn new(row: usize, col: usize) -> Self {
         Self { row, col }
     }
+
+    /// The 8-connected straight line of cells from `self` to `to`, both included: one cell
+    /// per step along the longer axis, the other coordinate rounded off the segment.
+    pub fn line_to(self, to: Cell) -> Vec<Cell> {
+        let dr = to.row as i64 - self.row as i64;
+        let dc = to.col as i64 - self.col as i64;
+        let steps = dr.abs().max(dc.abs());
+        let mut cells = vec![self];
+        for k in 1..=steps {
+            let row = self.row as i64 + ((dr * k) as f64 / steps as f64).round() as i64;
+            let col = self.col as i64 + ((dc * k) as f64 / steps as f64).round() as i64;
+            cells.push(Cell::new(row as usize, col as usize));
+        }
+        cells
+    }
 }
 
 impl std::fmt::Display for Cell {

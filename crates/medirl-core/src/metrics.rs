@@ -120,30 +120,6 @@ pub fn classify_at_zero_false_positives(
     })
 }
 
-/// The 8-connected line of cells from `a` to `b` (both included), diagonal moves first.
-pub fn straight_path(a: Cell, b: Cell) -> Vec<Cell> {
-    let mut path = vec![a];
-    let (mut r, mut c) = (a.row as isize, a.col as isize);
-    let (tr, tc) = (b.row as isize, b.col as isize);
-    let (dr, dc) = ((tr - r).abs(), (tc - c).abs());
-    let (sr, sc) = ((tr - r).signum(), (tc - c).signum());
-    // Bresenham over the longer axis, so the line stays within half a cell of the segment.
-    let mut error = dr - dc;
-    while (r, c) != (tr, tc) {
-        let twice = 2 * error;
-        if twice > -dc {
-            error -= dc;
-            r += sr;
-        }
-        if twice < dr {
-            error += dr;
-            c += sc;
-        }
-        path.push(Cell::new(r as usize, c as usize));
-    }
-    path
-}
-
 /// The paper's artificial collision trajectories for one demonstration: the demonstration
 /// shifted by each of `offsets` cells along rows and along columns, and the straight line
 /// from its start to its goal, each kept when it stays on the grid and enters a cell
@@ -169,7 +145,7 @@ pub fn collision_trajectories(
         }
     }
     if let (Some(&a), Some(&b)) = (demonstration.first(), demonstration.last()) {
-        candidates.push(straight_path(a, b));
+        candidates.push(a.line_to(b));
     }
     candidates
         .into_iter()
@@ -212,7 +188,7 @@ mod tests {
     }
 
     #[test]
-    fn straight_paths_are_8_connected_and_end_where_asked() {
+    fn straight_lines_are_8_connected_and_end_where_asked() {
         for (a, b) in [
             ((0, 0), (3, 7)),
             ((5, 2), (0, 0)),
@@ -220,7 +196,7 @@ mod tests {
             ((4, 1), (4, 6)),
         ] {
             let (a, b) = (Cell::new(a.0, a.1), Cell::new(b.0, b.1));
-            let path = straight_path(a, b);
+            let path = a.line_to(b);
             assert_eq!((path[0], *path.last().unwrap()), (a, b));
             let steps = path.len() - 1;
             let chebyshev = a.row.abs_diff(b.row).max(a.col.abs_diff(b.col));

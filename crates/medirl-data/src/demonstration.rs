@@ -138,14 +138,7 @@ pub fn cut_at_first_goal_visit(cells: &mut Vec<Cell>, cell_m: f64) -> f64 {
 
 /// Appends the cells of a straight 8-connected line from `from` (already in `cells`) to `to`.
 fn fill_gap(cells: &mut Vec<Cell>, from: Cell, to: Cell) {
-    let dr = to.row as i64 - from.row as i64;
-    let dc = to.col as i64 - from.col as i64;
-    let steps = dr.abs().max(dc.abs());
-    for k in 1..=steps {
-        let row = from.row as i64 + ((dr * k) as f64 / steps as f64).round() as i64;
-        let col = from.col as i64 + ((dc * k) as f64 / steps as f64).round() as i64;
-        cells.push(Cell::new(row as usize, col as usize));
-    }
+    cells.extend(from.line_to(to).into_iter().skip(1));
 }
 
 #[cfg(test)]
