@@ -6,13 +6,17 @@ use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use medirl_core::picture::Image;
+use medirl_core::CpuBackend;
 use medirl_data::dataset::{
-    build_dataset, shard_stats, DatasetConfig, DatasetError, Progress, TEST_SHARD, TRAIN_SHARD,
+    build_dataset, mechanism_totals, shard_stats, DatasetConfig, DatasetError, Progress,
+    TEST_SHARD, TRAIN_SHARD,
 };
 use medirl_data::demonstration::DemoConfig;
 use medirl_data::export::export_npz;
+use medirl_data::learnability::{measure, Learnability};
 use medirl_data::shard::ShardError;
 use medirl_data::shard::ShardReader;
+use medirl_data::training::read_training_set;
 use std::path::{Path, PathBuf};
 
 #[derive(Subcommand, Debug)]
@@ -69,6 +73,19 @@ pub struct InspectArgs {
     /// Samples in the grid.
     #[arg(long, default_value_t = 6)]
     samples: u64,
+    /// Print the statistics and the test split's learnability as one JSON object.
+    #[arg(long)]
+    json: bool,
+    /// γ of the MDP the learnability figures score the demonstrations under.
+    #[arg(long, default_value_t = 0.99)]
+    discount: f64,
+    /// K of that MDP: soft value iteration sweeps.
+    #[arg(long, default_value_t = 150)]
+    iterations: usize,
+    /// Score only the first N test samples for the learnability figures: a quicker,
+    /// noisier look; default all.
+    #[arg(long, value_name = "N")]
+    learnability_samples: Option<usize>,
 }
 
 #[derive(Args, Debug)]
@@ -175,6 +192,32 @@ fn shard_paths(dir: &Path) -> Result<[PathBuf; 2]> {
 
 fn inspect(args: InspectArgs) -> Result<()> {
     let paths = shard_paths(&args.dir)?;
+    if !(args.discount > 0.0 && args.discount <= 1.0) {
+        return Err(user_error(format!(
+            "--discount {}: must lie in (0, 1]",
+            args.discount
+        )));
+    }
+    if args.iterations == 0 {
+        return Err(user_error(
+            "--iterations 0: soft value iteration needs K ≥ 1",
+        ));
+    }
+    let learnability = learnability_of(&args, &paths[1])?;
+    if args.json {
+        let stats: Vec<_> = paths
+            .iter()
+            .map(|p| shard_stats(p).map_err(user_error))
+            .collect::<Result<_>>()?;
+        let report = serde_json::json!({
+            "train": stats[0],
+            "test": stats[1],
+            "learnability": learnability,
+            "mechanisms": mechanism_totals(&args.dir).map_err(user_error)?,
+        });
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
     for path in &paths {
         let stats = shard_stats(path).map_err(user_error)?;
         println!(
@@ -203,6 +246,17 @@ fn inspect(args: InspectArgs) -> Result<()> {
                 100.0 * t.outside_fraction
             );
         }
+    }
+    print_learnability(&paths[1], &learnability);
+    match mechanism_totals(&args.dir).map_err(user_error)? {
+        Some(m) => println!(
+            "demonstration cells under each mechanism of the simulated world (whole drive): {}",
+            m.iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+        None => println!("no mechanism counts: the logs do not record them (not simulated)"),
     }
     // The grid: one row per sample, one image per channel with the demonstration in red.
     let mut reader = ShardReader::open(&paths[0]).map_err(user_error)?;
@@ -280,4 +334,76 @@ fn export(args: ExportArgs) -> Result<()> {
         println!("{}", out.display());
     }
     Ok(())
+}
+
+/// The test split's learnability (`medirl_data::learnability`), on the CPU reference.
+fn learnability_of(args: &InspectArgs, test: &Path) -> Result<Option<Learnability>> {
+    let mut set = read_training_set(test).map_err(user_error)?;
+    if let Some(n) = args.learnability_samples {
+        set.keep_first(n);
+    }
+    if set.dataset.samples.is_empty() {
+        return Ok(None);
+    }
+    let bar = ProgressBar::new_spinner();
+    bar.set_style(ProgressStyle::with_template(
+        "{spinner} learnability: {msg} ({elapsed})",
+    )?);
+    bar.enable_steady_tick(std::time::Duration::from_millis(200));
+    let backend = CpuBackend::new();
+    let report = measure(&backend, &set, args.discount, args.iterations, |stage| {
+        bar.set_message(stage.to_string())
+    })?;
+    bar.finish_and_clear();
+    Ok(Some(report))
+}
+
+fn print_learnability(test: &Path, l: &Option<Learnability>) {
+    let Some(l) = l else {
+        println!("{}: no samples, no learnability figures", test.display());
+        return;
+    };
+    let pct = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{:.1} %", 100.0 * v));
+    println!(
+        "learnability of {} ({} samples, γ {}, K {}):",
+        test.display(),
+        l.samples,
+        l.discount,
+        l.iterations
+    );
+    println!(
+        "  best constant cost {:.3}: NLL {:.3}",
+        l.best_constant.cost, l.best_constant.nll
+    );
+    if let Some(o) = &l.oracle {
+        println!(
+            "  oracle (hidden cost as {:.3} + {:.3}·(H − min H)): NLL {:.3}; oracle margin {}",
+            o.a,
+            o.s,
+            o.nll,
+            pct(l.oracle_margin)
+        );
+    }
+    println!("  demonstration cells seen: {}", pct(l.demo_cells_seen));
+    println!(
+        "  not traversable among {} seen in-world cells: {}",
+        l.seen_in_world_cells,
+        pct(l.not_traversable_share_seen)
+    );
+    for c in &l.channel_auc {
+        println!(
+            "  AUC non-traversable vs traversable, {:<16} {}",
+            c.channel,
+            c.auc.map_or("n/a".to_string(), |a| format!("{a:.3}"))
+        );
+    }
+    if let Some(n) = l.collision_trajectories {
+        println!("  artificial collision trajectories: {n}");
+    }
+    if !l.needs_ground_truth.is_empty() {
+        println!(
+            "  without ground truth, not computed: {}",
+            l.needs_ground_truth.join(", ")
+        );
+    }
 }

@@ -120,6 +120,11 @@ pub fn classify_at_zero_false_positives(
     })
 }
 
+/// Sideways shifts of a demonstration, in cells, that make collision candidates (0.5 m
+/// and 1 m at the default 0.25 m cells, either side): the evaluation's and the dataset
+/// learnability report's.
+pub const COLLISION_SHIFTS: [isize; 4] = [-4, -2, 2, 4];
+
 /// The paper's artificial collision trajectories for one demonstration: the demonstration
 /// shifted by each of `offsets` cells along rows and along columns, and the straight line
 /// from its start to its goal, each kept when it stays on the grid and enters a cell

@@ -79,6 +79,9 @@ pub struct TruthReport {
     /// Samples whose crop was placed with the true pose, and with the odometry pose.
     pub placed_true_pose: u64,
     pub placed_odometry_pose: u64,
+    /// The simulator's demonstration cells under each mechanism of the world, over the
+    /// log's whole drive (empty for logs that do not record them).
+    pub mechanisms: std::collections::BTreeMap<String, u64>,
 }
 
 /// What a build wrote; also the body of `manifest.json`.
@@ -138,6 +141,7 @@ pub fn build_dataset(
         let truth = found.ground_truth.as_ref();
         let mut truth_report = truth.map(|t| TruthReport {
             driver_id: t.driver_id,
+            mechanisms: t.mechanisms.clone(),
             ..TruthReport::default()
         });
         let driver_id = match truth.and_then(|t| t.driver_id) {
@@ -352,4 +356,35 @@ pub fn shard_stats(path: &Path) -> Result<ShardStats, ShardError> {
     out.truth = truth;
     out.channels = stats;
     Ok(out)
+}
+
+/// The simulator's mechanism counts of every log named in the manifest of `dir`, summed;
+/// `None` when the manifest records none (logs without ground truth, or older builds).
+pub fn mechanism_totals(
+    dir: &Path,
+) -> Result<Option<std::collections::BTreeMap<String, u64>>, DatasetError> {
+    let file = dir.join(MANIFEST);
+    let text = match std::fs::read_to_string(&file) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(source) => return Err(DatasetError::Io { file, source }),
+    };
+    let manifest: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| DatasetError::Io {
+            file: file.clone(),
+            source: std::io::Error::new(std::io::ErrorKind::InvalidData, e),
+        })?;
+    let mut totals = std::collections::BTreeMap::new();
+    let logs = manifest["logs"]
+        .as_array()
+        .map(Vec::as_slice)
+        .unwrap_or(&[]);
+    for log in logs {
+        if let Some(counts) = log["ground_truth"]["mechanisms"].as_object() {
+            for (name, count) in counts {
+                *totals.entry(name.clone()).or_insert(0) += count.as_u64().unwrap_or(0);
+            }
+        }
+    }
+    Ok((!totals.is_empty()).then_some(totals))
 }

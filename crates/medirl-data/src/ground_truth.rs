@@ -41,6 +41,10 @@ struct WorldJson {
 #[derive(Deserialize)]
 struct SegmentJson {
     driver_id: u64,
+    /// The simulator's count of the segment's demonstration cells under each mechanism
+    /// of the world (docs/simulator.md); absent in older logs.
+    #[serde(default)]
+    mechanisms: std::collections::BTreeMap<String, u64>,
     /// `[seconds since the log start, x, y, yaw]`, map frame.
     true_poses: Vec<[f64; 4]>,
 }
@@ -113,6 +117,8 @@ pub struct GroundTruth {
     start_ns: Option<i64>,
     /// Segment poses seen before the world message, placed once the start is known.
     pending: Vec<[f64; 4]>,
+    /// The segments' mechanism counts, summed.
+    pub mechanisms: std::collections::BTreeMap<String, u64>,
 }
 
 fn invalid(file: &Path, what: &str, offset: u64, problem: impl std::fmt::Display) -> LogError {
@@ -168,6 +174,9 @@ impl GroundTruth {
         let s: SegmentJson = serde_json::from_slice(data)
             .map_err(|e| invalid(file, "ground-truth segment", offset, e))?;
         self.driver_id.get_or_insert(s.driver_id);
+        for (name, count) in s.mechanisms {
+            *self.mechanisms.entry(name).or_default() += count;
+        }
         for p in s.true_poses {
             match self.start_ns {
                 Some(start) => self.push_pose(start, p),

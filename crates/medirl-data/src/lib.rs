@@ -16,6 +16,7 @@ pub mod demonstration;
 pub mod export;
 pub mod ground_truth;
 pub mod ingest;
+pub mod learnability;
 pub mod sample;
 pub mod scan;
 pub mod shard;

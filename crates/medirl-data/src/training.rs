@@ -23,6 +23,23 @@ pub struct TrainingSet {
     pub dropped_loops: usize,
 }
 
+impl TrainingSet {
+    /// Keeps the first `n` samples (and their maps and ground truth).
+    pub fn keep_first(&mut self, n: usize) {
+        let n = n.min(self.dataset.samples.len());
+        self.dataset.samples.truncate(n);
+        let maps = self
+            .dataset
+            .samples
+            .iter()
+            .map(|s| s.map + 1)
+            .max()
+            .unwrap_or(0);
+        self.dataset.maps.truncate(maps);
+        self.truth.truncate(maps);
+    }
+}
+
 /// Reads every sample of the shard at `path`. A demonstration that is not a chain of
 /// 8-adjacent cells inside the grid, or a non-finite feature, is refused, naming the shard
 /// and the sample. A path that passes through its goal before its end (`dataset build`

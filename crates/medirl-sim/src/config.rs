@@ -54,6 +54,10 @@ pub struct WorldConfig {
     /// Trees per hectare (10,000 m²); about half stand beside paths.
     pub trees_per_ha: f64,
     pub pedestrians: usize,
+    /// Street furniture (lamp posts, bins, benches, racks, fence runs, planters) per 100 m
+    /// of path; 0 leaves only the benches, racks and walls every world has.
+    #[serde(default)]
+    pub furniture_per_100m: f64,
 }
 
 /// The population of drivers.
@@ -72,6 +76,15 @@ pub struct LidarConfig {
     pub range_noise_m: f64,
     /// Probability that a good return is lost anyway; dark and grazing surfaces lose more.
     pub dropout: f64,
+    /// Cast every n-th firing of the revolution only (1: all ~2170 at 10 Hz, 0.17° apart).
+    /// Fewer firings keep the rings' geometry, and so the sparse far field, while cutting
+    /// the points of a continuously scanned drive; the default is the real sensor.
+    #[serde(default = "one")]
+    pub firing_stride: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// What is driven and recorded.
@@ -85,7 +98,13 @@ pub struct RecordingConfig {
     pub trajectory_length_m: f64,
     /// Sweeps are ray cast only in this many seconds after each demonstration start; the
     /// rest of the drive records odometry and /tf only. This is what keeps paper scale on disk.
+    /// Ignored when `continuous_scans` is set.
+    #[serde(default)]
     pub scan_window_s: f64,
+    /// Both lidars sweep throughout the drive, as on a real vehicle, so a static map can
+    /// accumulate the scans of any span of driving around a sample's start.
+    #[serde(default)]
+    pub continuous_scans: bool,
 }
 
 /// One lidar's true pitch differs from the nominal `/tf_static` value.
@@ -234,6 +253,13 @@ impl SimConfig {
                 "lidar.dropout",
                 l.dropout.to_string(),
                 "must be in [0, 1)",
+            ));
+        }
+        if !(1..=64).contains(&l.firing_stride) {
+            return Err(bad(
+                "lidar.firing_stride",
+                l.firing_stride.to_string(),
+                "must be in 1..=64",
             ));
         }
         let r = &self.recording;

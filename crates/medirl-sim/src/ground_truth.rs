@@ -119,4 +119,6 @@ pub struct SegmentTruth {
     /// True base_link poses in `map` at 10 Hz: [t_ns as f64 seconds since the log start, x, y, yaw].
     pub true_poses: Vec<[f64; 4]>,
     pub scan_stamps_ns: Vec<u64>,
+    /// The segment's demonstration cells under each mechanism of the world.
+    pub mechanisms: crate::mechanisms::MechanismCounts,
 }

@@ -115,6 +115,7 @@ impl Lidar {
     ) -> Vec<Point> {
         let config = &self.config;
         let firings = self.firings;
+        let stride = config.firing_stride.max(1);
         // Chunks of firings share one interpolated pose: 16 firings last 0.74 ms, in which
         // the cart moves under 3 mm. Rotations are taken once per chunk: trigonometry per
         // ray would cost more than the ray itself.
@@ -129,7 +130,7 @@ impl Lidar {
                 let origin = sensor.xyz;
                 let sensor_rotation = sensor.rotation();
                 let mut out = Vec::with_capacity((last - first) * LASERS);
-                for j in first..last {
+                for j in (first..last).filter(|j| j % stride == 0) {
                     let t_fire = j as f64 * FIRING_CYCLE_S;
                     let (sa, ca) = azimuth(j, firings).sin_cos();
                     let masked = self.self_masked[j];

@@ -117,6 +117,7 @@ pub fn reference_world_config() -> WorldConfig {
         path_width_max_m: 4.5,
         trees_per_ha: 40.0,
         pedestrians: 20,
+        furniture_per_100m: 0.0,
     }
 }
 
@@ -125,6 +126,7 @@ fn reference_lidar(rotation_hz: f64) -> LidarConfig {
         rotation_hz,
         range_noise_m: 0.02,
         dropout: 0.02,
+        firing_stride: 1,
     }
 }
 

@@ -64,6 +64,9 @@ pub struct LogSummary {
     pub sweeps: usize,
     pub points: u64,
     pub driven_m: f64,
+    /// Mean distance from each driven cell to the nearest cell the driver's policy planned:
+    /// what the controller's smoothing and turning radius add to the demonstrations.
+    pub plan_deviation_m: f64,
     pub mechanisms: MechanismCounts,
 }
 
@@ -75,6 +78,8 @@ pub struct Summary {
     pub sweeps: usize,
     pub points: u64,
     pub driven_m: f64,
+    /// [`LogSummary::plan_deviation_m`] over every driven cell of every log.
+    pub plan_deviation_m: f64,
     pub mechanisms: MechanismCounts,
 }
 
@@ -94,7 +99,14 @@ pub fn simulate(
     for l in &logs {
         mechanisms += l.mechanisms;
     }
+    let cells: u64 = logs.iter().map(|l| l.mechanisms.demonstration_cells).sum();
+    let plan_deviation_m = logs
+        .iter()
+        .map(|l| l.plan_deviation_m * l.mechanisms.demonstration_cells as f64)
+        .sum::<f64>()
+        / cells.max(1) as f64;
     Ok(Summary {
+        plan_deviation_m,
         trajectories: logs.iter().map(|l| l.segments).sum(),
         sweeps: logs.iter().map(|l| l.sweeps).sum(),
         points: logs.iter().map(|l| l.points).sum(),
@@ -198,8 +210,10 @@ fn simulate_log(
         sweeps: 0,
         points: 0,
         driven_m: 0.0,
+        plan_deviation_m: 0.0,
         mechanisms: MechanismCounts::default(),
     };
+    let mut deviation_sum_m = 0.0;
     let length = config.recording.trajectory_length_m;
     let sweep_s = 1.0 / config.lidar.rotation_hz;
     let sweeps_per_segment = (config.recording.scan_window_s / sweep_s).ceil() as usize;
@@ -236,14 +250,26 @@ fn simulate_log(
         let end = *states
             .last()
             .expect("follow returns the start state at least");
-        let t_end = end.t_s.max(t_start + sweep_s * sweeps_per_segment as f64);
+        let (t_end, mut sweep_times) = if config.recording.continuous_scans {
+            // Revolutions on the lidars' own cadence, each wholly inside the segment so
+            // that every firing is cast from the pose the odometry records for it.
+            let first = (t_start / sweep_s).ceil() as u64;
+            let times: Vec<f64> = (first..)
+                .map(|k| k as f64 * sweep_s)
+                .take_while(|t| t + sweep_s <= end.t_s)
+                .collect();
+            (end.t_s, times)
+        } else {
+            let t_end = end.t_s.max(t_start + sweep_s * sweeps_per_segment as f64);
+            let times = (0..sweeps_per_segment)
+                .map(|k| t_start + k as f64 * sweep_s)
+                .collect();
+            (t_end, times)
+        };
 
-        // Sweeps in the scan window after the start, both lidars, in time order with VO.
+        // Sweeps of the segment, both lidars, in time order with VO.
         let mut scan_stamps = Vec::new();
         let mut pedestrians_seen = Vec::new();
-        let mut sweep_times: Vec<f64> = (0..sweeps_per_segment)
-            .map(|k| t_start + k as f64 * sweep_s)
-            .collect();
         sweep_times.reverse();
         let mut t_odom = next_odom_s;
         // Clouds are published when their revolution completes; they wait here so the
@@ -309,14 +335,25 @@ fn simulate_log(
         next_odom_s = t_odom;
 
         let demonstration_cells = dedup_cells(states.iter().map(|s| features.cell_of(s.x, s.y)));
+        deviation_sum_m += demonstration_cells
+            .iter()
+            .map(|&d| {
+                plan.cells
+                    .iter()
+                    .map(|&p| cell_distance_m(&features, d, p))
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .filter(|d| d.is_finite())
+            .sum::<f64>();
         driven_cells.extend_from_slice(&demonstration_cells);
-        summary.mechanisms += mechanisms::count(
+        let segment_mechanisms = mechanisms::count(
             &features,
             &demonstration_cells,
             [state.x, state.y],
             &pedestrians_seen,
             miscalibrated,
         );
+        summary.mechanisms += segment_mechanisms;
         summary.driven_m += states
             .windows(2)
             .map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y))
@@ -341,6 +378,7 @@ fn simulate_log(
                 .map(|s| [s.t_s, s.x, s.y, s.yaw])
                 .collect(),
             scan_stamps_ns: scan_stamps,
+            mechanisms: segment_mechanisms,
         };
         let ns = stamp(t_end);
         log.write(
@@ -359,6 +397,8 @@ fn simulate_log(
         progress();
     }
     log.finish().map_err(wrap_err)?;
+    summary.plan_deviation_m =
+        deviation_sum_m / summary.mechanisms.demonstration_cells.max(1) as f64;
     let picture = out_dir.join(format!("log-{log_index:04}.png"));
     cost_picture(&features, &cost, &driven_cells)
         .write_png(&picture)

@@ -52,6 +52,7 @@ pub fn generate(config: &WorldConfig, seed: u64) -> World {
     b.underpasses_and_gates(&mut rng);
     b.trees(config, &mut rng);
     b.furniture(&mut rng);
+    b.street_furniture(config.furniture_per_100m, &mut rng);
     b.buildings(&xs, &ys, &mut rng);
     b.pedestrians(config.pedestrians, &mut rng);
     b.roughen(seed);

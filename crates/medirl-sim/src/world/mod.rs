@@ -81,6 +81,10 @@ pub enum Kind {
     UnderpassDeck,
     UnderpassWall,
     ParkedCar,
+    LampPost,
+    Bin,
+    /// A planter in the middle of a wide path: drivers pass on either side.
+    Planter,
 }
 
 /// A solid: vertical cylinder, yawed box, or (canopies) a porous spheroid.

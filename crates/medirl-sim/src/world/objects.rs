@@ -301,3 +301,136 @@ impl Builder {
         }
     }
 }
+
+impl Builder {
+    /// A town centre's street furniture along every path: lamp posts, bins, benches, bike
+    /// racks and fence runs on the verges, `per_100m` items per 100 m of path, and planters
+    /// in the middle of wide paths that leave the cart room on either side. Nothing stands
+    /// within 4 m of a junction or on another path's surface.
+    pub(super) fn street_furniture(&mut self, per_100m: f64, rng: &mut ChaCha8Rng) {
+        if per_100m <= 0.0 {
+            return;
+        }
+        let mean_gap = 100.0 / per_100m;
+        let paths = self.world.paths.clone();
+        for seg in paths {
+            let (dx, dy) = (seg.to[0] - seg.from[0], seg.to[1] - seg.from[1]);
+            let len = dx.hypot(dy);
+            if len < 10.0 {
+                continue;
+            }
+            let (ux, uy) = (dx / len, dy / len);
+            let yaw = uy.atan2(ux);
+            let mut along = 4.0 + uniform(rng, 0.0, mean_gap);
+            while along < len - 4.0 {
+                let side = if rng.random::<bool>() { 1.0 } else { -1.0 };
+                let (cx, cy) = (seg.from[0] + ux * along, seg.from[1] + uy * along);
+                let at = |off: f64| (cx - uy * off * side, cy + ux * off * side);
+                let edge = seg.width_m / 2.0;
+                let roll: f64 = rng.random();
+                let (kind, material, off, half_length, half_width, height, cylinder) = if roll < 0.2
+                {
+                    (
+                        Kind::LampPost,
+                        Material::Metal,
+                        edge + 0.4,
+                        0.09,
+                        0.09,
+                        5.0,
+                        true,
+                    )
+                } else if roll < 0.4 {
+                    (
+                        Kind::Bin,
+                        Material::Metal,
+                        edge + 0.45,
+                        0.3,
+                        0.3,
+                        1.0,
+                        false,
+                    )
+                } else if roll < 0.6 {
+                    (
+                        Kind::Bench,
+                        Material::Wood,
+                        edge + 0.6,
+                        0.9,
+                        0.25,
+                        0.48,
+                        false,
+                    )
+                } else if roll < 0.72 {
+                    (
+                        Kind::BikeRack,
+                        Material::Metal,
+                        edge + 0.7,
+                        1.2,
+                        0.35,
+                        0.8,
+                        false,
+                    )
+                } else if roll < 0.9 {
+                    let half = uniform(rng, 2.0, 5.0)
+                        .min(along - 3.0)
+                        .min(len - along - 3.0);
+                    (
+                        Kind::Wall,
+                        Material::Wood,
+                        edge + uniform(rng, 0.5, 1.2),
+                        half,
+                        0.05,
+                        1.1,
+                        false,
+                    )
+                } else if seg.width_m >= 4.0 {
+                    (Kind::Planter, Material::Concrete, 0.0, 0.5, 0.5, 0.7, false)
+                } else {
+                    (
+                        Kind::Bin,
+                        Material::Metal,
+                        edge + 0.45,
+                        0.3,
+                        0.3,
+                        1.0,
+                        false,
+                    )
+                };
+                let (x, y) = at(off);
+                // Verge items stand on grass only (not on a crossing path or a plaza).
+                let footprint_ok = kind == Kind::Planter
+                    || [-half_length, half_length].iter().all(|&s| {
+                        let (px, py) = (x + ux * s, y + uy * s);
+                        self.world.material.at(px, py, 0) == Material::Grass as u8
+                    });
+                if footprint_ok {
+                    let ground = f64::from(self.world.structure.at(x, y, 0.0));
+                    let shape = if cylinder {
+                        Shape::Cylinder {
+                            x,
+                            y,
+                            radius: half_length,
+                            z0: ground - 0.2,
+                            z1: ground + height,
+                        }
+                    } else {
+                        Shape::Box {
+                            x,
+                            y,
+                            half_length,
+                            half_width,
+                            yaw,
+                            z0: ground - 0.05,
+                            z1: ground + height,
+                        }
+                    };
+                    self.world.primitives.push(Primitive {
+                        kind,
+                        material,
+                        shape,
+                    });
+                }
+                along += uniform(rng, 0.5, 1.5) * mean_gap;
+            }
+        }
+    }
+}

@@ -1,0 +1,222 @@
+//! Learnability of a dataset split, measured before any training: how much better the
+//! drivers' own hidden cost explains their demonstrations than the best constant cost
+//! (the oracle margin), how much of what they drive over the static maps saw, how many
+//! non-traversable cells the maps hold and how well each input channel alone separates
+//! them, and how many artificial collision trajectories the evaluation would generate.
+//! A dataset whose oracle margin is small carries nothing a cost map could learn.
+
+use crate::ground_truth::SampleTruth;
+use crate::training::{known_cells, TrainingSet};
+use medirl_core::evaluation::reference::{
+    best_constant_cost, oracle, ConstantReference, HeldOut, OracleReference, ReferenceError,
+    SearchOptions,
+};
+use medirl_core::metrics::{collision_trajectories, COLLISION_SHIFTS};
+use medirl_core::Backend;
+use serde::Serialize;
+
+/// One input channel's AUC for non-traversable (positive) vs traversable seen cells:
+/// 1 when every non-traversable cell has a higher value, 0.5 when the channel says nothing.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ChannelAuc {
+    pub channel: String,
+    pub auc: Option<f64>,
+}
+
+/// Everything [`measure`] reports for one split.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Learnability {
+    pub samples: usize,
+    pub samples_with_ground_truth: usize,
+    pub discount: f64,
+    pub iterations: usize,
+    pub best_constant: ConstantReference,
+    /// The hidden cost at its best affine fit `a + s·(H − min H)`; present when every
+    /// sample has ground truth.
+    pub oracle: Option<OracleReference>,
+    /// `(best-constant NLL − oracle NLL) / best-constant NLL`.
+    pub oracle_margin: Option<f64>,
+    /// Share of demonstration cells with a lidar return (visibility > 0).
+    pub demo_cells_seen: Option<f64>,
+    /// Share of seen in-world cells that are not traversable.
+    pub not_traversable_share_seen: Option<f64>,
+    pub seen_in_world_cells: usize,
+    pub channel_auc: Vec<ChannelAuc>,
+    /// Collision trajectories as the evaluation generates them.
+    pub collision_trajectories: Option<usize>,
+    /// Figures left out for want of ground truth.
+    pub needs_ground_truth: Vec<&'static str>,
+}
+
+/// The searches' settings: the evaluation's bracket, with tolerances (2 % of a cost, at
+/// most 40 NLL evaluations for the oracle's pair) that keep a look at a dataset to minutes.
+pub fn search_options() -> SearchOptions {
+    SearchOptions {
+        log_tolerance: 0.02,
+        log_tolerance_2d: 0.02,
+        max_evaluations_2d: 40,
+        ..SearchOptions::default()
+    }
+}
+
+/// Measures `set` under the MDP with `discount` and `iterations` on `backend`.
+pub fn measure<B: Backend>(
+    backend: &B,
+    set: &TrainingSet,
+    discount: f64,
+    iterations: usize,
+    mut progress: impl FnMut(&str),
+) -> Result<Learnability, ReferenceError> {
+    let data = &set.dataset;
+    let shape = data.shape;
+    let plane = shape.cells();
+    let n = data.samples.len();
+    let held_out = HeldOut::new(
+        shape,
+        data.samples
+            .iter()
+            .map(|s| s.demonstration.clone())
+            .collect(),
+        discount,
+        iterations,
+        8,
+    )?;
+    let options = search_options();
+    progress("best constant cost");
+    let best_constant = best_constant_cost(backend, &held_out, &options)?;
+
+    let truths: Option<Vec<&SampleTruth>> = set.truth.iter().map(Option::as_ref).collect();
+    let mut needs_ground_truth = Vec::new();
+    let visibility = set.channel_names.iter().position(|c| c == "visibility");
+    let seen = |map: usize, cell: usize| -> bool {
+        visibility.is_some_and(|v| data.maps[map][v * plane + cell] > 0.0)
+    };
+    let demo_cells_seen = visibility.map(|_| {
+        let (mut all, mut hit) = (0usize, 0usize);
+        for s in &data.samples {
+            for c in s.demonstration.cells() {
+                all += 1;
+                hit += usize::from(seen(s.map, shape.state(*c)));
+            }
+        }
+        hit as f64 / all.max(1) as f64
+    });
+
+    let Some(truths) = truths.filter(|t| !t.is_empty()) else {
+        needs_ground_truth.extend([
+            "oracle",
+            "oracle_margin",
+            "not_traversable_share_seen",
+            "channel_auc",
+            "collision_trajectories",
+        ]);
+        return Ok(Learnability {
+            samples: n,
+            samples_with_ground_truth: set.truth.iter().filter(|t| t.is_some()).count(),
+            discount,
+            iterations,
+            best_constant,
+            oracle: None,
+            oracle_margin: None,
+            demo_cells_seen,
+            not_traversable_share_seen: None,
+            seen_in_world_cells: 0,
+            channel_auc: Vec::new(),
+            collision_trajectories: None,
+            needs_ground_truth,
+        });
+    };
+
+    progress("oracle fit");
+    let hidden: Vec<Vec<f32>> = truths.iter().map(|t| t.hidden_cost.clone()).collect();
+    let oracle = oracle(backend, &held_out, &hidden, best_constant.cost, &options)?;
+    let known: Vec<Vec<usize>> = truths.iter().map(|t| known_cells(t).collect()).collect();
+
+    // Seen in-world cells: traversability shares and per-channel separation.
+    progress("ground-truth figures");
+    let mut labels = Vec::new();
+    let mut values: Vec<Vec<f32>> = vec![Vec::new(); data.channels];
+    let mut collisions = 0;
+    for (i, s) in data.samples.iter().enumerate() {
+        let t = truths[i];
+        let mut blocked = vec![false; plane];
+        for &c in &known[i] {
+            blocked[c] = t.traversable[c] == 0;
+            if seen(s.map, c) {
+                labels.push(t.traversable[c] == 0);
+                for (ch, v) in values.iter_mut().enumerate() {
+                    v.push(data.maps[s.map][ch * plane + c]);
+                }
+            }
+        }
+        collisions +=
+            collision_trajectories(shape, s.demonstration.cells(), &blocked, &COLLISION_SHIFTS)
+                .len();
+    }
+    let positives = labels.iter().filter(|&&b| b).count();
+    let channel_auc = set
+        .channel_names
+        .iter()
+        .zip(&values)
+        .map(|(name, v)| ChannelAuc {
+            channel: name.clone(),
+            auc: auc(v, &labels),
+        })
+        .collect();
+    Ok(Learnability {
+        samples: n,
+        samples_with_ground_truth: n,
+        discount,
+        iterations,
+        best_constant,
+        oracle_margin: Some((best_constant.nll - oracle.nll) / best_constant.nll),
+        oracle: Some(oracle),
+        demo_cells_seen,
+        not_traversable_share_seen: (!labels.is_empty())
+            .then(|| positives as f64 / labels.len() as f64),
+        seen_in_world_cells: labels.len(),
+        channel_auc,
+        collision_trajectories: Some(collisions),
+        needs_ground_truth,
+    })
+}
+
+/// Area under the ROC curve of `score` for `positive` (Mann–Whitney, ties counted half);
+/// `None` without both classes.
+pub fn auc(score: &[f32], positive: &[bool]) -> Option<f64> {
+    let mut order: Vec<usize> = (0..score.len()).collect();
+    order.sort_by(|&a, &b| score[a].total_cmp(&score[b]));
+    let pos = positive.iter().filter(|&&p| p).count();
+    let neg = positive.len() - pos;
+    if pos == 0 || neg == 0 {
+        return None;
+    }
+    // Sum of the positives' mid-ranks.
+    let mut rank_sum = 0.0;
+    let mut i = 0;
+    while i < order.len() {
+        let mut j = i;
+        while j + 1 < order.len() && score[order[j + 1]] == score[order[i]] {
+            j += 1;
+        }
+        let mid = (i + j) as f64 / 2.0 + 1.0;
+        rank_sum += mid * order[i..=j].iter().filter(|&&k| positive[k]).count() as f64;
+        i = j + 1;
+    }
+    let (p, q) = (pos as f64, neg as f64);
+    Some((rank_sum - p * (p + 1.0) / 2.0) / (p * q))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn auc_by_hand() {
+        let s = [0.1, 0.4, 0.35, 0.8];
+        let p = [false, false, true, true];
+        assert_eq!(auc(&s, &p), Some(0.75));
+        assert_eq!(auc(&[1.0, 1.0], &[true, false]), Some(0.5));
+        assert_eq!(auc(&[1.0], &[true]), None);
+    }
+}
