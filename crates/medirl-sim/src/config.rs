@@ -58,6 +58,11 @@ pub struct WorldConfig {
     /// of path; 0 leaves only the benches, racks and walls every world has.
     #[serde(default)]
     pub furniture_per_100m: f64,
+    /// Lattice lines (alternately north–south and east–west, inner lines only) that are
+    /// roads: a 6.5 m carriageway a kerb below 2.5 m footways, crossed by the other paths
+    /// at dropped kerbs.
+    #[serde(default)]
+    pub roads: usize,
 }
 
 /// The population of drivers.
@@ -365,6 +370,11 @@ mod tests {
             ),
             ("count = 13", "count = 0", "drivers.count"),
             ("dropout = 0.02", "dropout = 1.5", "lidar.dropout"),
+            (
+                "dropout = 0.02",
+                "dropout = 0.02\nfiring_stride = 0",
+                "lidar.firing_stride",
+            ),
             ("pedestrians = 6", "pedestrians = -6", "pedestrians"),
         ] {
             let text = SMALL_TEST_CONFIG.replace(from, to);

@@ -30,6 +30,8 @@ pub struct DriverStyle {
     pub kerb_cost: f64,
     pub dropped_kerb_cost: f64,
     pub ramp_cost: f64,
+    /// Cost of driving on a road's carriageway (a golf cart keeps to paths and crosses).
+    pub road_cost: f64,
     /// Boltzmann temperature: how far from optimal the driver's choices stray.
     pub temperature: f64,
     pub controller: Controller,
@@ -57,6 +59,7 @@ pub fn styles(count: usize, seed: u64) -> Vec<DriverStyle> {
                 kerb_cost: uniform(&mut rng, 4.0, 12.0),
                 dropped_kerb_cost: uniform(&mut rng, 0.0, 1.5),
                 ramp_cost: uniform(&mut rng, 0.3, 2.0),
+                road_cost: uniform(&mut rng, 3.0, 8.0),
                 // Per 0.25 m cell a unit cost is then 3–8 nats, above the log-branching of
                 // the grid, so the policy wanders little but visibly.
                 temperature: uniform(&mut rng, 0.03, 0.08),
@@ -88,6 +91,7 @@ pub fn cost_map(features: &Features, style: &DriverStyle) -> Vec<f32> {
                 + style.kerb_cost * has(flag::KERB)
                 + style.dropped_kerb_cost * has(flag::DROPPED_KERB)
                 + style.ramp_cost * has(flag::STEEP_RAMP)
+                + style.road_cost * has(flag::ROAD)
                 + style.clearance_weight * (-clearance / 0.6).exp()
                 + 2.0 * features.slope[i] as f64;
             c.min(BLOCKED_COST as f64 - 1.0) as f32

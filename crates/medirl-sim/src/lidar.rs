@@ -240,6 +240,37 @@ mod tests {
     }
 
     #[test]
+    fn a_firing_stride_keeps_every_ring_and_casts_that_share_of_the_firings() {
+        let c = SimConfig::parse(SMALL_TEST_CONFIG, "t").unwrap();
+        let w = generate(&c.world, c.seed);
+        let scene = Scene::new(&w);
+        let [x, y] = w.destinations[0];
+        let g = w.ground_height(x, y);
+        let mount = Pose3::new([0.9, 0.8, 1.9], 0.0, 0.0, 0.0);
+        let pose = move |_t: f64| Pose3::new([x, y, g], 0.0, 0.0, 0.3);
+        let all = sweep(&scene, &scene.movers_at(0.0), &c.lidar, &mount, &pose, 9);
+        let strided = LidarConfig {
+            firing_stride: 4,
+            ..c.lidar.clone()
+        };
+        let some = sweep(&scene, &scene.movers_at(0.0), &strided, &mount, &pose, 9);
+        let ratio = some.len() as f64 / all.len() as f64;
+        // The same rays minus three quarters of the azimuths; noise and dropouts are keyed
+        // per ray, so only the firings' share differs (±3 % for the scene's variety).
+        assert!((0.22..0.28).contains(&ratio), "{ratio}");
+        let rings = |p: &[Point]| {
+            p.iter()
+                .map(|p| p.ring)
+                .collect::<std::collections::BTreeSet<_>>()
+        };
+        assert_eq!(rings(&all), rings(&some));
+        let firing = |p: &Point| {
+            ((p.time as f64 - p.ring as f64 * LASER_INTERVAL_S) / FIRING_CYCLE_S).round() as usize
+        };
+        assert!(some.iter().all(|p| firing(p) % 4 == 0));
+    }
+
+    #[test]
     fn a_pitched_lidar_read_with_its_nominal_mount_tilts_the_ground_by_d_tan_the_error() {
         let c = SimConfig::parse(SMALL_TEST_CONFIG, "t").unwrap();
         let w = generate(&c.world, c.seed);

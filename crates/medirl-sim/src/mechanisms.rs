@@ -19,6 +19,8 @@ pub struct MechanismCounts {
     pub overhead_structure: u64,
     pub kerb: u64,
     pub dropped_kerb: u64,
+    /// On a road's carriageway (crossing it).
+    pub road_crossing: u64,
     pub steep_ramp: u64,
     pub grass: u64,
     /// Stairs and low canopies block the cart; these should stay near zero.
@@ -41,6 +43,7 @@ impl AddAssign for MechanismCounts {
         self.overhead_structure += o.overhead_structure;
         self.kerb += o.kerb;
         self.dropped_kerb += o.dropped_kerb;
+        self.road_crossing += o.road_crossing;
         self.steep_ramp += o.steep_ramp;
         self.grass += o.grass;
         self.stairs += o.stairs;
@@ -73,6 +76,7 @@ pub fn count(
         m.overhead_structure += b(f & flag::OVERHEAD != 0);
         m.kerb += b(f & flag::KERB != 0);
         m.dropped_kerb += b(f & flag::DROPPED_KERB != 0);
+        m.road_crossing += b(f & flag::ROAD != 0);
         m.steep_ramp += b(f & flag::STEEP_RAMP != 0);
         m.grass += b(f & flag::GRASS != 0);
         m.stairs += b(f & flag::STAIRS != 0);

@@ -26,6 +26,8 @@ pub mod flag {
     pub const PATH: u16 = 128;
     /// A canopy low enough to block the cart.
     pub const LOW_CANOPY: u16 = 256;
+    /// A road's carriageway.
+    pub const ROAD: u16 = 512;
 }
 
 /// Per-cell features over the planning raster.
@@ -112,6 +114,7 @@ impl Features {
         for area in &world.relief {
             match area.relief {
                 Relief::DroppedKerb => mark_rect(area.rect, flag::DROPPED_KERB, &mut flags),
+                Relief::Road => mark_rect(area.rect, flag::ROAD, &mut flags),
                 Relief::SteepRamp | Relief::Ramp => {
                     mark_rect(area.rect, flag::STEEP_RAMP, &mut flags)
                 }

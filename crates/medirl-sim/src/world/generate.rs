@@ -43,17 +43,32 @@ pub fn generate(config: &WorldConfig, seed: u64) -> World {
             destinations: Vec::new(),
         },
         undulation: [uniform(&mut rng, 0.0, 6.0), uniform(&mut rng, 0.0, 6.0)],
+        road_x: Vec::new(),
+        road_y: Vec::new(),
     };
     b.base_terrain();
     let (xs, ys) = lattice(config, &mut rng);
     b.paths(config, &xs, &ys, &mut rng);
-    b.plazas(&xs, &ys, &mut rng);
+    let footways = b.roads(config.roads, &xs, &ys, &mut rng);
+    let (plaza_xs, plaza_ys): (Vec<f64>, Vec<f64>) = (
+        xs.iter()
+            .copied()
+            .filter(|x| !b.road_x.contains(x))
+            .collect(),
+        ys.iter()
+            .copied()
+            .filter(|y| !b.road_y.contains(y))
+            .collect(),
+    );
+    b.plazas(&plaza_xs, &plaza_ys, &mut rng);
     b.terraces(&mut rng);
     b.underpasses_and_gates(&mut rng);
     b.trees(config, &mut rng);
     b.furniture(&mut rng);
     b.street_furniture(config.furniture_per_100m, &mut rng);
     b.buildings(&xs, &ys, &mut rng);
+    // The footways join the path network last, so nothing above was placed across a road.
+    b.world.paths.extend(footways);
     b.pedestrians(config.pedestrians, &mut rng);
     b.roughen(seed);
     b.world
@@ -82,6 +97,9 @@ fn lattice(config: &WorldConfig, rng: &mut ChaCha8Rng) -> (Vec<f64>, Vec<f64>) {
 pub(super) struct Builder {
     pub(super) world: World,
     pub(super) undulation: [f64; 2],
+    /// Lattice lines that became roads.
+    pub(super) road_x: Vec<f64>,
+    pub(super) road_y: Vec<f64>,
 }
 
 impl Builder {
@@ -372,6 +390,159 @@ impl Builder {
     }
 
     /// The measured ground: the structure plus per-cell roughness of its material.
+    /// Turns `count` inner lattice lines into roads: the line's own walkways give way to a
+    /// carriageway (asphalt, a kerb of 0.10–0.15 m below the ground) between two footways;
+    /// where a crossing path meets it, both kerbs are dropped over 1 m for the path's width.
+    /// Junction destinations move onto a footway. Returns the footways, which join
+    /// `world.paths` once the other features are placed.
+    fn roads(
+        &mut self,
+        count: usize,
+        xs: &[f64],
+        ys: &[f64],
+        rng: &mut ChaCha8Rng,
+    ) -> Vec<PathSegment> {
+        const CARRIAGEWAY_HALF_M: f64 = 3.25;
+        const FOOTWAY_M: f64 = 2.5;
+        let inner = |v: &[f64]| v[1..v.len().saturating_sub(1)].to_vec();
+        let (mut cand_x, mut cand_y) = (inner(xs), inner(ys));
+        let mut footways = Vec::new();
+        for k in 0..count {
+            let vertical = k % 2 == 0;
+            let pool = if vertical { &mut cand_x } else { &mut cand_y };
+            if pool.is_empty() {
+                continue;
+            }
+            let line = pool.remove(rng.random_range(0..pool.len()));
+            let kerb = uniform(rng, 0.10, 0.15);
+            let (lo, hi) = if vertical {
+                (ys[0], ys[ys.len() - 1])
+            } else {
+                (xs[0], xs[xs.len() - 1])
+            };
+            // Along-road coordinate u, across-road v; (x, y) from (u, v).
+            let xy = move |u: f64, v: f64| {
+                if vertical {
+                    [line + v, u]
+                } else {
+                    [u, line + v]
+                }
+            };
+            let rect = |u0: f64, u1: f64, v0: f64, v1: f64| {
+                let (a, b) = (xy(u0, v0), xy(u1, v1));
+                [
+                    a[0].min(b[0]),
+                    a[1].min(b[1]),
+                    a[0].max(b[0]),
+                    a[1].max(b[1]),
+                ]
+            };
+            // The line's own walkway segments give way to the road.
+            self.world.paths.retain(|p| {
+                let on = |q: [f64; 2]| (if vertical { q[0] } else { q[1] } - line).abs() < 1e-6;
+                !(on(p.from) && on(p.to))
+            });
+            let crossings: Vec<(f64, f64)> = self
+                .world
+                .paths
+                .iter()
+                .filter_map(|p| {
+                    let (a, b) = if vertical {
+                        ((p.from[0] - line), (p.to[0] - line))
+                    } else {
+                        ((p.from[1] - line), (p.to[1] - line))
+                    };
+                    if a * b > 0.0 || (a - b).abs() < 1e-9 {
+                        return None;
+                    }
+                    let t = a / (a - b);
+                    let u = if vertical {
+                        p.from[1] + t * (p.to[1] - p.from[1])
+                    } else {
+                        p.from[0] + t * (p.to[0] - p.from[0])
+                    };
+                    Some((u, p.width_m.min(3.0) / 2.0))
+                })
+                .collect();
+            let outer = CARRIAGEWAY_HALF_M + FOOTWAY_M;
+            let und = self.undulation;
+            let base =
+                move |x: f64, y: f64| 0.2 * (x / 23.0 + und[0]).sin() * (y / 31.0 + und[1]).cos();
+            let across = move |x: f64, y: f64| if vertical { x - line } else { y - line };
+            let along = move |x: f64, y: f64| if vertical { y } else { x };
+            let drops = crossings.clone();
+            self.for_cells(rect(lo, hi, -outer, outer), |world, i, x, y| {
+                let (u, v) = (along(x, y), across(x, y));
+                let g = base(x, y);
+                let crossing = drops.iter().any(|&(c, half)| (u - c).abs() <= half);
+                let depth = if v.abs() <= CARRIAGEWAY_HALF_M {
+                    world.material.data[i] = Material::Asphalt as u8;
+                    kerb
+                } else {
+                    world.material.data[i] = Material::Paving as u8;
+                    // A dropped kerb: the footway slopes down to the road over its last metre.
+                    let into = (CARRIAGEWAY_HALF_M + 1.0 - v.abs()).clamp(0.0, 1.0);
+                    if crossing {
+                        kerb * into
+                    } else {
+                        0.0
+                    }
+                };
+                world.structure.data[i] = (g - depth) as f32;
+            });
+            self.world.relief.push(ReliefArea {
+                relief: Relief::Road,
+                rect: rect(lo, hi, -CARRIAGEWAY_HALF_M, CARRIAGEWAY_HALF_M),
+            });
+            for side in [-1.0, 1.0] {
+                self.world.relief.push(ReliefArea {
+                    relief: Relief::Kerb,
+                    rect: rect(
+                        lo,
+                        hi,
+                        side * (CARRIAGEWAY_HALF_M - 0.25),
+                        side * (CARRIAGEWAY_HALF_M + 0.25),
+                    ),
+                });
+                for &(c, half) in &crossings {
+                    self.world.relief.push(ReliefArea {
+                        relief: Relief::DroppedKerb,
+                        rect: rect(
+                            c - half,
+                            c + half,
+                            side * CARRIAGEWAY_HALF_M,
+                            side * (CARRIAGEWAY_HALF_M + 1.0),
+                        ),
+                    });
+                }
+                let v = side * (CARRIAGEWAY_HALF_M + FOOTWAY_M / 2.0);
+                footways.push(PathSegment {
+                    from: xy(lo, v),
+                    to: xy(hi, v),
+                    width_m: FOOTWAY_M,
+                    material: Material::Paving,
+                });
+            }
+            for d in &mut self.world.destinations {
+                let v = if vertical { d[0] - line } else { d[1] - line };
+                if v.abs() <= CARRIAGEWAY_HALF_M {
+                    let shift = CARRIAGEWAY_HALF_M + FOOTWAY_M / 2.0 - v;
+                    if vertical {
+                        d[0] += shift;
+                    } else {
+                        d[1] += shift;
+                    }
+                }
+            }
+            if vertical {
+                self.road_x.push(line);
+            } else {
+                self.road_y.push(line);
+            }
+        }
+        footways
+    }
+
     fn roughen(&mut self, seed: u64) {
         let mut rng = stream(seed, "roughness");
         let w = &mut self.world;
@@ -427,6 +598,81 @@ mod tests {
             .filter(|r| r.relief == Relief::DroppedKerb)
             .count();
         assert!(kerbs > 0 && dropped > 0, "{kerbs} kerbs, {dropped} dropped");
+    }
+
+    #[test]
+    fn roads_are_a_kerb_below_their_footways_and_dropped_where_paths_cross() {
+        let mut c = SimConfig::parse(SMALL_TEST_CONFIG, "t").unwrap();
+        c.world.roads = 2;
+        let w = generate(&c.world, c.seed);
+        let roads: Vec<_> = w
+            .relief
+            .iter()
+            .filter(|r| r.relief == Relief::Road)
+            .collect();
+        assert_eq!(roads.len(), 2);
+        let dropped = w
+            .relief
+            .iter()
+            .filter(|r| r.relief == Relief::DroppedKerb)
+            .count();
+        assert!(dropped >= 4, "{dropped} dropped kerbs");
+        let f = crate::world::features::Features::of(&w, c.world.cell_m);
+        use crate::world::features::flag;
+        let count = |b: u16| f.flags.iter().filter(|&&x| x & b != 0).count();
+        assert!(count(flag::ROAD) > 0);
+        for r in roads {
+            let [x0, y0, x1, y1] = r.rect;
+            let vertical = y1 - y0 > x1 - x0;
+            // Across the middle of the road, away from crossings: the carriageway lies
+            // 0.10–0.15 m below the footway beside it.
+            let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+            let samples: Vec<f64> = (0..40)
+                .map(|k| {
+                    let t = 0.05 + 0.9 * k as f64 / 40.0;
+                    let (road, foot) = if vertical {
+                        let y = y0 + t * (y1 - y0);
+                        ([cx, y], [x1 + 1.25, y])
+                    } else {
+                        let x = x0 + t * (x1 - x0);
+                        ([x, cy], [x, y1 + 1.25])
+                    };
+                    f64::from(w.structure.at(foot[0], foot[1], 0.0))
+                        - f64::from(w.structure.at(road[0], road[1], 0.0))
+                })
+                .collect();
+            let mut sorted = samples.clone();
+            sorted.sort_by(f64::total_cmp);
+            let median = sorted[sorted.len() / 2];
+            assert!((0.09..0.16).contains(&median), "kerb {median}");
+        }
+    }
+
+    #[test]
+    fn street_furniture_stands_on_verges_and_planters_on_wide_paths() {
+        let mut c = SimConfig::parse(SMALL_TEST_CONFIG, "t").unwrap();
+        c.world.furniture_per_100m = 20.0;
+        let w = generate(&c.world, c.seed);
+        let kinds = |k: Kind| w.primitives.iter().filter(|p| p.kind == k).count();
+        assert!(
+            kinds(Kind::LampPost) > 0 && kinds(Kind::Bin) > 0,
+            "{:?}",
+            w.primitives.len()
+        );
+        let base = generate(
+            &SimConfig::parse(SMALL_TEST_CONFIG, "t").unwrap().world,
+            c.seed,
+        );
+        assert!(w.primitives.len() > base.primitives.len() + 10);
+        for p in &w.primitives {
+            if let (
+                Kind::LampPost | Kind::Bin,
+                Shape::Cylinder { x, y, .. } | Shape::Box { x, y, .. },
+            ) = (p.kind, p.shape)
+            {
+                assert_eq!(w.material.at(x, y, 0), Material::Grass as u8, "{p:?}");
+            }
+        }
     }
 
     #[test]

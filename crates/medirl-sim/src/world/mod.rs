@@ -212,6 +212,9 @@ pub enum Relief {
     Stairs,
     /// A steep (about 1:5) but drivable ramp.
     SteepRamp,
+    /// A road's carriageway, 0.10–0.15 m below the footways either side: the cart crosses
+    /// it at dropped kerbs and does not drive along it.
+    Road,
 }
 
 /// A rectangle of relief (axis aligned), as recorded in the layout.
