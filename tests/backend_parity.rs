@@ -17,7 +17,8 @@ mod common;
 
 use common::{gpu, max_scaled_error, random_reward, random_spec, reference};
 use medirl_core::backend::is_unreachable;
-use medirl_core::{solve, Backend, CpuBackend, GridShape, ProblemSpec};
+use medirl_core::simd::CpuPath;
+use medirl_core::{solve, Backend, CpuBackend, FastCpuBackend, GridShape, ProblemSpec};
 
 struct Case {
     name: &'static str,
@@ -225,6 +226,19 @@ macro_rules! backend_tests {
 }
 
 backend_tests!(cpu, &CpuBackend::new());
+
+/// The fast CPU path on one vector path, or (with a note) the portable path where this
+/// processor lacks the instructions, which the `fast_cpu_scalar` tests cover anyway.
+fn fast_cpu(path: CpuPath) -> FastCpuBackend {
+    FastCpuBackend::with_path(path).unwrap_or_else(|| {
+        eprintln!("this processor has no {path}: testing the portable path instead");
+        FastCpuBackend::with_path(CpuPath::Scalar).expect("the portable path always runs")
+    })
+}
+
+backend_tests!(fast_cpu_avx512, &fast_cpu(CpuPath::Avx512));
+backend_tests!(fast_cpu_avx2, &fast_cpu(CpuPath::Avx2));
+backend_tests!(fast_cpu_scalar, &fast_cpu(CpuPath::Scalar));
 backend_tests!(wgpu, gpu());
 
 #[test]

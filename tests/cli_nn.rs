@@ -61,7 +61,7 @@ fn infer_writes_maps_that_match_the_library() {
     let out = dir.path().join("out");
     run_ok(
         medirl()
-            .args(["infer", "--backend", "cpu", "--weights"])
+            .args(["infer", "--backend", "cpu-reference", "--weights"])
             .arg(&weights)
             .arg("--features")
             .arg(&single)
@@ -450,10 +450,11 @@ fn train_on(config: &Path, data: &Path, out: &Path) -> Command {
     c
 }
 
-/// `medirl infer --backend cpu --weights W --<input> F --out O`, ready to run.
+/// `medirl infer --backend cpu-reference --weights W --<input> F --out O`, ready to run
+/// (the CPU reference, so that its maps equal the library's `CpuBackend` to the bit).
 fn infer_from(weights: &Path, input: &str, from: &Path, out: &Path) -> Command {
     let mut c = medirl();
-    c.args(["infer", "--backend", "cpu", "--weights"])
+    c.args(["infer", "--backend", "cpu-reference", "--weights"])
         .arg(weights)
         .arg(format!("--{input}"))
         .arg(from)

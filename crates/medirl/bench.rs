@@ -58,6 +58,8 @@ struct MdpBenchReport {
     repeats: usize,
     ms_min: f64,
     ms_max: f64,
+    /// The fast CPU path's vector instructions (`avx512`, `avx2`, `scalar`); null elsewhere.
+    cpu_path: Option<&'static str>,
     /// GPU timestamp figures (adapters with timestamp queries only).
     #[serde(skip_serializing_if = "Option::is_none")]
     gpu: Option<GpuFigures>,
@@ -180,6 +182,7 @@ fn mdp(args: MdpBenchArgs) -> Result<()> {
         repeats: times.len(),
         ms_min: sorted[0],
         ms_max: sorted[sorted.len() - 1],
+        cpu_path: backend.cpu_path().map(|p| p.name()),
         gpu: gpu_figures(&backend, &spec, &reward)?,
     };
     println!("{}", serde_json::to_string(&report)?);

@@ -55,6 +55,8 @@ struct TrainStepReport {
     samples_per_s: f64,
     peak_mem_mb: Option<f64>,
     repeats: usize,
+    /// The fast CPU path's vector instructions (`avx512`, `avx2`, `scalar`); null elsewhere.
+    cpu_path: Option<&'static str>,
 }
 
 /// Peak resident memory of this process (Linux `VmHWM`), in MiB.
@@ -183,6 +185,7 @@ pub fn run(args: TrainStepArgs) -> Result<()> {
         samples_per_s: args.batch as f64 / (median / 1e3),
         peak_mem_mb: peak_mem_mb(),
         repeats: times.len(),
+        cpu_path: backend.cpu_path().map(|p| p.name()),
     };
     println!("{}", serde_json::to_string(&report)?);
     Ok(())

@@ -1,24 +1,41 @@
 //! Choosing a backend from `--backend cpu|gpu|auto` and `--adapter`.
 
+use crate::input_error::InputError;
 use anyhow::Result;
 use clap::ValueEnum;
-use medirl_core::CpuBackend;
+use medirl_core::simd::CpuPath;
+use medirl_core::{CpuBackend, FastCpuBackend};
 use medirl_gpu::{AdapterChoice, GpuBackend};
 
 /// The backend named on the command line.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum BackendKind {
+    /// The fast CPU path: vectorised MDP and GEMM convolutions, with the widest vector
+    /// instructions this processor has (AVX-512, AVX2, else portable code).
     Cpu,
+    /// The plain CPU reference every other path is tested against.
+    CpuReference,
     Gpu,
-    /// The fastest available here: a hardware GPU, else a software adapter (lavapipe), else
-    /// the CPU reference (see docs/benchmarks.md).
+    /// The fastest path here: a hardware GPU, else the fast CPU path (see
+    /// docs/benchmarks.md).
     Auto,
 }
 
 /// A backend picked at run time; [`with_backend!`] runs generic code on whichever it is.
 pub enum AnyBackend {
-    Cpu(CpuBackend),
+    Cpu(FastCpuBackend),
+    CpuReference(CpuBackend),
     Gpu(Box<GpuBackend>),
+}
+
+impl AnyBackend {
+    /// The vector path of the fast CPU backend; `None` on the others.
+    pub fn cpu_path(&self) -> Option<CpuPath> {
+        match self {
+            AnyBackend::Cpu(cpu) => Some(cpu.path()),
+            _ => None,
+        }
+    }
 }
 
 /// Runs `$body` with `$b` bound to the concrete backend inside an [`AnyBackend`].
@@ -27,6 +44,7 @@ macro_rules! with_backend {
     ($any:expr, |$b:ident| $body:expr) => {
         match $any {
             $crate::select::AnyBackend::Cpu($b) => $body,
+            $crate::select::AnyBackend::CpuReference($b) => $body,
             $crate::select::AnyBackend::Gpu($b) => {
                 let $b = &**$b;
                 $body
@@ -35,54 +53,59 @@ macro_rules! with_backend {
     };
 }
 
-/// Opens the requested backend. `auto` takes a GPU adapter when one opens — a hardware GPU
-/// first, else a software one such as lavapipe — and the CPU reference only when no
-/// adapter opens at all. On this project's 2-core machine lavapipe runs the MDP benchmark
-/// (8 maps of 100×100, K = 150) in 230–330 ms against the CPU reference's 320 ms
-/// (docs/benchmarks.md), so it is the faster path there too.
+/// The fast CPU backend, saying on stderr which vector path it took.
+fn fast_cpu() -> AnyBackend {
+    let cpu = FastCpuBackend::new();
+    eprintln!("note: fast CPU path: {}", cpu.path());
+    AnyBackend::Cpu(cpu)
+}
+
+/// Opens the requested backend. `auto` takes a hardware GPU adapter when one opens (or the
+/// adapter named by `--adapter` / MEDIRL_ADAPTER, software or not), else the fast CPU path:
+/// on this project's 2-core machine it runs the MDP benchmark (8 maps of 100×100, K = 150)
+/// and a training step several times faster than lavapipe, Mesa's software Vulkan
+/// (docs/benchmarks.md). It says on stderr what it chose.
 pub fn open(kind: BackendKind, adapter: Option<&str>) -> Result<AnyBackend> {
     let choice = AdapterChoice::from_flag_or_env(adapter);
     match kind {
-        BackendKind::Cpu => Ok(AnyBackend::Cpu(CpuBackend::new())),
-        BackendKind::Gpu => Ok(AnyBackend::Gpu(Box::new(GpuBackend::new(&choice)?))),
-        BackendKind::Auto => match GpuBackend::new(&choice) {
+        BackendKind::Cpu => Ok(fast_cpu()),
+        BackendKind::CpuReference => Ok(AnyBackend::CpuReference(CpuBackend::new())),
+        BackendKind::Gpu => match GpuBackend::new(&choice) {
             Ok(gpu) => Ok(AnyBackend::Gpu(Box::new(gpu))),
+            Err(e) => Err(anyhow::Error::new(InputError(format!(
+                "--backend gpu: no GPU adapter opened ({e}); use --backend cpu"
+            )))),
+        },
+        BackendKind::Auto => match GpuBackend::new(&choice) {
+            Ok(gpu) if !gpu.is_software() || choice.is_explicit() => {
+                eprintln!(
+                    "note: --backend auto chose the GPU adapter {}",
+                    gpu.context().adapter_description()
+                );
+                Ok(AnyBackend::Gpu(Box::new(gpu)))
+            }
+            Ok(gpu) => {
+                eprintln!(
+                    "note: --backend auto passed over the software adapter {}, slower here \
+                     than the fast CPU path (--backend gpu to insist)",
+                    gpu.context().adapter_description()
+                );
+                Ok(fast_cpu())
+            }
             Err(e) => {
-                eprintln!("note: no GPU adapter opened ({e}); using the CPU reference");
-                Ok(AnyBackend::Cpu(CpuBackend::new()))
+                eprintln!("note: --backend auto: no GPU adapter opened ({e})");
+                Ok(fast_cpu())
             }
         },
     }
-}
-
-/// Opens a backend for work dominated by the network's layers (`train`, `infer`). As
-/// [`open`], except that `auto` passes over a software adapter for the CPU reference: on
-/// this project's 2-core machine lavapipe runs a whole training step 3.4–4.5× slower than
-/// the CPU reference (`medirl bench train-step`, docs/benchmarks.md), while the MDP alone
-/// is about even.
-pub fn open_for_network(kind: BackendKind, adapter: Option<&str>) -> Result<AnyBackend> {
-    let backend = open(kind, adapter)?;
-    if kind == BackendKind::Auto {
-        if let AnyBackend::Gpu(gpu) = &backend {
-            if gpu.is_software() && !AdapterChoice::from_flag_or_env(adapter).is_explicit() {
-                eprintln!(
-                    "note: {} is a software adapter, slower than the CPU reference for the \
-                     network; using the CPU reference (--backend gpu to insist)",
-                    gpu.context().adapter_description()
-                );
-                return Ok(AnyBackend::Cpu(CpuBackend::new()));
-            }
-        }
-    }
-    Ok(backend)
 }
 
 /// `--backend` and `--adapter` of the commands whose work is mostly the network (`train`,
 /// `infer`, `evaluate`).
 #[derive(clap::Args, Debug)]
 pub struct NetworkBackendArgs {
-    /// Where the network and the MDP run; auto takes a hardware GPU, else the CPU
-    /// reference (a software adapter runs the network slower than it here).
+    /// Where the network and the MDP run; auto takes a hardware GPU, else the fast CPU
+    /// path (a software adapter runs both slower than it here).
     #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
     pub backend: BackendKind,
     /// Adapter name substring (also MEDIRL_ADAPTER) for --backend gpu/auto.
@@ -92,6 +115,6 @@ pub struct NetworkBackendArgs {
 
 impl NetworkBackendArgs {
     pub fn open(&self) -> Result<AnyBackend> {
-        open_for_network(self.backend, self.adapter.as_deref())
+        open(self.backend, self.adapter.as_deref())
     }
 }

@@ -1,9 +1,14 @@
-//! The CPU reference backend: the plainest correct batched MDP, one rayon task per map.
+//! The CPU backends: the reference, the plainest correct batched MDP with one rayon task
+//! per map, and the fast path, which vectorises the MDP's two K-step loops.
 
 use crate::backend::{Backend, BackendError, BackendInfo};
 use crate::grid::MOVE_COUNT;
 use crate::mdp::{self, DemonstrationScore};
+use crate::mdp_simd;
+use crate::nn::{HostTensor, Shape4};
 use crate::problem::ProblemSpec;
+use crate::simd::CpuPath;
+use crate::train::TrainingBackend;
 use rayon::prelude::*;
 
 /// The reference backend. Computes in f32, like the GPU, from the same generic code that
@@ -200,5 +205,168 @@ impl Backend for CpuBackend {
             .zip(expected_visitation)
             .map(|(d, e)| d - e)
             .collect())
+    }
+}
+
+/// The fast CPU path: the same operations as [`CpuBackend`], with soft value iteration and
+/// the forward pass vectorised ([`crate::mdp_simd`]) and the convolutions run as GEMMs
+/// ([`crate::nn::gemm_conv`]). Every other operation is the reference's. Both are held to
+/// the reference in tests (tests/backend_parity.rs, the kernels' unit tests).
+#[derive(Clone, Debug)]
+pub struct FastCpuBackend {
+    path: CpuPath,
+}
+
+impl Default for FastCpuBackend {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl FastCpuBackend {
+    /// The widest vector path this processor runs ([`CpuPath::detect`]).
+    pub fn new() -> Self {
+        Self {
+            path: CpuPath::detect(),
+        }
+    }
+
+    /// A given vector path, or `None` when this processor lacks its instructions.
+    pub fn with_path(path: CpuPath) -> Option<Self> {
+        path.is_supported().then_some(Self { path })
+    }
+
+    /// The vector path the MDP kernels run with.
+    pub fn path(&self) -> CpuPath {
+        self.path
+    }
+}
+
+impl Backend for FastCpuBackend {
+    type Tensor = Vec<f32>;
+    type Problem = ProblemSpec;
+
+    fn info(&self) -> BackendInfo {
+        BackendInfo {
+            backend: "cpu".into(),
+            adapter: format!(
+                "cpu fast path ({}, {} threads, {})",
+                self.path,
+                rayon::current_num_threads(),
+                std::env::consts::ARCH
+            ),
+        }
+    }
+
+    fn prepare(&self, spec: &ProblemSpec) -> Result<ProblemSpec, BackendError> {
+        CpuBackend.prepare(spec)
+    }
+
+    fn upload(&self, data: &[f32]) -> Result<Vec<f32>, BackendError> {
+        CpuBackend.upload(data)
+    }
+
+    fn download(&self, tensor: &Vec<f32>) -> Result<Vec<f32>, BackendError> {
+        CpuBackend.download(tensor)
+    }
+
+    fn soft_value_iteration(
+        &self,
+        problem: &ProblemSpec,
+        reward: &Vec<f32>,
+    ) -> Result<Vec<f32>, BackendError> {
+        let shape = problem.shape();
+        let cells = shape.cells();
+        check_len("reward", reward.len(), problem.grid_len())?;
+        let mut values = vec![0.0f32; problem.grid_len()];
+        values
+            .par_chunks_mut(cells)
+            .zip(reward.par_chunks(cells))
+            .zip(problem.tasks())
+            .for_each(|((values, reward), task)| {
+                mdp_simd::soft_value_iteration(
+                    self.path,
+                    shape,
+                    reward,
+                    shape.state(task.goal),
+                    task.discount as f32,
+                    problem.iterations(),
+                    values,
+                );
+            });
+        Ok(values)
+    }
+
+    fn policy(
+        &self,
+        problem: &ProblemSpec,
+        reward: &Vec<f32>,
+        values: &Vec<f32>,
+    ) -> Result<Vec<f32>, BackendError> {
+        CpuBackend.policy(problem, reward, values)
+    }
+
+    fn expected_visitation(
+        &self,
+        problem: &ProblemSpec,
+        policy: &Vec<f32>,
+    ) -> Result<Vec<f32>, BackendError> {
+        let shape = problem.shape();
+        let cells = shape.cells();
+        check_len("policy", policy.len(), problem.grid_len() * MOVE_COUNT)?;
+        let mut visitation = vec![0.0f32; problem.grid_len()];
+        visitation
+            .par_chunks_mut(cells)
+            .zip(policy.par_chunks(cells * MOVE_COUNT))
+            .zip(problem.tasks())
+            .for_each(|((visitation, policy), task)| {
+                mdp_simd::expected_visitation(
+                    self.path,
+                    shape,
+                    policy,
+                    shape.state(task.start),
+                    shape.state(task.goal),
+                    task.discount as f32,
+                    problem.iterations(),
+                    visitation,
+                );
+            });
+        Ok(visitation)
+    }
+
+    fn demonstration_visitation(&self, problem: &ProblemSpec) -> Result<Vec<f32>, BackendError> {
+        CpuBackend.demonstration_visitation(problem)
+    }
+
+    fn demonstration_scores(
+        &self,
+        problem: &ProblemSpec,
+        reward: &Vec<f32>,
+        values: &Vec<f32>,
+    ) -> Result<Vec<DemonstrationScore>, BackendError> {
+        CpuBackend.demonstration_scores(problem, reward, values)
+    }
+
+    fn maxent_gradient(
+        &self,
+        demonstration_visitation: &Vec<f32>,
+        expected_visitation: &Vec<f32>,
+    ) -> Result<Vec<f32>, BackendError> {
+        CpuBackend.maxent_gradient(demonstration_visitation, expected_visitation)
+    }
+}
+
+impl TrainingBackend for FastCpuBackend {
+    fn reward_of_cost(&self, cost: &HostTensor<f32>) -> Result<Vec<f32>, BackendError> {
+        CpuBackend.reward_of_cost(cost)
+    }
+
+    fn layer_of_grid(
+        &self,
+        grid: &Vec<f32>,
+        shape: Shape4,
+        scale: f32,
+    ) -> Result<HostTensor<f32>, BackendError> {
+        CpuBackend.layer_of_grid(grid, shape, scale)
     }
 }

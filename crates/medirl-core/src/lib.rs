@@ -9,13 +9,15 @@ pub mod baseline;
 pub mod cpu;
 pub mod grid;
 pub mod mdp;
+pub mod mdp_simd;
 pub mod metrics;
 pub mod nn;
 pub mod picture;
 pub mod problem;
+pub mod simd;
 pub mod train;
 
 pub use backend::{score_demonstrations, solve, Backend, BackendError, BackendInfo, Solution};
-pub use cpu::CpuBackend;
+pub use cpu::{CpuBackend, FastCpuBackend};
 pub use grid::{Cell, GridShape, Move};
 pub use problem::{Demonstration, MapTask, ProblemSpec};

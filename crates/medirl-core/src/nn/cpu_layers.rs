@@ -1,11 +1,77 @@
-//! The CPU reference implementation of [`LayerBackend`]: [`CpuBackend`] in f32, and
-//! [`CpuF64Backend`], the same kernels in f64 for gradient checks.
+//! The CPU implementations of [`LayerBackend`]: the reference [`CpuBackend`] in f32,
+//! [`CpuF64Backend`], the same kernels in f64 for gradient checks, and
+//! [`FastCpuBackend`], which runs the convolutions as GEMMs (`super::gemm_conv`) and the
+//! other layers with the reference kernels.
 
 use super::kernels::{batch_norm, conv, pointwise, resample};
 use super::layer_backend::{GradientTriple, LayerBackend};
 use super::tensor::{HostTensor, Shape4};
 use super::NnError;
-use crate::cpu::CpuBackend;
+use crate::cpu::{CpuBackend, FastCpuBackend};
+use crate::mdp::Real;
+
+/// The convolutions of a host backend: the reference kernels unless a backend has faster
+/// ones. The fused forms take the ReLU that follows a conv in a `relu_bn` layer.
+trait HostConvolution<T: Real> {
+    fn conv2d(&self, x: &HostTensor<T>, w: &HostTensor<T>, b: &HostTensor<T>) -> HostTensor<T> {
+        conv::conv2d(x, w, b)
+    }
+
+    fn conv2d_relu(
+        &self,
+        x: &HostTensor<T>,
+        w: &HostTensor<T>,
+        b: &HostTensor<T>,
+    ) -> HostTensor<T> {
+        pointwise::relu(&conv::conv2d(x, w, b))
+    }
+
+    fn conv2d_backward(
+        &self,
+        x: &HostTensor<T>,
+        w: &HostTensor<T>,
+        grad_out: &HostTensor<T>,
+        relu_output: Option<&HostTensor<T>>,
+    ) -> conv::ConvGradients<T> {
+        match relu_output {
+            Some(r) => conv::conv2d_backward(x, w, &pointwise::relu_backward(r, grad_out)),
+            None => conv::conv2d_backward(x, w, grad_out),
+        }
+    }
+}
+
+impl HostConvolution<f32> for CpuBackend {}
+impl HostConvolution<f64> for CpuF64Backend {}
+
+impl HostConvolution<f32> for FastCpuBackend {
+    fn conv2d(
+        &self,
+        x: &HostTensor<f32>,
+        w: &HostTensor<f32>,
+        b: &HostTensor<f32>,
+    ) -> HostTensor<f32> {
+        super::gemm_conv::conv2d(x, w, b, false)
+    }
+
+    fn conv2d_relu(
+        &self,
+        x: &HostTensor<f32>,
+        w: &HostTensor<f32>,
+        b: &HostTensor<f32>,
+    ) -> HostTensor<f32> {
+        super::gemm_conv::conv2d(x, w, b, true)
+    }
+
+    fn conv2d_backward(
+        &self,
+        x: &HostTensor<f32>,
+        w: &HostTensor<f32>,
+        grad_out: &HostTensor<f32>,
+        relu_output: Option<&HostTensor<f32>>,
+    ) -> conv::ConvGradients<f32> {
+        super::gemm_conv::conv2d_backward(x, w, grad_out, relu_output)
+    }
+}
 
 /// The CPU layers in f64: no MDP, used where finite differences need the precision.
 #[derive(Clone, Debug, Default)]
@@ -49,7 +115,16 @@ macro_rules! host_layer_backend {
                 weight: &Self::Tensor,
                 bias: &Self::Tensor,
             ) -> Result<Self::Tensor, NnError> {
-                Ok(conv::conv2d(input, weight, bias))
+                Ok(HostConvolution::conv2d(self, input, weight, bias))
+            }
+
+            fn conv2d_relu(
+                &self,
+                input: &Self::Tensor,
+                weight: &Self::Tensor,
+                bias: &Self::Tensor,
+            ) -> Result<Self::Tensor, NnError> {
+                Ok(HostConvolution::conv2d_relu(self, input, weight, bias))
             }
 
             fn conv2d_backward(
@@ -58,7 +133,24 @@ macro_rules! host_layer_backend {
                 weight: &Self::Tensor,
                 grad_out: &Self::Tensor,
             ) -> Result<GradientTriple<Self::Tensor>, NnError> {
-                let g = conv::conv2d_backward(input, weight, grad_out);
+                let g = HostConvolution::conv2d_backward(self, input, weight, grad_out, None);
+                Ok((g.input, g.weight, g.bias))
+            }
+
+            fn conv2d_relu_backward(
+                &self,
+                input: &Self::Tensor,
+                weight: &Self::Tensor,
+                relu_output: &Self::Tensor,
+                grad_relu_output: &Self::Tensor,
+            ) -> Result<GradientTriple<Self::Tensor>, NnError> {
+                let g = HostConvolution::conv2d_backward(
+                    self,
+                    input,
+                    weight,
+                    grad_relu_output,
+                    Some(relu_output),
+                );
                 Ok((g.input, g.weight, g.bias))
             }
 
@@ -235,3 +327,4 @@ macro_rules! host_layer_backend {
 
 host_layer_backend!(CpuBackend, f32);
 host_layer_backend!(CpuF64Backend, f64);
+host_layer_backend!(FastCpuBackend, f32);

@@ -48,6 +48,28 @@ pub trait LayerBackend {
         grad_out: &Self::Tensor,
     ) -> Result<GradientTriple<Self::Tensor>, NnError>;
 
+    /// `relu(conv2d(…))`, which a backend may fuse.
+    fn conv2d_relu(
+        &self,
+        input: &Self::Tensor,
+        weight: &Self::Tensor,
+        bias: &Self::Tensor,
+    ) -> Result<Self::Tensor, NnError> {
+        self.relu(&self.conv2d(input, weight, bias)?)
+    }
+    /// The gradients `(input, weight, bias)` of [`LayerBackend::conv2d_relu`] from its
+    /// output and the gradient there, which a backend may fuse.
+    fn conv2d_relu_backward(
+        &self,
+        input: &Self::Tensor,
+        weight: &Self::Tensor,
+        relu_output: &Self::Tensor,
+        grad_relu_output: &Self::Tensor,
+    ) -> Result<GradientTriple<Self::Tensor>, NnError> {
+        let grad = self.relu_backward(relu_output, grad_relu_output)?;
+        self.conv2d_backward(input, weight, &grad)
+    }
+
     fn relu(&self, input: &Self::Tensor) -> Result<Self::Tensor, NnError>;
     /// ReLU's backward from its output.
     fn relu_backward(

@@ -8,6 +8,7 @@
 
 pub mod architecture;
 pub mod cpu_layers;
+pub mod gemm_conv;
 pub mod kernels;
 pub mod layer_backend;
 pub mod network;

@@ -253,11 +253,10 @@ impl<B: LayerBackend> Network<B> {
             let out = match &node.op {
                 Op::Conv { .. } => {
                     let p = params.as_mut().expect("conv layers have parameters");
-                    let y = backend.conv2d(x, &p.weight, &p.bias)?;
                     match &mut p.batch_norm {
-                        None => y,
+                        None => backend.conv2d(x, &p.weight, &p.bias)?,
                         Some(bn) => {
-                            let r = backend.relu(&y)?;
+                            let r = backend.conv2d_relu(x, &p.weight, &p.bias)?;
                             match mode {
                                 Mode::Train => {
                                     bn.batches_tracked += 1;
@@ -321,17 +320,16 @@ impl<B: LayerBackend> Network<B> {
                     let p = self.layers[i]
                         .as_ref()
                         .expect("conv layers have parameters");
-                    let grad_conv = match (&p.batch_norm, &tape.saved[i]) {
-                        (None, _) => g,
+                    let (dx, dw, db) = match (&p.batch_norm, &tape.saved[i]) {
+                        (None, _) => backend.conv2d_backward(x, &p.weight, &g)?,
                         (Some(bn), Some((relu_out, stats))) => {
                             let (dr, dgamma, dbeta) =
                                 backend.batch_norm_backward(relu_out, &bn.gamma, stats, &g)?;
                             per_layer[i].extend([dgamma, dbeta]);
-                            backend.relu_backward(relu_out, &dr)?
+                            backend.conv2d_relu_backward(x, &p.weight, relu_out, &dr)?
                         }
                         (Some(_), None) => return Err(NnError::InferenceTape),
                     };
-                    let (dx, dw, db) = backend.conv2d_backward(x, &p.weight, &grad_conv)?;
                     // Parameter order is weight, bias, γ, β.
                     per_layer[i].splice(0..0, [dw, db]);
                     vec![dx]
