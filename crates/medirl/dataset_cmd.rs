@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use medirl_core::picture::Image;
-use medirl_core::CpuBackend;
+use medirl_core::FastCpuBackend;
 use medirl_data::dataset::{
     build_dataset, mechanism_totals, shard_stats, DatasetConfig, DatasetError, Progress,
     TEST_SHARD, TRAIN_SHARD,
@@ -336,7 +336,7 @@ fn export(args: ExportArgs) -> Result<()> {
     Ok(())
 }
 
-/// The test split's learnability (`medirl_data::learnability`), on the CPU reference.
+/// The test split's learnability (`medirl_data::learnability`), on the fast CPU path.
 fn learnability_of(args: &InspectArgs, test: &Path) -> Result<Option<Learnability>> {
     let mut set = read_training_set(test).map_err(user_error)?;
     if let Some(n) = args.learnability_samples {
@@ -350,7 +350,7 @@ fn learnability_of(args: &InspectArgs, test: &Path) -> Result<Option<Learnabilit
         "{spinner} learnability: {msg} ({elapsed})",
     )?);
     bar.enable_steady_tick(std::time::Duration::from_millis(200));
-    let backend = CpuBackend::new();
+    let backend = FastCpuBackend::new();
     let report = measure(&backend, &set, args.discount, args.iterations, |stage| {
         bar.set_message(stage.to_string())
     })?;
