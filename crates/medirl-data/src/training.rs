@@ -21,6 +21,9 @@ pub struct TrainingSet {
     /// Samples left out because their path starts in its own last cell (a loop back to
     /// the start), so that ending it at the first visit leaves no move.
     pub dropped_loops: usize,
+    /// The shard's format version; before version 3 its reads were not checked
+    /// ([`crate::shard::unchecked_notice`]).
+    pub format_version: u32,
 }
 
 /// Reads every sample of the shard at `path`. A demonstration that is not a chain of
@@ -94,6 +97,7 @@ pub fn read_training_set(path: &Path) -> Result<TrainingSet, ShardError> {
         cell_size_m: header.cell_size_m,
         truth,
         dropped_loops,
+        format_version: reader.version(),
     })
 }
 
