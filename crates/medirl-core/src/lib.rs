@@ -12,6 +12,7 @@ pub mod mdp;
 pub mod metrics;
 pub mod nn;
 pub mod picture;
+pub mod planner;
 pub mod problem;
 pub mod train;
 
