@@ -3,10 +3,12 @@
 
 use crate::input_error::InputError;
 use clap::Args;
+use medirl_data::dataset::apply_extrinsic_overrides;
 use medirl_data::pose::Transform;
 use medirl_data::sample::SampleConfig;
 use medirl_data::static_map::{EgoBox, MapConfig};
-use medirl_data::survey::TopicSelection;
+use medirl_data::survey::{Survey, TopicSelection};
+use std::path::Path;
 
 /// Wraps a library error (which already names file, channel and offset) as user input.
 pub fn user_error(e: impl std::fmt::Display) -> anyhow::Error {
@@ -39,6 +41,21 @@ impl InputArgs {
             pose_topic: self.pose_topic.clone(),
             base_frame: self.base_frame.clone(),
         }
+    }
+
+    /// Sets the `--extrinsic` overrides on a surveyed log, refusing (or noting) one for a
+    /// frame the log does not have.
+    pub fn apply_extrinsics(&self, found: &mut Survey, log: &Path) -> anyhow::Result<()> {
+        let unconfirmed =
+            apply_extrinsic_overrides(found, &self.selection(), &self.extrinsics, log)
+                .map_err(user_error)?;
+        for frame in unconfirmed {
+            eprintln!(
+                "note: --extrinsic {frame}: neither /tf_static nor the first cloud names this \
+                 frame; it applies only if another cloud topic is in it"
+            );
+        }
+        Ok(())
     }
 }
 

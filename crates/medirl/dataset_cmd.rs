@@ -127,7 +127,7 @@ fn build(args: BuildArgs) -> Result<()> {
     })
     .map_err(|e| match e {
         // The logs are the user's input; the shards and manifest being written are not.
-        DatasetError::Log(_) => user_error(e),
+        DatasetError::Log(_) | DatasetError::NoSamples(_) => user_error(e),
         other => anyhow::Error::new(other).context("writing the dataset"),
     })?;
     bar.finish_and_clear();
@@ -168,6 +168,9 @@ fn shard_paths(dir: &Path) -> Result<[PathBuf; 2]> {
     for p in &paths {
         if !p.is_file() {
             crate::input_bail!("{}: not a dataset (no {})", dir.display(), p.display());
+        }
+        if let Some(notice) = ShardReader::open(p).map_err(user_error)?.unchecked_notice() {
+            eprintln!("{notice}");
         }
     }
     Ok(paths)

@@ -1,6 +1,7 @@
 //! `medirl infer`: run trained weights on feature maps and write the reward and cost maps
 //! (`.npy`) and a colour picture of each cost map.
 
+use crate::data_args::user_error;
 use crate::input_error::input;
 use crate::npy::read_float_array;
 use crate::output::StagedDir;
@@ -8,6 +9,7 @@ use crate::select::NetworkBackendArgs;
 use crate::{input_bail, with_backend};
 use anyhow::{Context, Result};
 use clap::Args;
+use medirl_core::nn::architecture::{Graph, Op};
 use medirl_core::nn::weights::{self, Standardisation};
 use medirl_core::nn::{LayerBackend, Network, Shape4};
 use medirl_core::picture::Image;
@@ -96,6 +98,61 @@ fn read_features(path: &Path) -> Result<(Shape4, Vec<f32>, bool)> {
     ))
 }
 
+/// The smallest rows and columns a map may have for `graph`: every k×k conv needs at least
+/// k/2 cells along each axis at its scale (`ceil(n / 2^level)` after `level` poolings),
+/// or its zero padding would reach past a whole side of the map.
+fn min_map_size(graph: &Graph) -> usize {
+    let mut level = vec![0u32];
+    let mut min = 1;
+    for node in &graph.nodes {
+        let input = level[node.inputs[0]];
+        let own = match node.op {
+            Op::Conv { kernel_size, .. } => {
+                let half = kernel_size / 2;
+                if half > 0 {
+                    min = min.max((half - 1) * (1 << input) + 1);
+                }
+                input
+            }
+            Op::MaxPool2 => input + 1,
+            Op::Upsample2 { .. } => input.saturating_sub(1),
+            Op::Concat => input,
+        };
+        level.push(own);
+    }
+    min
+}
+
+/// Warns about each input channel whose mean lies more than 3 training standard deviations
+/// from the mean the network was trained on: features from another frame or scale (a map
+/// in the sensor frame puts the ground near −1.7 m, training data near 0).
+fn warn_on_unfamiliar_channels(features: &[f32], shape: Shape4, s: &Standardisation) {
+    let plane = shape.plane();
+    for c in 0..shape.channels {
+        let (sum, n) = features.chunks(plane).skip(c).step_by(shape.channels).fold(
+            (0f64, 0usize),
+            |(sum, n), p| {
+                (
+                    sum + p.iter().map(|&v| f64::from(v)).sum::<f64>(),
+                    n + p.len(),
+                )
+            },
+        );
+        let mean = sum / n.max(1) as f64;
+        let (trained, spread) = (f64::from(s.mean[c]), f64::from(s.std[c]));
+        let off = (mean - trained) / spread;
+        if off.abs() > 3.0 {
+            let name = s.channels.get(c).cloned().unwrap_or_else(|| format!("{c}"));
+            eprintln!(
+                "warning: channel {name}: mean {mean:.4} over the input, {off:.1} training \
+                 standard deviations from the mean it was trained on ({trained:.4} ± {spread:.4}); \
+                 the costs there mean little (a map in the sensor frame, not the vehicle's? \
+                 see docs/own-data.md)"
+            );
+        }
+    }
+}
+
 /// Cells of a demonstration, to draw.
 type Drawn = Vec<(usize, usize)>;
 
@@ -147,7 +204,11 @@ fn read_shard_features(
     path: &Path,
     standardisation: Option<&Standardisation>,
 ) -> Result<(Shape4, Vec<f32>, Vec<Drawn>)> {
-    let set = medirl_data::training::read_training_set(path).map_err(input(path.display()))?;
+    // The shard's errors name the file and sample already.
+    let set = medirl_data::training::read_training_set(path).map_err(user_error)?;
+    if let Some(notice) = medirl_data::shard::unchecked_notice(path, set.format_version) {
+        eprintln!("{notice}");
+    }
     check_trained_channels(path, &set.channel_names, standardisation)?;
     let d = &set.dataset;
     if d.maps.is_empty() {
@@ -193,9 +254,21 @@ fn infer_on<B: LayerBackend<Scalar = f32> + Backend>(backend: &B, args: &InferAr
             network.architecture().name
         );
     }
+    let min = min_map_size(network.graph());
+    if shape.height < min || shape.width < min {
+        input_bail!(
+            "{}: maps of {} × {} cells; {} (architecture {:?}) needs at least {min} × {min}",
+            source.display(),
+            shape.height,
+            shape.width,
+            args.weights.display(),
+            network.architecture().name
+        );
+    }
     // Raw features, as `dataset export` and the shards hold them: standardised as in
     // training.
     if let Some(s) = &standardisation {
+        warn_on_unfamiliar_channels(&features, shape, s);
         s.apply(&mut features, shape.plane());
     }
     let out = StagedDir::new(&args.out, args.force)?;

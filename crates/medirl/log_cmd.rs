@@ -34,9 +34,7 @@ pub fn run(command: LogCommand) -> Result<()> {
 fn inspect(args: InspectArgs) -> Result<()> {
     let log = Log::open(&args.log).map_err(user_error)?;
     let mut found = survey(&log, &args.input.selection()).map_err(user_error)?;
-    for (frame, t) in &args.input.extrinsics {
-        found.extrinsics.set_override(frame, *t);
-    }
+    args.input.apply_extrinsics(&mut found, &args.log)?;
     let trajectory = found.trajectory.as_ref().map(|t| {
         let (first, last) = t.span_ns().unwrap_or((0, 0));
         let mut length_m = 0.0;

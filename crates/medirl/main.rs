@@ -13,12 +13,13 @@ mod log_cmd;
 mod map_cmd;
 mod npy;
 mod output;
+mod plan;
 mod select;
 mod sim;
 mod solve;
 mod train;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use std::process::ExitCode;
 
 #[derive(Parser, Debug)]
@@ -40,12 +41,14 @@ enum Command {
     Infer(infer::InferArgs),
     /// Train a network by MaxEnt deep IRL from a TOML file.
     Train(train::TrainArgs),
+    /// The cheapest 8-connected path on a cost map: path.json and a picture.
+    Plan(plan::PlanArgs),
     /// Score trained weights on a shard against the handcrafted baseline: NLL, MHD, FNR.
     Evaluate(evaluate::EvaluateArgs),
     /// Inspect a log (MCAP file or rosbag2 directory).
     #[command(subcommand)]
     Log(log_cmd::LogCommand),
-    /// One static map from a log, as .npy + PNG per channel.
+    /// One static map from a log: features.npy (for infer) and .npy + PNG per channel.
     Map(map_cmd::MapCmdArgs),
     /// Build, inspect and export datasets of (static map, demonstration) samples.
     #[command(subcommand)]
@@ -60,19 +63,45 @@ enum Command {
     Sim(sim::SimCommand),
 }
 
+/// Lets every value of every flag be a negative number (`--at -1`, `--cell-size -0.25`),
+/// so it reaches the validation that says what the flag accepts instead of being taken
+/// for an unknown flag.
+fn accept_negative_numbers(command: clap::Command) -> clap::Command {
+    command
+        .mut_args(|arg| {
+            if arg.get_action().takes_values() {
+                arg.allow_negative_numbers(true)
+            } else {
+                arg
+            }
+        })
+        .mut_subcommands(accept_negative_numbers)
+}
+
+/// clap's error as one line: the message up to the first blank line (which names the
+/// missing arguments, for that error), without the usage footer.
+fn one_line(error: &clap::Error) -> String {
+    let rendered = error.render().to_string();
+    let lines: Vec<&str> = rendered
+        .lines()
+        .take_while(|l| !l.trim().is_empty())
+        .map(str::trim)
+        .collect();
+    if lines.is_empty() {
+        "error: invalid arguments".to_string()
+    } else {
+        lines.join(" ")
+    }
+}
+
 fn main() -> ExitCode {
-    let cli = match Cli::try_parse() {
+    let parsed = accept_negative_numbers(Cli::command())
+        .try_get_matches()
+        .and_then(|mut matches| Cli::from_arg_matches_mut(&mut matches));
+    let cli = match parsed {
         Ok(cli) => cli,
         Err(e) if e.use_stderr() => {
-            // One line naming the flag and value; clap's usage footer would make it four.
-            let rendered = e.render().to_string();
-            eprintln!(
-                "{}",
-                rendered
-                    .lines()
-                    .next()
-                    .unwrap_or("error: invalid arguments")
-            );
+            eprintln!("{}", one_line(&e));
             return ExitCode::from(2);
         }
         Err(e) => {
@@ -86,6 +115,7 @@ fn main() -> ExitCode {
         Command::Infer(args) => infer::run(args),
         Command::Train(args) => train::run(args),
         Command::Evaluate(args) => evaluate::run(args),
+        Command::Plan(args) => plan::run(args),
         Command::Log(command) => log_cmd::run(command),
         Command::Map(args) => map_cmd::run(args),
         Command::Dataset(command) => dataset_cmd::run(command),

@@ -33,13 +33,15 @@ pub struct MapCmdArgs {
 
 /// The channel as a picture: unseen cells grey for the statistics, viridis otherwise.
 pub fn channel_image(map: &StaticMap, channel: usize) -> Image {
-    let visibility = map.channel(2);
+    // A shard of other channels (fewer than three) has no visibility to grey out by.
+    let cells = map.rows * map.cols;
+    let visibility = (map.channels.len() >= 3 * cells).then(|| map.channel(2));
     let values: Vec<f32> = map
         .channel(channel)
         .iter()
-        .zip(visibility)
-        .map(|(&v, &seen)| {
-            if seen > 0.0 || channel >= 2 {
+        .enumerate()
+        .map(|(i, &v)| {
+            if channel >= 2 || visibility.is_none_or(|seen| seen[i] > 0.0) {
                 v
             } else {
                 f32::NAN
@@ -50,22 +52,30 @@ pub fn channel_image(map: &StaticMap, channel: usize) -> Image {
 }
 
 pub fn run(args: MapCmdArgs) -> Result<()> {
-    if !args.at.is_finite() {
-        crate::input_bail!("--at {}: must be a number of seconds", args.at);
+    if !(args.at >= 0.0 && args.at.is_finite()) {
+        crate::input_bail!(
+            "--at {}: must be a number of seconds ≥ 0 (after the first point cloud's stamp)",
+            args.at
+        );
     }
     let config = args.map.sample_config()?;
     let selection = args.input.selection();
     let log = Log::open(&args.log).map_err(user_error)?;
     let mut found = survey(&log, &selection).map_err(user_error)?;
-    for (frame, t) in &args.input.extrinsics {
-        found.extrinsics.set_override(frame, *t);
-    }
+    args.input.apply_extrinsics(&mut found, &args.log)?;
     let first_stamp = found.first_cloud.as_ref().map(|c| c.0).unwrap_or(0);
     let at_ns = first_stamp.saturating_add((args.at * 1e9) as i64);
     let mut warnings = found.warnings.clone();
     let map =
         map_at(&log, &found, &selection, &config, at_ns, &mut warnings).map_err(user_error)?;
     let out = StagedDir::new(&args.out, args.force)?;
+    // All channels in one [C][H][W] array, in the order dataset shards (and so the
+    // weights' standardisation) hold them: `infer --features DIR/features.npy` reads it.
+    out.write_npy(
+        "features.npy",
+        &[CHANNEL_NAMES.len(), map.rows, map.cols],
+        &map.channels,
+    )?;
     for (i, name) in CHANNEL_NAMES.iter().enumerate() {
         out.write_npy(
             &format!("{name}.npy"),

@@ -8,10 +8,13 @@ use medirl_gpu::{AdapterChoice, GpuBackend};
 /// The backend named on the command line.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum BackendKind {
+    /// The CPU reference.
     Cpu,
+    /// A GPU adapter (--adapter or MEDIRL_ADAPTER picks one); an error when none opens.
     Gpu,
-    /// The fastest available here: a hardware GPU, else a software adapter (lavapipe), else
-    /// the CPU reference (see docs/benchmarks.md).
+    /// Picked at run time. `solve` and `bench`: a GPU adapter when one opens (hardware
+    /// first, else a software one such as lavapipe), else the CPU reference. `train`,
+    /// `infer` and `evaluate`: a hardware GPU, else the CPU reference (docs/benchmarks.md).
     Auto,
 }
 
@@ -41,6 +44,12 @@ macro_rules! with_backend {
 /// (8 maps of 100×100, K = 150) in 230–330 ms against the CPU reference's 320 ms
 /// (docs/benchmarks.md), so it is the faster path there too.
 pub fn open(kind: BackendKind, adapter: Option<&str>) -> Result<AnyBackend> {
+    if let (BackendKind::Cpu, Some(name)) = (kind, adapter) {
+        crate::input_bail!(
+            "--adapter {name}: --backend cpu runs the CPU reference and opens no adapter \
+             (use --backend gpu or auto with --adapter)"
+        );
+    }
     let choice = AdapterChoice::from_flag_or_env(adapter);
     match kind {
         BackendKind::Cpu => Ok(AnyBackend::Cpu(CpuBackend::new())),
@@ -82,7 +91,8 @@ pub fn open_for_network(kind: BackendKind, adapter: Option<&str>) -> Result<AnyB
 #[derive(clap::Args, Debug)]
 pub struct NetworkBackendArgs {
     /// Where the network and the MDP run; auto takes a hardware GPU, else the CPU
-    /// reference (a software adapter runs the network slower than it here).
+    /// reference, passing over a software adapter (it runs the network slower) unless
+    /// --adapter names it.
     #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
     pub backend: BackendKind,
     /// Adapter name substring (also MEDIRL_ADAPTER) for --backend gpu/auto.

@@ -10,7 +10,7 @@ use crate::scan::Warnings;
 use crate::shard::{ShardError, ShardHeader, ShardReader, ShardSample, ShardWriter};
 use crate::split::is_test_sample;
 use crate::static_map::CHANNEL_NAMES;
-use crate::survey::{survey, TopicSelection};
+use crate::survey::{survey, Survey, TopicSelection};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use thiserror::Error;
@@ -59,6 +59,9 @@ pub enum DatasetError {
         file: PathBuf,
         source: std::io::Error,
     },
+    /// Every log was read, and none gave a sample: why, per log.
+    #[error("no samples: {0}")]
+    NoSamples(String),
 }
 
 /// What one log contributed.
@@ -104,6 +107,119 @@ pub enum Progress<'a> {
     Sample { train: u64, test: u64 },
 }
 
+/// Sets `--extrinsic` overrides on a surveyed log. An override for a frame the log never
+/// names — neither the frame of its clouds nor one in `/tf_static` — would do nothing, so
+/// it is refused when the log has a single cloud topic; with several, only the first
+/// cloud is decoded here, and another topic's frame may still need it: those frames are
+/// returned, for a note.
+pub fn apply_extrinsic_overrides(
+    found: &mut Survey,
+    selection: &TopicSelection,
+    overrides: &[(String, Transform)],
+    file: &Path,
+) -> Result<Vec<String>, LogError> {
+    let mut known = found.extrinsics.frames();
+    let cloud_frame = found.first_cloud.as_ref().map(|c| c.1.clone());
+    known.extend(cloud_frame.clone());
+    let cloud_topics = found
+        .channels
+        .iter()
+        .filter(|c| c.kind.is_cloud() && selection.reads_cloud(&c.topic))
+        .count();
+    let mut unconfirmed = Vec::new();
+    for (frame, t) in overrides {
+        if !known.contains(frame) {
+            if cloud_topics > 1 {
+                unconfirmed.push(frame.clone());
+            } else {
+                return Err(LogError::Invalid {
+                    file: file.to_path_buf(),
+                    problem: format!(
+                        "--extrinsic {frame}: the log has no frame `{frame}`: its clouds are in `{}`, \
+                         /tf_static places [{}] (frame names are case-sensitive)",
+                        cloud_frame.as_deref().unwrap_or("?"),
+                        found.extrinsics.frames().join(", ")
+                    ),
+                });
+            }
+        }
+        found.extrinsics.set_override(frame, *t);
+    }
+    Ok(unconfirmed)
+}
+
+/// Refuses a log no sample can come from before it is read a second time: one without
+/// poses of the vehicle (naming what was looked for), or whose clouds do not reach the
+/// vehicle frame.
+fn check_samples_possible(
+    found: &Survey,
+    selection: &TopicSelection,
+    file: &Path,
+) -> Result<(), LogError> {
+    let invalid = |problem: String| LogError::Invalid {
+        file: file.to_path_buf(),
+        problem,
+    };
+    let base = &selection.base_frame;
+    if found.trajectory.is_none() {
+        let looked_for = match &selection.pose_topic {
+            Some(topic) => format!("poses on --pose-topic {topic}"),
+            None => format!(
+                "a nav_msgs/msg/Odometry or geometry_msgs/msg/PoseStamped channel, or \
+                 transforms (tf2_msgs/msg/TFMessage, foxglove.FrameTransform) on a topic \
+                 other than /tf_static with child frame `{base}` (--base-frame)"
+            ),
+        };
+        let channels: Vec<String> = found
+            .channels
+            .iter()
+            .map(|c| format!("{} ({})", c.topic, c.schema))
+            .collect();
+        return Err(invalid(format!(
+            "no pose source, so no demonstrations: looked for {looked_for}; channels: [{}]",
+            channels.join(", ")
+        )));
+    }
+    if let Some((_, frame, _)) = &found.first_cloud {
+        if found.extrinsics.lookup(frame).is_none() {
+            return Err(invalid(format!(
+                "no cloud reaches the vehicle frame `{base}`: the clouds are in `{frame}`, and \
+                 /tf_static has no chain from it to `{base}` (it places [{}]); pass \
+                 --extrinsic {frame}=x,y,z,roll,pitch,yaw (the sensor's pose in the vehicle \
+                 frame) or --base-frame",
+                found.extrinsics.frames().join(", ")
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Why a log that was read gave no sample, from its counts.
+fn why_no_samples(counts: &SampleCounts, config: &SampleConfig) -> String {
+    let length = config.demo.length_m;
+    if counts.candidates == 0 {
+        return "no sample start on its trajectory".into();
+    }
+    if counts.dropped_trajectory_ends == counts.candidates {
+        return format!(
+            "every trajectory too short: each of its {} sample start(s) has less than \
+             --demo-length {length} m of driving after it",
+            counts.candidates
+        );
+    }
+    format!(
+        "of {} sample start(s), {} have less than --demo-length {length} m of driving after \
+         them, {} leave the grid before --min-demo-length {} m, {} loop back to their goal, \
+         {} have no scan in their window (--window-before/--window-after)",
+        counts.candidates,
+        counts.dropped_trajectory_ends,
+        counts.dropped_leaves_grid,
+        config.demo.min_length_m,
+        counts.dropped_loops_to_goal,
+        counts.dropped_no_scans
+    )
+}
+
 /// Builds a dataset into `out_dir` (which must exist). On error the shards being written
 /// are removed, so `out_dir` holds no half-written shard.
 pub fn build_dataset(
@@ -126,9 +242,13 @@ pub fn build_dataset(
         progress(Progress::Surveying(path));
         let log = Log::open(path)?;
         let mut found = survey(&log, &config.selection)?;
-        for (frame, t) in &config.extrinsic_overrides {
-            found.extrinsics.set_override(frame, *t);
-        }
+        apply_extrinsic_overrides(
+            &mut found,
+            &config.selection,
+            &config.extrinsic_overrides,
+            path,
+        )?;
+        check_samples_possible(&found, &config.selection, path)?;
         let mut warnings = found.warnings.clone();
         let source_log = path
             .file_name()
@@ -206,6 +326,13 @@ pub fn build_dataset(
             ground_truth: truth_report,
             warnings,
         });
+    }
+    if train.is_empty() && test.is_empty() {
+        let why: Vec<String> = reports
+            .iter()
+            .map(|r| format!("{}: {}", r.log, why_no_samples(&r.samples, &config.sample)))
+            .collect();
+        return Err(DatasetError::NoSamples(why.join("; ")));
     }
     let report = BuildReport {
         format_version: crate::shard::VERSION,

@@ -1,5 +1,5 @@
 //! End to end: synthetic logs written with the mcap writer → survey → samples, and the
-//! real nuScenes sweep when `/work/shared/data/real` (or `../shared/data/real`) exists.
+//! real nuScenes sweep when `../shared/data/real` (from the workspace root) exists.
 
 use medirl_core::Cell;
 use medirl_data::log::Log;
@@ -132,21 +132,18 @@ fn every_layout_of_the_same_cloud_gives_the_same_map() {
     assert_eq!(map_for(CloudEncoding::Foxglove), reference, "foxglove");
 }
 
+/// `../shared/data/real` from the workspace root (two levels above this crate), if there.
 fn real_dir() -> Option<PathBuf> {
-    [
-        "/work/shared/data/real",
-        "../shared/data/real",
-        "../../../shared/data/real",
-    ]
-    .iter()
-    .map(PathBuf::from)
-    .find(|p| p.join("nus_hdl32e_pc2_ros2.mcap").is_file())
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real");
+    dir.join("nus_hdl32e_pc2_ros2.mcap")
+        .is_file()
+        .then_some(dir)
 }
 
 #[test]
 fn the_real_sweep_is_a_street_with_ground_near_minus_1_8_m() {
     let Some(dir) = real_dir() else {
-        println!("skipping: the real sweep (shared/data/real) is not here");
+        println!("skipping: the real sweep is not at ../shared/data/real from the workspace root");
         return;
     };
     let mut maps = Vec::new();
