@@ -66,6 +66,13 @@ fn fast_cpu() -> AnyBackend {
 /// and a training step several times faster than lavapipe, Mesa's software Vulkan
 /// (docs/benchmarks.md). It says on stderr what it chose.
 pub fn open(kind: BackendKind, adapter: Option<&str>) -> Result<AnyBackend> {
+    if let (BackendKind::Cpu | BackendKind::CpuReference, Some(name)) = (kind, adapter) {
+        crate::input_bail!(
+            "--adapter {name}: --backend {} runs on the CPU and opens no adapter \
+             (use --backend gpu or auto with --adapter)",
+            if kind == BackendKind::Cpu { "cpu" } else { "cpu-reference" }
+        );
+    }
     let choice = AdapterChoice::from_flag_or_env(adapter);
     match kind {
         BackendKind::Cpu => Ok(fast_cpu()),
@@ -105,7 +112,7 @@ pub fn open(kind: BackendKind, adapter: Option<&str>) -> Result<AnyBackend> {
 #[derive(clap::Args, Debug)]
 pub struct NetworkBackendArgs {
     /// Where the network and the MDP run; auto takes a hardware GPU, else the fast CPU
-    /// path (a software adapter runs both slower than it here).
+    /// path, passing over a software adapter (it runs both slower) unless --adapter names it.
     #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
     pub backend: BackendKind,
     /// Adapter name substring (also MEDIRL_ADAPTER) for --backend gpu/auto.

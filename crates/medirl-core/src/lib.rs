@@ -14,6 +14,7 @@ pub mod mdp_simd;
 pub mod metrics;
 pub mod nn;
 pub mod picture;
+pub mod planner;
 pub mod problem;
 pub mod simd;
 pub mod train;
