@@ -10,7 +10,7 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use medirl_core::nn::{LayerBackend, Shape4};
-use medirl_core::CpuBackend;
+use medirl_core::{CpuBackend, FastCpuBackend};
 use medirl_gpu::{AdapterChoice, GpuBackend};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -76,6 +76,7 @@ fn bench_layers(c: &mut Criterion) {
     let input = Shape4::new(maps, channels, size, size);
     let weight = Shape4::new(channels, channels, kernel, kernel);
     bench_backend(c, "cpu", &CpuBackend::new(), input, weight);
+    bench_backend(c, "cpu-fast", &FastCpuBackend::new(), input, weight);
     match GpuBackend::new(&AdapterChoice::from_flag_or_env(None)) {
         Ok(gpu) => bench_backend(c, "gpu", &gpu, input, weight),
         Err(e) => eprintln!("no GPU adapter ({e}): GPU layer benchmarks skipped"),

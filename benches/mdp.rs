@@ -6,7 +6,7 @@
 //! `cargo bench --bench mdp`; `MEDIRL_BENCH_MAPS` and `MEDIRL_BENCH_SIZE` change the batch.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use medirl_core::{Backend, CpuBackend, GridShape, MapTask, ProblemSpec};
+use medirl_core::{Backend, CpuBackend, FastCpuBackend, GridShape, MapTask, ProblemSpec};
 use medirl_gpu::{AdapterChoice, GpuBackend};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -56,6 +56,10 @@ fn bench_mdp(c: &mut Criterion) {
     group.bench_function(BenchmarkId::new("cpu", &label), |b| {
         b.iter(|| cpu.soft_value_iteration(&problem, &r).unwrap())
     });
+    let fast = FastCpuBackend::new();
+    group.bench_function(BenchmarkId::new("cpu-fast", &label), |b| {
+        b.iter(|| fast.soft_value_iteration(&problem, &r).unwrap())
+    });
     let gpu = GpuBackend::new(&AdapterChoice::from_flag_or_env(None)).ok();
     if let Some(gpu) = &gpu {
         let gp = gpu.prepare(&spec).unwrap();
@@ -83,6 +87,9 @@ fn bench_mdp(c: &mut Criterion) {
     group.throughput(Throughput::Bytes(cells * 48));
     group.bench_function(BenchmarkId::new("cpu", &label), |b| {
         b.iter(|| cpu.expected_visitation(&problem, &policy).unwrap())
+    });
+    group.bench_function(BenchmarkId::new("cpu-fast", &label), |b| {
+        b.iter(|| fast.expected_visitation(&problem, &policy).unwrap())
     });
     if let Some(gpu) = &gpu {
         let gp = gpu.prepare(&spec).unwrap();

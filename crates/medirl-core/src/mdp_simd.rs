@@ -9,7 +9,8 @@
 //! off the grid contributes; the two border cells a row's loop passes over are reset after
 //! each sweep. The forward step is a gather from planes of inflow weights laid out per move
 //! and per receiving cell. Sums run in the reference's move order, so the forward pass
-//! rounds exactly as the reference does and soft VI differs only by exp and ln's accuracy.
+//! rounds exactly as the reference does; soft VI differs by exp and ln's accuracy and, on
+//! the AVX paths, by fused multiply-adds.
 
 // Lane loops index several fixed-width arrays by one lane index: the form that compiles
 // to one vector instruction per line.
@@ -17,7 +18,7 @@
 
 use crate::grid::{GridShape, MOVE_COUNT, MOVE_DELTAS, MOVE_LENGTHS};
 use crate::multiversion;
-use crate::simd::{exp_nonpositive, ln_at_least_one, CpuPath};
+use crate::simd::{exp_nonpositive, ln_at_least_one, madd, CpuPath};
 use std::cell::RefCell;
 
 /// A map's padded layout.
@@ -89,7 +90,7 @@ fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
 
 /// One sweep over `[begin, end)`: `next = logsumexp_a(len_a·r + γ·V(· + offset_a))`.
 #[inline(always)]
-fn sweep_kernel<const LANES: usize>(
+fn sweep_kernel<const LANES: usize, const FMA: bool>(
     current: &[f32],
     next: &mut [f32],
     reward: &[f32],
@@ -106,7 +107,7 @@ fn sweep_kernel<const LANES: usize>(
     let reward = &reward[begin..end];
     let cell = |i: usize, q: &mut [f32]| {
         for a in 0..MOVE_COUNT {
-            q[a] = lengths[a] * reward[i] + discount * sources[a][i];
+            q[a] = madd::<FMA>(lengths[a], reward[i], discount * sources[a][i]);
         }
     };
     let mut i = 0;
@@ -116,7 +117,7 @@ fn sweep_kernel<const LANES: usize>(
         for a in 0..MOVE_COUNT {
             let v: &[f32; LANES] = sources[a][i..i + LANES].try_into().expect("LANES values");
             for l in 0..LANES {
-                q[a][l] = lengths[a] * r[l] + discount * v[l];
+                q[a][l] = madd::<FMA>(lengths[a], r[l], discount * v[l]);
             }
         }
         let mut m = [f32::NEG_INFINITY; LANES];
@@ -132,12 +133,12 @@ fn sweep_kernel<const LANES: usize>(
         let mut sum = [0.0f32; LANES];
         for qa in &q {
             for l in 0..LANES {
-                sum[l] += exp_nonpositive(qa[l] - m[l]);
+                sum[l] += exp_nonpositive::<FMA>(qa[l] - m[l]);
             }
         }
         let o: &mut [f32; LANES] = (&mut out[i..i + LANES]).try_into().expect("LANES values");
         for l in 0..LANES {
-            o[l] = m[l] + ln_at_least_one(sum[l]);
+            o[l] = m[l] + ln_at_least_one::<FMA>(sum[l]);
         }
         i += LANES;
     }
@@ -148,8 +149,8 @@ fn sweep_kernel<const LANES: usize>(
         if m == f32::NEG_INFINITY {
             m = 0.0;
         }
-        let sum: f32 = q.iter().map(|&x| exp_nonpositive(x - m)).sum();
-        out[i] = m + ln_at_least_one(sum);
+        let sum: f32 = q.iter().map(|&x| exp_nonpositive::<FMA>(x - m)).sum();
+        out[i] = m + ln_at_least_one::<FMA>(sum);
     }
 }
 
@@ -189,18 +190,25 @@ pub fn soft_value_iteration(
         current.fill(f32::NEG_INFINITY);
         next.fill(f32::NEG_INFINITY);
         current[goal] = 0.0;
-        for _ in 0..iterations {
+        let goal_row = goal / p.stride;
+        for sweep_index in 0..iterations {
+            // V_{t+1} is finite only within t + 1 rows of the goal: sweep that band (the
+            // rows outside stay −∞ in both buffers, as the full sweep would leave them).
+            let lo = goal_row.saturating_sub(sweep_index + 1).max(1);
+            let hi = (goal_row + sweep_index + 1).min(p.height);
+            let band_begin = (lo * p.stride + 1).max(begin);
+            let band_end = ((hi + 1) * p.stride - 1).min(end);
             sweep(
                 path,
                 current,
                 next,
                 reward_padded,
                 &offsets,
-                begin,
-                end,
+                band_begin,
+                band_end,
                 discount,
             );
-            for row in 1..=p.height {
+            for row in lo..=hi {
                 next[row * p.stride] = f32::NEG_INFINITY;
                 next[row * p.stride + p.stride - 1] = f32::NEG_INFINITY;
             }
@@ -213,7 +221,7 @@ pub fn soft_value_iteration(
 
 /// One forward step over `[begin, end)`: `next = γ·Σ_a D(· − offset_a)·w_a`.
 #[inline(always)]
-fn forward_step_kernel<const LANES: usize>(
+fn forward_step_kernel<const LANES: usize, const FMA: bool>(
     current: &[f32],
     next: &mut [f32],
     weights: &[f32],
@@ -266,7 +274,7 @@ multiversion!(fn forward_step(
 
 /// `total += current`, lane-wise.
 #[inline(always)]
-fn accumulate_kernel<const LANES: usize>(total: &mut [f32], current: &[f32]) {
+fn accumulate_kernel<const LANES: usize, const FMA: bool>(total: &mut [f32], current: &[f32]) {
     let mut t = total.chunks_exact_mut(LANES);
     let mut c = current.chunks_exact(LANES);
     for (t, c) in (&mut t).zip(&mut c) {
@@ -322,10 +330,23 @@ pub fn expected_visitation(
         current.fill(0.0);
         next.fill(0.0);
         current[start] = 1.0;
-        for _ in 0..iterations {
+        let start_row = start / p.stride;
+        // After t steps the mass lies within t rows of the start: step and accumulate that
+        // band only (the rows outside hold zeros in both buffers).
+        let band = |rows: usize| {
+            let lo = start_row.saturating_sub(rows).max(1);
+            let hi = (start_row + rows).min(p.height);
+            (
+                (lo * p.stride + 1).max(begin),
+                ((hi + 1) * p.stride - 1).min(end),
+            )
+        };
+        for step in 0..iterations {
             current[goal_padded] = 0.0;
-            accumulate(path, occupancy, current);
-            forward_step(path, current, next, weights, &offsets, begin, end, discount);
+            let (lo, hi) = band(step);
+            accumulate(path, &mut occupancy[lo..hi], &current[lo..hi]);
+            let (lo, hi) = band(step + 1);
+            forward_step(path, current, next, weights, &offsets, lo, hi, discount);
             std::mem::swap(&mut current, &mut next);
         }
         p.copy_out(occupancy, visitation);

@@ -1,10 +1,10 @@
 //! Which vector instructions the fast CPU path runs with, detected at run time, and the
 //! vectorised `exp` and `ln` its MDP kernels use.
 //!
-//! The kernels are written once as plain loops over fixed-width lane arrays and compiled
-//! three times: inside an `avx512f` function, inside an `avx2,fma` function and without
-//! extra features (the portable path, which the compiler may still vectorise with the
-//! target's baseline, SSE2 on x86_64). [`CpuPath::detect`] picks the widest the processor
+//! The kernels are written once as plain loops over 16-lane arrays and compiled three
+//! times: inside an `avx512f` function, inside an `avx2,fma` function and without extra
+//! features (the portable path, which the compiler still vectorises with the target's
+//! baseline, SSE2 on x86_64). [`CpuPath::detect`] picks the widest the processor
 //! has; the result is the same numbers on every path up to the rounding of a sum.
 
 use std::fmt;
@@ -12,9 +12,9 @@ use std::fmt;
 /// The instruction set a fast CPU kernel runs with.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum CpuPath {
-    /// 512-bit vectors (AVX-512F), 16 f32 lanes.
+    /// 512-bit vectors (AVX-512F).
     Avx512,
-    /// 256-bit vectors with fused multiply-add (AVX2 + FMA), 8 f32 lanes.
+    /// 256-bit vectors with fused multiply-add (AVX2 + FMA).
     Avx2,
     /// No extra instruction set: portable code only.
     Scalar,
@@ -74,8 +74,10 @@ impl fmt::Display for CpuPath {
 }
 
 /// Defines `$name(path, args…)`, which runs the `#[inline(always)]` kernel
-/// `$kernel::<LANES>(args…)` compiled for `path`: the same source under each feature set
-/// (16 lanes for AVX-512, 8 for AVX2, 4 for the portable path).
+/// `$kernel::<LANES, FMA>(args…)` compiled for `path`: the same source under each feature
+/// set, in blocks of 16 lanes (one AVX-512 register, two AVX2 ones, four SSE2 ones: LLVM
+/// leaves 8-lane blocks scalar under AVX2), with fused multiply-adds on the AVX paths,
+/// where [`madd`] is one instruction rather than a library call.
 #[macro_export]
 #[doc(hidden)]
 macro_rules! multiversion {
@@ -86,13 +88,13 @@ macro_rules! multiversion {
             #[allow(clippy::too_many_arguments)]
             #[target_feature(enable = "avx512f,avx2,fma")]
             unsafe fn avx512($($arg: $ty),*) {
-                $kernel::<16>($($arg),*)
+                $kernel::<16, true>($($arg),*)
             }
             #[cfg(target_arch = "x86_64")]
             #[allow(clippy::too_many_arguments)]
             #[target_feature(enable = "avx2,fma")]
             unsafe fn avx2($($arg: $ty),*) {
-                $kernel::<8>($($arg),*)
+                $kernel::<16, true>($($arg),*)
             }
             match path {
                 // SAFETY: a `CpuPath` other than `Scalar` is only used after
@@ -102,35 +104,55 @@ macro_rules! multiversion {
                 // SAFETY: as above.
                 #[cfg(target_arch = "x86_64")]
                 $crate::simd::CpuPath::Avx2 => unsafe { avx2($($arg),*) },
-                _ => $kernel::<4>($($arg),*),
+                _ => $kernel::<16, false>($($arg),*),
             }
         }
     };
 }
 
+/// `a·b + c`, fused (one rounding) when `FMA`.
+#[inline(always)]
+pub fn madd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
+    if FMA {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
+    }
+}
+
 /// `eˣ` for `x ≤ 0` (and −∞ → 0), lane-wise, branch-free so that it vectorises.
 ///
-/// Cody–Waite reduction `x = n·ln 2 + r`, `|r| ≤ ln 2 / 2`, and Cephes' degree-6 polynomial
+/// Cody–Waite reduction `x = n·ln 2 + r`, `|r| ≤ ln 2 / 2` (n rounded to nearest), and
+/// Cephes' degree-6 polynomial
 /// for `eʳ`; the result is `2ⁿ·eʳ` built from the exponent bits. Inputs below −87.3 give 0
 /// (their true value is below f32's smallest normal number). Maximum relative error against
-/// f64 `exp` at 10⁶ points of `[−87, 0]`: 8.2e-8, about 1.4 ulp (test `exp_and_ln_accuracy`).
+/// f64 `exp` at 10⁶ points of `[−87, 0]`: 8.3e-8, about 1.4 ulp, with or without fused
+/// multiply-adds (test `exp_and_ln_accuracy`).
 #[inline(always)]
-pub fn exp_nonpositive(x: f32) -> f32 {
+pub fn exp_nonpositive<const FMA: bool>(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const LN2_HI: f32 = 0.693_359_4;
     const LN2_LO: f32 = -2.121_944_4e-4;
+    // 1.5·2²³: adding it rounds to an integer held in the low mantissa bits, which gives
+    // n and 2ⁿ with float and integer adds only (a float-to-int cast does not vectorise).
+    const ROUND: f32 = 12_582_912.0;
     let underflow = x < -87.3;
-    let x = x.max(-87.3);
-    let n = (x * LOG2E + 0.5).floor();
-    let r = x - n * LN2_HI - n * LN2_LO;
+    let x = if underflow { -87.3 } else { x };
+    let shifted = madd::<FMA>(x, LOG2E, ROUND);
+    let n = shifted - ROUND;
+    let exponent = shifted
+        .to_bits()
+        .wrapping_sub(ROUND.to_bits())
+        .wrapping_add(127);
+    let r = madd::<FMA>(-n, LN2_LO, madd::<FMA>(-n, LN2_HI, x));
     let mut p = 1.987_569_1e-4f32;
-    p = p * r + 1.398_199_9e-3;
-    p = p * r + 8.333_452e-3;
-    p = p * r + 4.166_579_6e-2;
-    p = p * r + 1.666_666_5e-1;
-    p = p * r + 5.000_000_1e-1;
-    let er = p * r * r + r + 1.0;
-    let scale = f32::from_bits((((n as i32) + 127) as u32) << 23);
+    p = madd::<FMA>(p, r, 1.398_199_9e-3);
+    p = madd::<FMA>(p, r, 8.333_452e-3);
+    p = madd::<FMA>(p, r, 4.166_579_6e-2);
+    p = madd::<FMA>(p, r, 1.666_666_5e-1);
+    p = madd::<FMA>(p, r, 5.000_000_1e-1);
+    let er = madd::<FMA>(p, r * r, r) + 1.0;
+    let scale = f32::from_bits(exponent << 23);
     if underflow {
         0.0
     } else {
@@ -145,7 +167,7 @@ pub fn exp_nonpositive(x: f32) -> f32 {
 /// for `ln m`. Maximum error against f64 `ln` at 10⁶ points of `[1, 8]`: 8.1e-8 (relative;
 /// absolute below ln x = 10⁻³) (test `exp_and_ln_accuracy`).
 #[inline(always)]
-pub fn ln_at_least_one(x: f32) -> f32 {
+pub fn ln_at_least_one<const FMA: bool>(x: f32) -> f32 {
     const SQRT_HALF: f32 = std::f32::consts::FRAC_1_SQRT_2;
     let bits = x.to_bits();
     let mut e = ((bits >> 23) as i32 - 126) as f32;
@@ -157,18 +179,18 @@ pub fn ln_at_least_one(x: f32) -> f32 {
     let t = m - 1.0;
     let z = t * t;
     let mut p = 7.037_683_6e-2f32;
-    p = p * t - 1.151_461e-1;
-    p = p * t + 1.167_699_9e-1;
-    p = p * t - 1.242_014_1e-1;
-    p = p * t + 1.424_932_3e-1;
-    p = p * t - 1.666_805_8e-1;
-    p = p * t + 2.000_071_4e-1;
-    p = p * t - 2.499_999_4e-1;
-    p = p * t + 3.333_333e-1;
+    p = madd::<FMA>(p, t, -1.151_461e-1);
+    p = madd::<FMA>(p, t, 1.167_699_9e-1);
+    p = madd::<FMA>(p, t, -1.242_014_1e-1);
+    p = madd::<FMA>(p, t, 1.424_932_3e-1);
+    p = madd::<FMA>(p, t, -1.666_805_8e-1);
+    p = madd::<FMA>(p, t, 2.000_071_4e-1);
+    p = madd::<FMA>(p, t, -2.499_999_4e-1);
+    p = madd::<FMA>(p, t, 3.333_333e-1);
     let mut y = p * t * z;
-    y += e * -2.121_944_4e-4;
-    y += -0.5 * z;
-    let ln = t + y + e * 0.693_359_4;
+    y = madd::<FMA>(e, -2.121_944_4e-4, y);
+    y = madd::<FMA>(-0.5, z, y);
+    let ln = madd::<FMA>(e, 0.693_359_4, t + y);
     if x == 0.0 {
         f32::NEG_INFINITY
     } else {
@@ -182,6 +204,14 @@ mod tests {
 
     #[test]
     fn exp_and_ln_accuracy() {
+        check_exp_and_ln::<false>();
+        check_exp_and_ln::<true>();
+    }
+
+    /// Both forms (separate and fused multiply-adds) to the accuracy the docs state.
+    fn check_exp_and_ln<const FMA: bool>() {
+        let exp_nonpositive = exp_nonpositive::<FMA>;
+        let ln_at_least_one = ln_at_least_one::<FMA>;
         let mut worst_exp = 0.0f64;
         for i in 0..=1_000_000 {
             let x = -87.0 * i as f32 / 1e6;

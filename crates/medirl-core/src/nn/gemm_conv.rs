@@ -139,17 +139,38 @@ impl Geometry {
         padded
     }
 
-    /// Fills `columns` (`depth × tile_len`) with the im2col tile of rows `y0..y1` of map
-    /// `n` from the padded batch of `channels` channels.
-    fn im2col(&self, padded: &[f32], n: usize, y0: usize, y1: usize, columns: &mut [f32]) {
+    /// The im2col matrix (`depth × tile_len`) of rows `y0..y1` of map `n` of the padded
+    /// batch, and its row stride. A 1×1 kernel reads the batch in place; larger kernels
+    /// copy the taps' runs into `columns`.
+    fn im2col<'a>(
+        &self,
+        padded: &'a [f32],
+        n: usize,
+        y0: usize,
+        y1: usize,
+        columns: &'a mut [f32],
+    ) -> (&'a [f32], usize) {
         let k = self.kernel;
         let len = (y1 - y0) * self.padded_width;
+        let map = n * self.in_channels * self.padded_plane;
+        if k == 1 {
+            return (&padded[map + y0 * self.padded_width..], self.padded_plane);
+        }
         for (row, dst) in columns.chunks_exact_mut(len).enumerate() {
             let (i, tap) = (row / (k * k), row % (k * k));
             let (ky, kx) = (tap / k, tap % k);
-            let start =
-                (n * self.in_channels + i) * self.padded_plane + (y0 + ky) * self.padded_width + kx;
+            let start = map + i * self.padded_plane + (y0 + ky) * self.padded_width + kx;
             dst.copy_from_slice(&padded[start..start + len]);
+        }
+        (columns, len)
+    }
+
+    /// Scratch values [`Geometry::im2col`] needs for a tile of `len` columns.
+    fn columns_len(&self, len: usize) -> usize {
+        if self.kernel == 1 {
+            0
+        } else {
+            self.depth() * len
         }
     }
 }
@@ -241,8 +262,8 @@ fn convolve_padded(
         let y0 = tile * g.rows_per_tile;
         let y1 = (y0 + g.rows_per_tile).min(g.height);
         let len = (y1 - y0) * g.padded_width;
-        with_thread_buffer(&COLUMNS, depth * len, |columns| {
-            g.im2col(padded, n, y0, y1, columns);
+        with_thread_buffer(&COLUMNS, g.columns_len(len), |columns| {
+            let (columns, columns_rs) = g.im2col(padded, n, y0, y1, columns);
             with_thread_buffer(&TILE, g.out_channels * len, |tile_out| {
                 matmul(
                     g.out_channels,
@@ -255,7 +276,7 @@ fn convolve_padded(
                     depth,
                     1,
                     columns,
-                    len,
+                    columns_rs,
                     1,
                 );
                 let target = target;
@@ -403,8 +424,8 @@ pub fn conv2d_backward(
                 let y0 = tile * g.rows_per_tile;
                 let y1 = (y0 + g.rows_per_tile).min(g.height);
                 let len = (y1 - y0) * g.padded_width;
-                with_thread_buffer(&COLUMNS, depth * len, |columns| {
-                    g.im2col(&padded_input, n, y0, y1, columns);
+                with_thread_buffer(&COLUMNS, g.columns_len(len), |columns| {
+                    let (columns, columns_rs) = g.im2col(&padded_input, n, y0, y1, columns);
                     // dY of rows y0..y1 in the padded-width layout: the padded plane from
                     // (y0 + p, p) on, whose border columns hold the zeros that cancel the
                     // discarded columns of the tile.
@@ -422,7 +443,7 @@ pub fn conv2d_backward(
                         1,
                         columns,
                         1,
-                        len,
+                        columns_rs,
                     );
                 });
             }
