@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # CPU time one `medirl bench mdp` batch costs the process (user + system), a figure that
 # moves less than wall time on a shared machine: (CPU of 7 repeats − CPU of 1) / 6.
-# Usage: scripts/cpu_ms_per_batch.sh gpu|cpu [more bench mdp flags]. Used by docs/benchmarks.md.
+# Usage: scripts/cpu_ms_per_batch.sh gpu|cpu|cpu-reference [more bench mdp flags]. Used by docs/benchmarks.md.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"

@@ -92,7 +92,7 @@ fn a_thousand_ms_fcn_steps_do_not_grow_the_heap() {
         ..TrainConfig::default()
     };
     let mut trainer = Trainer::new(&backend, config, 2).unwrap();
-    let mut step = |trainer: &mut Trainer<FastCpuBackend>| {
+    let step = |trainer: &mut Trainer<FastCpuBackend>| {
         PEAK.store(LIVE.load(Ordering::Relaxed), Ordering::Relaxed);
         trainer.epoch(&backend, &data, |_| {}).unwrap();
         (LIVE.load(Ordering::Relaxed), PEAK.load(Ordering::Relaxed))

@@ -150,7 +150,7 @@ pub fn exp_nonpositive<const FMA: bool>(x: f32) -> f32 {
     p = madd::<FMA>(p, r, 8.333_452e-3);
     p = madd::<FMA>(p, r, 4.166_579_6e-2);
     p = madd::<FMA>(p, r, 1.666_666_5e-1);
-    p = madd::<FMA>(p, r, 5.000_000_1e-1);
+    p = madd::<FMA>(p, r, 0.5);
     let er = madd::<FMA>(p, r * r, r) + 1.0;
     let scale = f32::from_bits(exponent << 23);
     if underflow {

@@ -237,7 +237,15 @@ fn matmul(
 struct SharedOut(*mut f32);
 // SAFETY: every task writes a disjoint set of indices (its own rows of every plane).
 unsafe impl Send for SharedOut {}
+// SAFETY: as above.
 unsafe impl Sync for SharedOut {}
+
+impl SharedOut {
+    /// The address `offset` values in (a method, so closures capture the whole wrapper).
+    fn at(&self, offset: usize) -> *mut f32 {
+        self.0.wrapping_add(offset)
+    }
+}
 
 /// The convolution of an already padded batch: `out[n][o] = bias[o] + Σ W · x`, with the
 /// ReLU applied when `relu`; `weight` is `[out][in][k][k]` (rows of length `depth`).
@@ -279,7 +287,6 @@ fn convolve_padded(
                     columns_rs,
                     1,
                 );
-                let target = target;
                 for o in 0..g.out_channels {
                     let b = bias.map_or(0.0, |b| b[o]);
                     for y in y0..y1 {
@@ -288,7 +295,7 @@ fn convolve_padded(
                         // index is inside `out` (checked length above).
                         let dst = unsafe {
                             std::slice::from_raw_parts_mut(
-                                target.0.add((n * g.out_channels + o) * plane + y * g.width),
+                                target.at((n * g.out_channels + o) * plane + y * g.width),
                                 g.width,
                             )
                         };
