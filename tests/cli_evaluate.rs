@@ -70,8 +70,9 @@ fn write_shard_with(path: &Path, channels: Vec<String>, cell_size_m: f32, truth:
     w.finish().unwrap();
 }
 
-/// `medirl evaluate --backend cpu` of `weights` on `shard` into `out`, with `extra` flags
-/// and an optional `--baseline`.
+/// `medirl evaluate --backend cpu-reference` of `weights` on `shard` into `out`, with
+/// `extra` flags and an optional `--baseline` (the CPU reference, so that its NLLs equal the
+/// library's `CpuBackend` ones to 1e-9).
 fn evaluate(
     weights: &Path,
     shard: &Path,
@@ -80,7 +81,7 @@ fn evaluate(
     out: &Path,
 ) -> Output {
     let mut c = medirl();
-    c.args(["evaluate", "--backend", "cpu", "--weights"])
+    c.args(["evaluate", "--backend", "cpu-reference", "--weights"])
         .arg(weights)
         .arg("--shard")
         .arg(shard)
