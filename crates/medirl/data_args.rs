@@ -128,11 +128,13 @@ pub struct MapArgs {
     /// Keep returns of moving things (skip the ray-traversal removal).
     #[arg(long)]
     no_dynamic_removal: bool,
-    /// Scans from this long before the sample start go into its map (s).
-    #[arg(long, default_value_t = 0.5)]
+    /// Scans from this long before the sample start go into its map (s): at walking to
+    /// cycling speeds the poses of the last 2–4 m fill the ring the lidars cannot see from
+    /// the start.
+    #[arg(long, default_value_t = 1.0)]
     window_before: f64,
     /// ... and from this long after (s).
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 1.0)]
     window_after: f64,
 }
 

@@ -70,7 +70,11 @@ pub fn open(kind: BackendKind, adapter: Option<&str>) -> Result<AnyBackend> {
         crate::input_bail!(
             "--adapter {name}: --backend {} runs on the CPU and opens no adapter \
              (use --backend gpu or auto with --adapter)",
-            if kind == BackendKind::Cpu { "cpu" } else { "cpu-reference" }
+            if kind == BackendKind::Cpu {
+                "cpu"
+            } else {
+                "cpu-reference"
+            }
         );
     }
     let choice = AdapterChoice::from_flag_or_env(adapter);

@@ -31,8 +31,8 @@ impl Default for SampleConfig {
         Self {
             map: MapConfig::default(),
             demo: DemoConfig::default(),
-            window_before_s: 0.5,
-            window_after_s: 0.5,
+            window_before_s: 1.0,
+            window_after_s: 1.0,
             spacing_m: 5.0,
         }
     }
