@@ -7,6 +7,7 @@
 pub mod backend;
 pub mod baseline;
 pub mod cpu;
+pub mod evaluation;
 pub mod grid;
 pub mod mdp;
 pub mod metrics;
