@@ -167,21 +167,57 @@ fn evaluate_scores_the_learned_and_the_handcrafted_map_as_the_library_does() {
     let hand_cost = settings
         .cost_map(shape, &f[plane..2 * plane], &f[2 * plane..3 * plane], 0.25)
         .unwrap();
-    // Every (free cost, obstacle ÷ free) pair evaluate tries (BASELINE_FREE_COSTS ×
-    // BASELINE_OBSTACLE_RATIOS in crates/medirl/evaluate.rs).
+    // The handcrafted map's reported costs reproduce its NLL, and no pair of a 12 × 12
+    // log-spaced scan (factors of 1.52 in each cost) explains the demonstrations better
+    // than the search found: f32 rounding of the soft values orders NLLs no finer than
+    // about 1e-6 of their size.
     let obstacle = |i: usize| hand_cost[i] > settings.free_cost;
-    let best = [0.25f32, 0.5, 1.0, 2.0, 3.0, 5.0]
-        .iter()
-        .flat_map(|&f| [1.5f32, 3.0, 10.0, 30.0].map(|r| (f, f * r)))
-        .map(|(free, blocked)| {
-            let reward: Vec<f32> = (0..plane)
-                .map(|i| if obstacle(i) { -blocked } else { -free })
-                .collect();
-            mean_nll(&reward.repeat(3))
-        })
-        .fold(f64::INFINITY, f64::min);
+    let nll_at = |free: f32, blocked: f32| {
+        let reward: Vec<f32> = (0..plane)
+            .map(|i| if obstacle(i) { -blocked } else { -free })
+            .collect();
+        mean_nll(&reward.repeat(3))
+    };
     let got = hand["nll"].as_f64().unwrap();
-    assert!((got - best).abs() < 1e-9 * best, "{got} vs {best}");
+    let (free, blocked) = (
+        hand["free_cost"].as_f64().unwrap() as f32,
+        hand["obstacle_cost"].as_f64().unwrap() as f32,
+    );
+    let at_reported = nll_at(free, blocked);
+    assert!(
+        (got - at_reported).abs() <= 1e-9 * got.max(1.0),
+        "{got} vs {at_reported}"
+    );
+    let grid: Vec<f32> = (0..12).map(|i| 0.1 * 1.52f32.powi(i)).collect();
+    let scan = grid
+        .iter()
+        .flat_map(|&f| grid.iter().map(move |&o| (f, o)))
+        .map(|(f, o)| nll_at(f, o))
+        .fold(f64::INFINITY, f64::min);
+    assert!(got <= scan + 1e-6 * scan.max(1.0), "{got} vs scan {scan}");
+    // The best constant: a 1-D search no worse than a fine scan, and set beside the learned NLL.
+    let constant = summary["best_constant"]["nll"].as_f64().unwrap();
+    let scan = (0..200)
+        .map(|i| nll_at(0.05 * 1.035f32.powi(i), 0.05 * 1.035f32.powi(i)))
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        constant <= scan + 1e-6 * scan.max(1.0),
+        "{constant} vs scan {scan}"
+    );
+    let margin = summary["learned_nll_minus_constant"].as_f64().unwrap();
+    assert!((margin - (summary["learned"]["nll"].as_f64().unwrap() - constant)).abs() < 1e-9);
+    // Ground-truth figures: AUC and rank correlation are in [0, 1] and [−1, 1].
+    let auc = hand["auc_not_traversable"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&auc), "{summary}");
+    assert!(
+        summary["learned"]["rank_correlation"].is_number()
+            || summary["learned"]["rank_correlation"].is_null()
+    );
+    assert!(
+        summary["oracle"]["nll"].as_f64().unwrap() <= constant + 1e-6 * constant.max(1.0),
+        "{summary}"
+    );
+    assert_eq!(hand["fnr_at_fpr_5"], 0.0, "{summary}");
     for who in ["learned", "handcrafted"] {
         let mhd = summary[who]["mhd_m"].as_f64().unwrap();
         assert!(mhd.is_finite() && mhd >= 0.0, "{who}: {summary}");
@@ -201,6 +237,14 @@ fn evaluate_scores_the_learned_and_the_handcrafted_map_as_the_library_does() {
         serde_json::from_str(String::from_utf8_lossy(&result.stdout).trim()).unwrap();
     assert_eq!(summary["with_ground_truth"], 0);
     assert!(summary["learned"]["classification"].is_null(), "{summary}");
+    assert!(
+        summary["learned"]["fnr"].is_null() && summary["oracle"].is_null(),
+        "{summary}"
+    );
+    assert!(
+        summary["best_constant"]["cost"].as_f64().unwrap() > 0.0,
+        "{summary}"
+    );
     assert!(out.join("learned_000.png").is_file() && out.join("handcrafted_001.png").is_file());
 }
 

@@ -491,14 +491,24 @@ fn train_on_shards_records_the_standardisation_infer_applies_and_scores_the_hidd
             .unwrap()
             > 0.0
     );
-    let hidden = &summary["hidden_cost"];
-    assert_eq!(hidden["samples"], 3, "{summary}");
-    let r = hidden["rank_correlation"].as_f64().unwrap();
+    let evaluation = &summary["evaluation"];
+    assert_eq!(evaluation["with_ground_truth"], 3, "{summary}");
+    let learned = &evaluation["learned"];
+    let r = learned["rank_correlation"].as_f64().unwrap();
     assert!((-1.0..=1.0).contains(&r), "{summary}");
-    assert!(hidden["nll_best_scale"]["nll"].as_f64().unwrap() > 0.0);
-    // Every cell inside this world is traversable: no mean for the other side.
-    assert!(hidden["mean_cost_traversable"].as_f64().unwrap() > 0.0);
-    assert!(hidden["mean_cost_not_traversable"].is_null(), "{summary}");
+    // The best constant is the one the evaluation found, and the oracle fits at least as well.
+    let constant = summary["held_out_nll_constant_cost"]["nll"]
+        .as_f64()
+        .unwrap();
+    assert_eq!(
+        evaluation["best_constant"]["nll"].as_f64().unwrap(),
+        constant
+    );
+    assert!(evaluation["oracle"]["nll"].as_f64().unwrap() <= constant * (1.0 + 1e-6));
+    // Every cell inside this world is traversable: no mean for the other side, no AUC.
+    assert!(learned["mean_cost_traversable"].as_f64().unwrap() > 0.0);
+    assert!(learned["mean_cost_not_traversable"].is_null(), "{summary}");
+    assert!(learned["auc_not_traversable"].is_null(), "{summary}");
 
     // The weights carry the training split's per-channel mean and population spread.
     let bytes = std::fs::read(out.join("weights.safetensors")).unwrap();

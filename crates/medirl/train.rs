@@ -2,6 +2,7 @@
 //! (`--dataset DIR`, from `medirl dataset build`) or on the config's synthetic world, then
 //! score it on the held-out demonstrations against reference cost maps.
 
+use crate::evaluate::{blame_evaluation, stage_bar};
 use crate::input_error::{input, InputError};
 use crate::output::StagedDir;
 use crate::select::NetworkBackendArgs;
@@ -9,19 +10,18 @@ use crate::with_backend;
 use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use medirl_core::metrics::rank_correlation;
+use medirl_core::baseline::Handcrafted;
+use medirl_core::evaluation::{
+    evaluate, EvaluationData, EvaluationOptions, EvaluationReport, Learned, TruthView,
+};
 use medirl_core::nn::weights::{self, Standardisation};
 use medirl_core::nn::NnError;
 use medirl_core::train::config::describe_toml_error;
 use medirl_core::train::synthetic::{generate, SyntheticConfig};
 use medirl_core::train::TrainError;
-use medirl_core::train::{
-    evaluate_batch, mean_nll_under_reward, Dataset, StepReport, TrainConfig, Trainer,
-    TrainingBackend,
-};
+use medirl_core::train::{Dataset, EpochReport, StepReport, TrainConfig, Trainer, TrainingBackend};
 use medirl_core::{BackendError, BackendInfo};
-use medirl_data::ground_truth::SampleTruth;
-use medirl_data::training::{channel_statistics, known_cells, read_training_set};
+use medirl_data::training::read_training_set;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -58,56 +58,30 @@ pub struct TrainFile {
     pub held_out_maps: Option<usize>,
 }
 
-/// What the held-out demonstrations are scored against besides the learned cost.
-enum Truth {
-    /// The synthetic world's true reward of each test sample, `[row][col]`.
-    Reward(Vec<Vec<f32>>),
-    /// The simulator's hidden cost per test sample, where the logs had ground truth.
-    HiddenCost(Vec<Option<SampleTruth>>),
-}
+/// Ground truth of a held-out sample: traversability (0, 1, 255 outside) and hidden cost.
+type OwnedTruth = Option<(Vec<u8>, Vec<f32>)>;
 
 /// Training and test data, ready for the network.
 struct Prepared {
     source: String,
+    /// Standardised with `standardisation` (when there is one).
     train: Dataset,
+    /// Raw features: the evaluation standardises what the network sees.
     test: Dataset,
+    channel_names: Vec<String>,
+    cell_size_m: f64,
     standardisation: Option<Standardisation>,
-    truth: Truth,
+    truth: Vec<OwnedTruth>,
 }
 
-/// Constant costs tried for the flat-cost reference: the best of them is what a planner
-/// that sees nothing but distance achieves.
-const CONSTANT_COSTS: [f32; 5] = [0.1, 0.3, 1.0, 3.0, 10.0];
-/// Scales tried on the hidden cost (per metre) for its reference NLL: the drivers plan on
-/// it at their own Boltzmann temperature, which the shards do not carry.
-const HIDDEN_COST_SCALES: [f32; 6] = [0.5, 1.0, 2.0, 5.0, 10.0, 20.0];
-
 #[derive(Serialize)]
-struct Reference {
-    /// The constant cost or the scale on the hidden cost that scored best.
-    parameter: f32,
+struct ConstantSummary {
+    cost: f64,
     nll: f64,
 }
 
 #[derive(Serialize)]
-struct HiddenCostSummary {
-    /// Held-out samples carrying ground truth.
-    samples: usize,
-    /// Mean over those samples of the Spearman rank correlation between the learned and
-    /// the hidden cost on the cells inside the world.
-    rank_correlation: Option<f64>,
-    /// Mean learned cost on the cells the ground truth calls traversable, and on those it
-    /// calls not traversable (walls, buildings, steps): a cost map worth planning on puts
-    /// the second well above the first.
-    mean_cost_traversable: Option<f64>,
-    mean_cost_not_traversable: Option<f64>,
-    /// Mean held-out NLL under the hidden cost times the best of HIDDEN_COST_SCALES
-    /// (cells outside the world take the sample's highest hidden cost).
-    nll_best_scale: Option<Reference>,
-}
-
-#[derive(Serialize)]
-struct Summary {
+struct Summary<'a> {
     /// Where the network and the MDP ran.
     backend: String,
     adapter: String,
@@ -117,15 +91,17 @@ struct Summary {
     train_demonstrations: usize,
     held_out_demonstrations: usize,
     steps: u64,
+    /// Of the training samples, those held back for validation (`validation_percent`).
+    validation_demonstrations: usize,
+    /// Epochs run (fewer than configured when early stopping ended the run).
+    epochs: usize,
+    /// The epoch whose weights were kept, with `patience` > 0.
+    best_epoch: Option<usize>,
     held_out_nll: f64,
-    /// Mean held-out NLL under the best constant cost of CONSTANT_COSTS.
-    held_out_nll_constant_cost: Reference,
-    /// Synthetic world only: the mean held-out NLL under the true reward.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    held_out_nll_true_reward: Option<f64>,
-    /// Dataset with ground truth only.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    hidden_cost: Option<HiddenCostSummary>,
+    /// The best constant cost (1-D search) and its mean held-out NLL.
+    held_out_nll_constant_cost: ConstantSummary,
+    /// The full held-out evaluation (`medirl evaluate`'s report).
+    evaluation: &'a EvaluationReport,
 }
 
 fn synthetic(file: &TrainFile, name: &str) -> Result<Prepared> {
@@ -143,17 +119,26 @@ fn synthetic(file: &TrainFile, name: &str) -> Result<Prepared> {
     let first_held_out = config.maps - held_out;
     let train = world.dataset.subset(|m| m < first_held_out);
     let test = world.dataset.subset(|m| m >= first_held_out);
+    // The true cost is the synthetic world's ground truth; every cell is drivable.
     let truth = test
         .samples
         .iter()
-        .map(|s| world.true_cost[s.map].iter().map(|c| -c).collect())
+        .map(|s| {
+            Some((
+                vec![1u8; test.shape.cells()],
+                world.true_cost[s.map].clone(),
+            ))
+        })
         .collect();
+    let channel_names = (0..train.channels).map(|k| format!("kind_{k}")).collect();
     Ok(Prepared {
         source: "synthetic".into(),
         train,
         test,
+        channel_names,
+        cell_size_m: 1.0,
         standardisation: None,
-        truth: Truth::Reward(truth),
+        truth,
     })
 }
 
@@ -179,7 +164,7 @@ fn shards(dir: &Path, file: &TrainFile, name: &str) -> Result<Prepared> {
         read_training_set(&path).map_err(input(format!("--dataset {}", dir.display())))
     };
     let mut train = read("train")?;
-    let mut test = read("test")?;
+    let test = read("test")?;
     for (split, set) in [("train", &train), ("test", &test)] {
         if set.dropped_loops > 0 {
             eprintln!(
@@ -215,22 +200,27 @@ fn shards(dir: &Path, file: &TrainFile, name: &str) -> Result<Prepared> {
     }
     // Features in metres, counts and 0/1 flags differ by orders of magnitude: each channel
     // is standardised with the training split's statistics, recorded in the weights.
-    let (mean, std) = channel_statistics(&train.dataset);
-    let standardisation = Standardisation {
-        channels: train.channel_names.clone(),
-        mean,
-        std,
-    };
-    let plane = train.dataset.shape.cells();
-    for map in train.dataset.maps.iter_mut().chain(&mut test.dataset.maps) {
-        standardisation.apply(map, plane);
-    }
+    // The test split stays raw: the evaluation applies the same standardisation.
+    let standardisation = train
+        .dataset
+        .fit_standardisation(train.channel_names.clone());
+    train
+        .dataset
+        .standardise(&standardisation)
+        .map_err(input(format!("{}/train.shard", dir.display())))?;
+    let truth = test
+        .truth
+        .into_iter()
+        .map(|t| t.map(|t| (t.traversable, t.hidden_cost)))
+        .collect();
     Ok(Prepared {
         source: dir.display().to_string(),
         train: train.dataset,
         test: test.dataset,
+        channel_names: test.channel_names,
+        cell_size_m: f64::from(test.cell_size_m),
         standardisation: Some(standardisation),
-        truth: Truth::HiddenCost(test.truth),
+        truth,
     })
 }
 
@@ -248,14 +238,16 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let out = StagedDir::new(&args.out, args.force)?;
     let config = file.training;
     let backend = args.backend.open()?;
-    let trained = with_backend!(&backend, |b| train_on(b, &config, &data, &name)?);
+    let log = out.path("log.jsonl");
+    let trained = with_backend!(&backend, |b| train_on(b, &config, &data, &name, &log)?);
     let mut w = out.create("weights.safetensors")?;
     w.write_all(&trained.weights)
         .context("writing weights.safetensors")?;
     w.flush().context("writing weights.safetensors")?;
     drop(w);
     out.write_json("history.json", &trained.history)?;
-    let scores = trained.scores;
+    out.write_json("epochs.json", &trained.epochs)?;
+    let report = &trained.report;
     let summary = Summary {
         backend: trained.info.backend,
         adapter: trained.info.adapter,
@@ -264,10 +256,15 @@ pub fn run(args: TrainArgs) -> Result<()> {
         train_demonstrations: data.train.samples.len(),
         held_out_demonstrations: data.test.samples.len(),
         steps: trained.history.len() as u64,
-        held_out_nll: scores.nll,
-        held_out_nll_constant_cost: scores.constant,
-        held_out_nll_true_reward: scores.true_reward,
-        hidden_cost: scores.hidden_cost,
+        validation_demonstrations: trained.validation_demonstrations,
+        epochs: trained.epochs.len(),
+        best_epoch: trained.epochs.last().and_then(|e| e.best_epoch),
+        held_out_nll: report.learned.as_ref().map_or(f64::NAN, |l| l.nll),
+        held_out_nll_constant_cost: ConstantSummary {
+            cost: report.best_constant.cost,
+            nll: report.best_constant.nll,
+        },
+        evaluation: report,
     };
     out.write_json("summary.json", &summary)?;
     let dir = out.commit()?;
@@ -294,35 +291,78 @@ struct Trained {
     architecture: String,
     weights: Vec<u8>,
     history: Vec<StepReport>,
-    scores: Scores,
+    epochs: Vec<EpochReport>,
+    validation_demonstrations: usize,
+    report: EvaluationReport,
 }
 
-/// Trains on `data.train` with a progress bar, scores the held-out split and serialises
-/// the weights, all on `backend`.
+/// Trains on `data.train` (less a seeded validation split) with a progress bar, one JSON
+/// line per epoch appended to `log`, scores the held-out split and serialises the weights,
+/// all on `backend`.
 fn train_on<B: TrainingBackend>(
     backend: &B,
     config: &TrainConfig,
     data: &Prepared,
     name: &str,
+    log: &Path,
 ) -> Result<Trained> {
     let mut trainer =
         Trainer::new(backend, config.clone(), data.train.channels).map_err(input(name))?;
-    let steps_per_epoch = data.train.samples.len().div_ceil(config.batch_size);
+    let (train, validation) = data
+        .train
+        .split_validation(config.validation_percent, config.seed);
+    let steps_per_epoch = train.samples.len().div_ceil(config.batch_size);
     let bar = ProgressBar::new((steps_per_epoch * config.epochs) as u64);
     bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} steps, {msg} [{elapsed} < {eta}]")
+        ProgressStyle::with_template("{bar:30} {pos}/{len} steps, {msg} [{elapsed} < {eta}]")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let mut history = Vec::new();
-    trainer
-        .train(backend, &data.train, |report| {
-            bar.set_message(format!("NLL {:.3}", report.nll));
-            bar.inc(1);
-            history.push(report);
-        })
+    let mut log_file = std::fs::File::create(log).context("creating log.jsonl")?;
+    let mut log_error = None;
+    let last_validation = std::cell::Cell::new(None::<f64>);
+    let epochs = trainer
+        .fit(
+            backend,
+            &train,
+            (!validation.samples.is_empty()).then_some(&validation),
+            |report| {
+                let validation = last_validation
+                    .get()
+                    .map_or("–".to_string(), |v| format!("{v:.3}"));
+                bar.set_message(format!(
+                    "loss {:.3}, NLL {:.3}, validation NLL {validation}",
+                    report.loss, report.nll
+                ));
+                bar.inc(1);
+                history.push(report);
+            },
+            |epoch| {
+                last_validation.set(epoch.validation_nll);
+                bar.println(format!(
+                    "epoch {}: loss {:.3}, validation NLL {}, {:.1} samples/s",
+                    epoch.epoch,
+                    epoch.loss,
+                    epoch
+                        .validation_nll
+                        .map_or("–".to_string(), |v| format!("{v:.3}")),
+                    epoch.samples_per_s
+                ));
+                let line = serde_json::to_string(epoch).map(|l| l + "\n");
+                if let Err(e) = line
+                    .map_err(std::io::Error::from)
+                    .and_then(|l| log_file.write_all(l.as_bytes()))
+                {
+                    log_error.get_or_insert(e);
+                }
+            },
+        )
         .map_err(|e| blame(e, name))?;
     bar.finish_and_clear();
-    let scores = score_held_out(backend, &mut trainer, data, config)?;
+    if let Some(e) = log_error {
+        return Err(anyhow::Error::new(e).context("writing log.jsonl"));
+    }
+    let report = score_held_out(backend, &mut trainer, data, config, name)?;
     let weights =
         weights::to_safetensors_with(backend, &trainer.network, data.standardisation.as_ref())?;
     Ok(Trained {
@@ -330,142 +370,53 @@ fn train_on<B: TrainingBackend>(
         architecture: trainer.network.architecture().name.clone(),
         weights,
         history,
-        scores,
+        epochs,
+        validation_demonstrations: validation.samples.len(),
+        report,
     })
 }
 
-struct Scores {
-    nll: f64,
-    constant: Reference,
-    true_reward: Option<f64>,
-    hidden_cost: Option<HiddenCostSummary>,
-}
-
-/// Running sums of per-chunk mean NLLs, weighted by the chunk's sample count.
-#[derive(Default)]
-struct Mean {
-    sum: f64,
-    count: usize,
-}
-
-impl Mean {
-    fn add(&mut self, mean: f64, count: usize) {
-        self.sum += mean * count as f64;
-        self.count += count;
-    }
-
-    fn get(&self) -> Option<f64> {
-        (self.count > 0).then(|| self.sum / self.count as f64)
-    }
-}
-
-/// The learned cost's held-out NLL and the references, a mini-batch of held-out samples
-/// at a time so memory does not grow with the test split.
+/// The learned cost on the held-out split beside the references, by the evaluation
+/// library (without sampled paths: `medirl evaluate` adds the MHD). The handcrafted map
+/// enters when the data have its channels.
 fn score_held_out<B: TrainingBackend>(
     backend: &B,
     trainer: &mut Trainer<B>,
     data: &Prepared,
     config: &TrainConfig,
-) -> Result<Scores> {
-    let test = &data.test;
-    let plane = test.shape.cells();
-    let mut learned = Mean::default();
-    let mut constant: Vec<Mean> = CONSTANT_COSTS.iter().map(|_| Mean::default()).collect();
-    let mut scaled: Vec<Mean> = HIDDEN_COST_SCALES.iter().map(|_| Mean::default()).collect();
-    let mut true_reward = Mean::default();
-    let mut correlation = Mean::default();
-    let (mut on_traversable, mut off_traversable) = (Mean::default(), Mean::default());
-    let mut with_truth = 0;
-    let bar = ProgressBar::new(test.samples.len() as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} held-out samples scored")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    let all: Vec<usize> = (0..test.samples.len()).collect();
-    for chunk in all.chunks(config.batch_size) {
-        let (discount, iterations) = (config.discount, config.iterations);
-        let (features, spec) = test.batch(backend, chunk, discount, iterations)?;
-        let (cost, nll) = evaluate_batch(backend, &mut trainer.network, features, &spec)?;
-        learned.add(nll, chunk.len());
-        for (c, mean) in CONSTANT_COSTS.iter().zip(&mut constant) {
-            let reward = vec![-c; chunk.len() * plane];
-            mean.add(mean_nll_under_reward(backend, &spec, &reward)?, chunk.len());
-        }
-        match &data.truth {
-            Truth::Reward(rewards) => {
-                let reward: Vec<f32> = chunk.iter().flat_map(|&i| rewards[i].clone()).collect();
-                true_reward.add(mean_nll_under_reward(backend, &spec, &reward)?, chunk.len());
-            }
-            Truth::HiddenCost(truth) => {
-                // Only the samples that carry ground truth enter these references.
-                let have: Vec<usize> = (0..chunk.len())
-                    .filter(|&k| truth[chunk[k]].is_some())
-                    .collect();
-                with_truth += have.len();
-                let mut hidden = Vec::with_capacity(have.len() * plane);
-                for &k in &have {
-                    let t = truth[chunk[k]].as_ref().expect("filtered above");
-                    let known: Vec<usize> = known_cells(t).collect();
-                    let learned_cost = &cost[k * plane..(k + 1) * plane];
-                    let pick = |v: &[f32]| known.iter().map(|&i| v[i]).collect::<Vec<f32>>();
-                    if let Some(r) = rank_correlation(&pick(learned_cost), &pick(&t.hidden_cost)) {
-                        correlation.add(r, 1);
-                    }
-                    for &i in &known {
-                        let side = if t.traversable[i] == 1 {
-                            &mut on_traversable
-                        } else {
-                            &mut off_traversable
-                        };
-                        side.add(f64::from(learned_cost[i]), 1);
-                    }
-                    let highest = known.iter().map(|&i| t.hidden_cost[i]).fold(0f32, f32::max);
-                    hidden.extend(t.hidden_cost.iter().map(|&c| {
-                        if c.is_finite() {
-                            c
-                        } else {
-                            highest
-                        }
-                    }));
-                }
-                let subset: Vec<usize> = have.iter().map(|&k| chunk[k]).collect();
-                if !subset.is_empty() {
-                    // Usually every sample has ground truth and the chunk's problem serves.
-                    let spec = if subset.len() == chunk.len() {
-                        spec.clone()
-                    } else {
-                        test.batch(backend, &subset, discount, iterations)?.1
-                    };
-                    for (s, mean) in HIDDEN_COST_SCALES.iter().zip(&mut scaled) {
-                        let reward: Vec<f32> = hidden.iter().map(|c| -c * s).collect();
-                        mean.add(
-                            mean_nll_under_reward(backend, &spec, &reward)?,
-                            subset.len(),
-                        );
-                    }
-                }
-            }
-        }
-        bar.inc(chunk.len() as u64);
-    }
-    bar.finish_and_clear();
-    let best = |params: &[f32], means: &[Mean]| {
-        params
-            .iter()
-            .zip(means)
-            .filter_map(|(&p, m)| m.get().map(|nll| Reference { parameter: p, nll }))
-            .min_by(|a, b| a.nll.total_cmp(&b.nll))
+    name: &str,
+) -> Result<EvaluationReport> {
+    let has = |c: &str| data.channel_names.iter().any(|n| n == c);
+    let options = EvaluationOptions {
+        discount: config.discount,
+        iterations: config.iterations,
+        mhd_samples: 0,
+        chunk: config.batch_size,
+        handcrafted: (has("height_variance") && has("visibility")).then(Handcrafted::default),
+        ..EvaluationOptions::default()
     };
-    Ok(Scores {
-        nll: learned.get().unwrap_or(f64::NAN),
-        constant: best(&CONSTANT_COSTS, &constant).context("no held-out samples")?,
-        true_reward: true_reward.get(),
-        hidden_cost: matches!(data.truth, Truth::HiddenCost(_)).then(|| HiddenCostSummary {
-            samples: with_truth,
-            rank_correlation: correlation.get(),
-            mean_cost_traversable: on_traversable.get(),
-            mean_cost_not_traversable: off_traversable.get(),
-            nll_best_scale: best(&HIDDEN_COST_SCALES, &scaled),
-        }),
-    })
+    let evaluation_data = EvaluationData {
+        dataset: &data.test,
+        channel_names: &data.channel_names,
+        cell_size_m: data.cell_size_m,
+        truth: data
+            .truth
+            .iter()
+            .map(|t| {
+                t.as_ref().map(|(traversable, hidden_cost)| TruthView {
+                    traversable,
+                    hidden_cost,
+                })
+            })
+            .collect(),
+    };
+    let learned = Learned {
+        network: &mut trainer.network,
+        standardisation: data.standardisation.as_ref(),
+    };
+    let (bar, progress) = stage_bar();
+    let evaluation = evaluate(backend, Some(learned), &evaluation_data, &options, progress)
+        .map_err(|e| blame_evaluation(e, name))?;
+    bar.finish_and_clear();
+    Ok(evaluation.report)
 }

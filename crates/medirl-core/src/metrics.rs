@@ -89,14 +89,17 @@ pub fn path_cost(cost: &[f32], shape: GridShape, path: &[Cell]) -> f32 {
     on_grid.iter().sum::<f32>() / on_grid.len() as f32
 }
 
-/// The paper's trajectory classification at a 0 % false-positive rate.
+/// The paper's trajectory classification at an operating point: trajectories scoring
+/// above `threshold` are called collisions.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Classification {
-    /// The highest score of a normal trajectory: the lowest threshold that calls none of
-    /// them a collision.
+    /// The lowest threshold that calls at most the allowed share of normal trajectories a
+    /// collision (at a false-positive rate of 0: the highest normal score).
     pub threshold: f32,
     /// Share of the collision trajectories scoring at or below the threshold (missed).
     pub false_negative_rate: f64,
+    /// Share of the normal trajectories scoring above it.
+    pub false_positive_rate: f64,
     pub normal: usize,
     pub collisions: usize,
 }
@@ -107,17 +110,49 @@ pub fn classify_at_zero_false_positives(
     normal: &[f32],
     collisions: &[f32],
 ) -> Option<Classification> {
+    classify_at_false_positive_rate(normal, collisions, 0.0)
+}
+
+/// Classifies by score with the lowest threshold at which at most `max_rate` of the
+/// normal trajectories score above it: with `n` normal scores sorted ascending, the
+/// `(n − ⌊max_rate·n⌋)`-th. None without trajectories of both kinds.
+pub fn classify_at_false_positive_rate(
+    normal: &[f32],
+    collisions: &[f32],
+    max_rate: f64,
+) -> Option<Classification> {
     if normal.is_empty() || collisions.is_empty() {
         return None;
     }
-    let threshold = normal.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let mut sorted = normal.to_vec();
+    sorted.sort_by(f32::total_cmp);
+    let allowed =
+        ((max_rate.clamp(0.0, 1.0) * sorted.len() as f64).floor() as usize).min(sorted.len() - 1);
+    let threshold = sorted[sorted.len() - 1 - allowed];
     let missed = collisions.iter().filter(|&&s| s <= threshold).count();
+    let false_positives = normal.iter().filter(|&&s| s > threshold).count();
     Some(Classification {
         threshold,
         false_negative_rate: missed as f64 / collisions.len() as f64,
+        false_positive_rate: false_positives as f64 / normal.len() as f64,
         normal: normal.len(),
         collisions: collisions.len(),
     })
+}
+
+/// The area under the ROC curve of a score that should be higher on `positive` than on
+/// `negative`: the probability that a random positive outscores a random negative, ties
+/// counting one half (the Mann–Whitney U over the pooled ranks). None when either side is
+/// empty.
+pub fn area_under_curve(positive: &[f32], negative: &[f32]) -> Option<f64> {
+    if positive.is_empty() || negative.is_empty() {
+        return None;
+    }
+    let pooled: Vec<f32> = positive.iter().chain(negative).copied().collect();
+    let ranks = ranks(&pooled);
+    let (p, q) = (positive.len() as f64, negative.len() as f64);
+    let rank_sum: f64 = ranks[..positive.len()].iter().sum();
+    Some((rank_sum - p * (p + 1.0) / 2.0) / (p * q))
 }
 
 /// The paper's artificial collision trajectories for one demonstration: the demonstration
@@ -185,6 +220,27 @@ mod tests {
         assert_eq!(c.false_negative_rate, 0.5);
         assert_eq!((c.normal, c.collisions), (3, 4));
         assert!(classify_at_zero_false_positives(&[], &[1.0]).is_none());
+        // 20 normal scores 1..=20: at most 5 % (one) may score above the threshold, 19.
+        let normal: Vec<f32> = (1..=20).map(|v| v as f32).collect();
+        let c = classify_at_false_positive_rate(&normal, &[18.5, 19.0, 19.5, 25.0], 0.05).unwrap();
+        assert_eq!((c.threshold, c.false_positive_rate), (19.0, 0.05));
+        assert_eq!(c.false_negative_rate, 0.5);
+        // Below one allowed false positive the operating point is FPR 0.
+        let c = classify_at_false_positive_rate(&normal[..10], &[9.5, 11.0], 0.05).unwrap();
+        assert_eq!(
+            (c.threshold, c.false_positive_rate, c.false_negative_rate),
+            (10.0, 0.0, 0.5)
+        );
+    }
+
+    #[test]
+    fn auc_counts_pairs_ordered_and_ties_as_half() {
+        assert_eq!(area_under_curve(&[3.0, 4.0], &[1.0, 2.0]), Some(1.0));
+        assert_eq!(area_under_curve(&[1.0], &[2.0, 3.0]), Some(0.0));
+        // Pairs: 2 beats 1, ties 2, loses to 3; 5 beats all three: (1 + 0.5 + 0 + 3) / 6.
+        let auc = area_under_curve(&[2.0, 5.0], &[1.0, 2.0, 3.0]).unwrap();
+        assert!((auc - 4.5 / 6.0).abs() < 1e-12, "{auc}");
+        assert_eq!(area_under_curve(&[], &[1.0]), None);
     }
 
     #[test]

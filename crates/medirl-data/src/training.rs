@@ -98,35 +98,10 @@ pub fn read_training_set(path: &Path) -> Result<TrainingSet, ShardError> {
 }
 
 /// Per-channel mean and (population) standard deviation of the features over every cell
-/// of every map, in two passes; a channel that does not vary (spread under 1e-6 of its
-/// magnitude) gets a standard deviation of 1, so it is only shifted.
+/// of every map: [`Dataset::fit_standardisation`]'s, the one place they are computed.
 pub fn channel_statistics(dataset: &Dataset) -> (Vec<f32>, Vec<f32>) {
-    let plane = dataset.shape.cells();
-    let n = (dataset.maps.len() * plane).max(1) as f64;
-    let per_channel = |f: &dyn Fn(usize, f64) -> f64| {
-        let mut sums = vec![0f64; dataset.channels];
-        for map in &dataset.maps {
-            for (c, values) in map.chunks(plane).enumerate() {
-                sums[c] += values.iter().map(|&v| f(c, f64::from(v))).sum::<f64>();
-            }
-        }
-        sums.into_iter().map(|s| s / n).collect::<Vec<f64>>()
-    };
-    let mean = per_channel(&|_, v| v);
-    let variance = per_channel(&|c, v| (v - mean[c]) * (v - mean[c]));
-    let std = variance
-        .iter()
-        .zip(&mean)
-        .map(|(var, m)| {
-            let sd = var.sqrt();
-            if sd > 1e-6 * m.abs().max(1.0) {
-                sd as f32
-            } else {
-                1.0
-            }
-        })
-        .collect();
-    (mean.iter().map(|&m| m as f32).collect(), std)
+    let s = dataset.fit_standardisation(Vec::new());
+    (s.mean, s.std)
 }
 
 /// Cells of a sample's ground truth inside the world (where the hidden cost is known).

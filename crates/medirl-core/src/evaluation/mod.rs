@@ -1,8 +1,10 @@
-//! The evaluation of cost maps against the held-out demonstrations: the reference cost
-//! maps a learned one must beat, fitted by a proper search ([`reference`], on the
-//! minimisers of [`search`]).
+//! The evaluation of cost maps against held-out demonstrations: the paper's figures and
+//! the ground-truth ones as one typed report ([`report`]), and the reference cost maps a
+//! learned one must beat, fitted by a proper search ([`reference`], on the minimisers of
+//! [`search`]).
 
 pub mod reference;
+pub mod report;
 pub mod search;
 
 #[cfg(test)]
@@ -11,4 +13,8 @@ mod tests;
 pub use reference::{
     best_constant_cost, handcrafted_costs, oracle, relative_hidden_cost, ConstantReference,
     HandcraftedReference, HeldOut, OracleReference, ReferenceError, SearchOptions,
+};
+pub use report::{
+    evaluate, CostMapScores, Evaluation, EvaluationData, EvaluationError, EvaluationOptions,
+    EvaluationReport, Learned, Picture, Progress, TruthView,
 };

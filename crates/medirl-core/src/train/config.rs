@@ -100,6 +100,17 @@ pub struct TrainConfig {
     /// Elastic Net: `λ1·Σ|w| + λ2·Σw²` over conv weights (not biases or BN).
     pub l1: f64,
     pub l2: f64,
+    /// Share of the training samples (in %, seeded by `seed`) held back as a validation
+    /// split, scored after every epoch; 0: none.
+    pub validation_percent: f64,
+    /// Stop after this many epochs without a better validation NLL and keep the weights
+    /// of the best epoch; 0: run every epoch (and keep the last weights).
+    pub patience: usize,
+    /// The learning rate is multiplied by this after every epoch (1: constant).
+    pub learning_rate_decay: f64,
+    /// Each training sample enters each step under a random symmetry of the grid (map and
+    /// demonstration together; `train::augment`): of eight on square grids, four otherwise.
+    pub augment: bool,
     pub optimizer: OptimizerConfig,
     pub network: NetworkConfig,
 }
@@ -114,6 +125,10 @@ impl Default for TrainConfig {
             iterations: 150,
             l1: 0.0,
             l2: 1e-5,
+            validation_percent: 0.0,
+            patience: 0,
+            learning_rate_decay: 1.0,
+            augment: false,
             optimizer: OptimizerConfig::default(),
             network: NetworkConfig::default(),
         }
@@ -185,6 +200,27 @@ impl TrainConfig {
             if !(v >= 0.0 && v.is_finite()) {
                 return fail(field, v.to_string(), "must be finite and ≥ 0");
             }
+        }
+        if !(self.validation_percent >= 0.0 && self.validation_percent < 100.0) {
+            return fail(
+                "validation_percent",
+                self.validation_percent.to_string(),
+                "must be in [0, 100)",
+            );
+        }
+        if self.patience > 0 && self.validation_percent == 0.0 {
+            return fail(
+                "patience",
+                self.patience.to_string(),
+                "early stopping needs a validation split (validation_percent > 0)",
+            );
+        }
+        if !(self.learning_rate_decay > 0.0 && self.learning_rate_decay <= 1.0) {
+            return fail(
+                "learning_rate_decay",
+                self.learning_rate_decay.to_string(),
+                "must be in (0, 1]",
+            );
         }
         if !(o.learning_rate > 0.0 && o.learning_rate.is_finite()) {
             return fail(

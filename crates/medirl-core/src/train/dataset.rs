@@ -1,8 +1,10 @@
 //! Training data: feature maps `[C][H][W]` and demonstrations on them, assembled into
 //! mini-batches of maps that each carry their own start, goal and demonstration.
 
+use super::augment::Dihedral;
 use super::TrainError;
 use crate::grid::GridShape;
+use crate::nn::weights::Standardisation;
 use crate::nn::{LayerBackend, Shape4};
 use crate::problem::{Demonstration, MapTask, ProblemSpec};
 
@@ -24,6 +26,62 @@ pub struct Dataset {
 }
 
 impl Dataset {
+    /// The standardisation of this dataset's features: per channel the mean and the
+    /// (population) standard deviation over every cell of every map, in two passes; a
+    /// channel that does not vary (spread under 1e-6 of its magnitude) gets a standard
+    /// deviation of 1, so it is only shifted. Fitted on the training split, recorded in the
+    /// weights, and applied by [`Dataset::standardise`] in training and by
+    /// `evaluation::evaluate` (and inference) to the features the network sees.
+    pub fn fit_standardisation(&self, channel_names: Vec<String>) -> Standardisation {
+        let plane = self.shape.cells();
+        let n = (self.maps.len() * plane).max(1) as f64;
+        let per_channel = |f: &dyn Fn(usize, f64) -> f64| {
+            let mut sums = vec![0f64; self.channels];
+            for map in &self.maps {
+                for (c, values) in map.chunks(plane).enumerate() {
+                    sums[c] += values.iter().map(|&v| f(c, f64::from(v))).sum::<f64>();
+                }
+            }
+            sums.into_iter().map(|s| s / n).collect::<Vec<f64>>()
+        };
+        let mean = per_channel(&|_, v| v);
+        let variance = per_channel(&|c, v| (v - mean[c]) * (v - mean[c]));
+        let std = variance
+            .iter()
+            .zip(&mean)
+            .map(|(var, m)| {
+                let sd = var.sqrt();
+                if sd > 1e-6 * m.abs().max(1.0) {
+                    sd as f32
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        Standardisation {
+            channels: channel_names,
+            mean: mean.iter().map(|&m| m as f32).collect(),
+            std,
+        }
+    }
+
+    /// Applies `standardisation` to every map in place.
+    pub fn standardise(&mut self, standardisation: &Standardisation) -> Result<(), TrainError> {
+        if standardisation.mean.len() != self.channels || standardisation.std.len() != self.channels
+        {
+            return Err(TrainError::Data(format!(
+                "the standardisation has {} channels, the dataset {}",
+                standardisation.mean.len(),
+                self.channels
+            )));
+        }
+        let plane = self.shape.cells();
+        for map in &mut self.maps {
+            standardisation.apply(map, plane);
+        }
+        Ok(())
+    }
+
     /// The samples on the maps `keep` accepts, with every map (samples index maps), so a
     /// split keeps map indices valid.
     pub fn subset(&self, keep: impl Fn(usize) -> bool) -> Dataset {
@@ -38,6 +96,38 @@ impl Dataset {
                 .cloned()
                 .collect(),
         }
+    }
+
+    /// Splits off `percent` % of the samples (at least one when `percent` > 0 and at least
+    /// one stays), chosen by a seeded shuffle: `(kept, held back)`. Both keep every map.
+    pub fn split_validation(&self, percent: f64, seed: u64) -> (Dataset, Dataset) {
+        use rand::seq::SliceRandom;
+        use rand::SeedableRng;
+        let n = self.samples.len();
+        let mut order: Vec<usize> = (0..n).collect();
+        order.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(
+            seed ^ 0x0A11_DA7E,
+        ));
+        let held = if percent > 0.0 && n > 1 {
+            ((percent / 100.0 * n as f64).round() as usize).clamp(1, n - 1)
+        } else {
+            0
+        };
+        let mut held_back: Vec<usize> = order[..held].to_vec();
+        held_back.sort_unstable();
+        let take = |pick: &dyn Fn(usize) -> bool| Dataset {
+            shape: self.shape,
+            channels: self.channels,
+            maps: self.maps.clone(),
+            samples: (0..n)
+                .filter(|&i| pick(i))
+                .map(|i| self.samples[i].clone())
+                .collect(),
+        };
+        (
+            take(&|i| held_back.binary_search(&i).is_err()),
+            take(&|i| held_back.binary_search(&i).is_ok()),
+        )
     }
 
     /// Checks lengths, finiteness and map indices.
@@ -78,15 +168,40 @@ impl Dataset {
         discount: f64,
         iterations: usize,
     ) -> Result<(B::Tensor, ProblemSpec), TrainError> {
+        self.batch_transformed(backend, samples, None, discount, iterations)
+    }
+
+    /// As [`Dataset::batch`], sample `k`'s map and demonstration transformed together by
+    /// `transforms[k]` (each must keep the grid's shape).
+    pub fn batch_transformed<B: LayerBackend<Scalar = f32>>(
+        &self,
+        backend: &B,
+        samples: &[usize],
+        transforms: Option<&[Dihedral]>,
+        discount: f64,
+        iterations: usize,
+    ) -> Result<(B::Tensor, ProblemSpec), TrainError> {
         let mut features = Vec::with_capacity(samples.len() * self.channels * self.shape.cells());
         let mut tasks = Vec::with_capacity(samples.len());
-        for &i in samples {
+        for (k, &i) in samples.iter().enumerate() {
             let sample = &self.samples[i];
-            features.extend_from_slice(&self.maps[sample.map]);
-            tasks.push(MapTask::from_demonstration(
-                sample.demonstration.clone(),
-                discount,
-            ));
+            let transform = transforms.map_or(Dihedral::IDENTITY, |t| t[k]);
+            if transform.shape(self.shape) != self.shape {
+                return Err(TrainError::Data(format!(
+                    "{transform:?} changes the {}×{} grid's shape",
+                    self.shape.height, self.shape.width
+                )));
+            }
+            let demonstration = if transform == Dihedral::IDENTITY {
+                features.extend_from_slice(&self.maps[sample.map]);
+                sample.demonstration.clone()
+            } else {
+                features.extend(transform.map(self.shape, &self.maps[sample.map]));
+                let cells = transform.path(self.shape, sample.demonstration.cells());
+                Demonstration::from_cells(self.shape, cells)
+                    .map_err(|e| TrainError::Data(format!("transformed sample {i}: {e}")))?
+            };
+            tasks.push(MapTask::from_demonstration(demonstration, discount));
         }
         let shape = Shape4::new(
             samples.len(),

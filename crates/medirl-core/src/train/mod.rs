@@ -1,6 +1,7 @@
 //! Training the network by MaxEnt deep IRL: configuration, data and mini-batches, the
 //! gradient step, the optimiser, the loop, and a synthetic world with a known reward.
 
+pub mod augment;
 pub mod config;
 pub mod dataset;
 pub mod optimizer;
@@ -14,7 +15,9 @@ mod tests;
 pub use config::{ConfigError, NetworkConfig, OptimizerConfig, OptimizerKind, TrainConfig};
 pub use dataset::{Dataset, Sample};
 pub use step::{maxent_step, StepOutcome, TrainingBackend};
-pub use trainer::{evaluate, evaluate_batch, mean_nll_under_reward, StepReport, Trainer};
+pub use trainer::{
+    evaluate, evaluate_batch, mean_nll_under_reward, EpochReport, StepReport, Trainer,
+};
 
 use crate::backend::BackendError;
 use crate::nn::NnError;

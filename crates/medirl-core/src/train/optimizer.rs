@@ -39,6 +39,16 @@ impl<B: LayerBackend> Optimizer<B> {
         })
     }
 
+    /// The learning rate the next step uses.
+    pub fn learning_rate(&self) -> f64 {
+        self.config.learning_rate
+    }
+
+    /// Sets the learning rate of the following steps (a schedule).
+    pub fn set_learning_rate(&mut self, learning_rate: f64) {
+        self.config.learning_rate = learning_rate;
+    }
+
     /// Steps taken so far.
     pub fn steps(&self) -> u64 {
         self.steps

@@ -220,3 +220,107 @@ fn a_dataset_of_the_wrong_width_is_refused() {
     let mut trainer = Trainer::new(&cpu, tiny_config(1, OptimizerKind::Adam), 2).unwrap();
     assert!(trainer.train(&cpu, &data, |_| {}).is_err());
 }
+
+/// The tiny dataset four times over, each copy's demonstrations reflected as augmentation
+/// would (so the validation split differs from the training one).
+fn larger_dataset() -> Dataset {
+    use super::augment::Dihedral;
+    let base = tiny_dataset();
+    let mut data = base.clone();
+    for k in 1..4 {
+        let d = Dihedral::from_index(k);
+        for s in &base.samples {
+            let cells = d.path(base.shape, s.demonstration.cells());
+            data.maps.push(d.map(base.shape, &base.maps[s.map]));
+            data.samples.push(Sample {
+                map: data.maps.len() - 1,
+                demonstration: Demonstration::from_cells(base.shape, cells).unwrap(),
+            });
+        }
+    }
+    data
+}
+
+#[test]
+fn the_validation_split_is_seeded_and_disjoint() {
+    let data = larger_dataset();
+    let (kept, held) = data.split_validation(25.0, 3);
+    assert_eq!((kept.samples.len(), held.samples.len()), (6, 2));
+    let again = data.split_validation(25.0, 3);
+    assert_eq!(
+        (again.0.samples, again.1.samples),
+        (kept.samples.clone(), held.samples.clone())
+    );
+    for s in &held.samples {
+        assert!(!kept.samples.contains(s));
+    }
+    assert_eq!(data.split_validation(0.0, 3).1.samples.len(), 0);
+    // A split of a single sample keeps it for training.
+    let one = Dataset {
+        samples: data.samples[..1].to_vec(),
+        ..data.clone()
+    };
+    assert_eq!(one.split_validation(50.0, 3).1.samples.len(), 0);
+}
+
+#[test]
+fn early_stopping_keeps_the_best_epochs_weights_and_the_schedule_decays() {
+    let cpu = CpuBackend::new();
+    let data = larger_dataset();
+    let (train, validation) = data.split_validation(25.0, 1);
+    let mut config = tiny_config(2, OptimizerKind::Adam);
+    config.epochs = 6;
+    config.validation_percent = 25.0;
+    config.patience = 2;
+    config.learning_rate_decay = 0.5;
+    // A large rate so that the validation NLL does not fall every epoch.
+    config.optimizer.learning_rate = 0.3;
+    let mut trainer = Trainer::new(&cpu, config, 2).unwrap();
+    let mut epochs_seen = 0;
+    let reports = trainer
+        .fit(
+            &cpu,
+            &train,
+            Some(&validation),
+            |_| {},
+            |_| epochs_seen += 1,
+        )
+        .unwrap();
+    assert_eq!(epochs_seen, reports.len());
+    let best = reports.last().unwrap().best_epoch.unwrap();
+    let best_nll = reports[best].validation_nll.unwrap();
+    for r in &reports {
+        assert!(r.validation_nll.unwrap() >= best_nll, "{reports:?}");
+    }
+    // Stopped `patience` epochs after the best, or ran out of epochs.
+    assert!(
+        reports.len() == 6 || reports.len() == best + 3,
+        "{reports:?}"
+    );
+    for (k, r) in reports.iter().enumerate() {
+        assert!((r.learning_rate - 0.3 * 0.5f64.powi(k as i32)).abs() < 1e-12);
+        assert!(r.samples_per_s > 0.0 && r.steps == 6 * (k as u64 + 1));
+    }
+    // The kept network is the best epoch's: its validation NLL is the best one reported.
+    let kept = trainer.mean_nll(&cpu, &validation).unwrap();
+    assert!(
+        (kept - best_nll).abs() < 1e-9 * best_nll,
+        "{kept} vs {best_nll}"
+    );
+}
+
+#[test]
+fn augmented_training_is_deterministic_and_differs_from_plain() {
+    let cpu = CpuBackend::new();
+    let data = larger_dataset();
+    let run = |augment: bool| {
+        let mut config = tiny_config(4, OptimizerKind::Adam);
+        config.augment = augment;
+        let mut trainer = Trainer::new(&cpu, config, 2).unwrap();
+        let mut losses = Vec::new();
+        trainer.train(&cpu, &data, |r| losses.push(r.loss)).unwrap();
+        losses
+    };
+    assert_eq!(run(true), run(true));
+    assert_ne!(run(true), run(false));
+}

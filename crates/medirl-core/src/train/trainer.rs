@@ -1,6 +1,7 @@
 //! The training loop, generic over the backend: shuffled mini-batches, one MaxEnt step
 //! and one optimiser update each, and evaluation of the NLL in inference mode.
 
+use super::augment::Dihedral;
 use super::config::TrainConfig;
 use super::dataset::Dataset;
 use super::optimizer::Optimizer;
@@ -10,7 +11,7 @@ use crate::backend::Backend;
 use crate::nn::{LayerBackend, Mode, Network};
 use crate::problem::ProblemSpec;
 use rand::seq::SliceRandom;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 /// What one optimiser step reports.
@@ -22,12 +23,33 @@ pub struct StepReport {
     pub nll: f64,
 }
 
+/// What one epoch of [`Trainer::fit`] reports (one line of `RUN/log.jsonl`).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct EpochReport {
+    pub epoch: usize,
+    /// Optimiser steps taken so far.
+    pub steps: u64,
+    /// Mean training loss and NLL over the epoch's mini-batches (training-mode BN).
+    pub loss: f64,
+    pub train_nll: f64,
+    /// Mean NLL of the validation split after the epoch (inference-mode BN).
+    pub validation_nll: Option<f64>,
+    /// The epoch with the best validation NLL so far.
+    pub best_epoch: Option<usize>,
+    /// The learning rate the epoch ran with.
+    pub learning_rate: f64,
+    /// Training samples per second of wall time over the epoch's steps.
+    pub samples_per_s: f64,
+}
+
 /// A network and its optimiser, trained by [`Trainer::epoch`].
 pub struct Trainer<B: LayerBackend> {
     pub network: Network<B>,
     optimizer: Optimizer<B>,
     config: TrainConfig,
     rng: ChaCha8Rng,
+    /// Draws the augmentation transforms, apart from the batch order's stream.
+    augment_rng: ChaCha8Rng,
     epochs_done: usize,
 }
 
@@ -45,17 +67,105 @@ impl<B: TrainingBackend> Trainer<B> {
         let optimizer = Optimizer::new(backend, &network, config.optimizer.clone())?;
         // A stream apart from the weights' so that changing the architecture keeps the order.
         let rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x05EE_D0FB_A7C4);
+        let augment_rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x0A06_3E47);
         Ok(Self {
             network,
             optimizer,
             config,
             rng,
+            augment_rng,
             epochs_done: 0,
         })
     }
 
     pub fn config(&self) -> &TrainConfig {
         &self.config
+    }
+
+    /// Mean NLL of every sample of `dataset` under the network (inference-mode BN), a
+    /// mini-batch at a time.
+    pub fn mean_nll(&mut self, backend: &B, dataset: &Dataset) -> Result<f64, TrainError> {
+        let all: Vec<usize> = (0..dataset.samples.len()).collect();
+        let mut total = 0.0;
+        for chunk in all.chunks(self.config.batch_size) {
+            let (_, nll) = evaluate(
+                backend,
+                &mut self.network,
+                dataset,
+                chunk,
+                self.config.discount,
+                self.config.iterations,
+            )?;
+            total += nll * chunk.len() as f64;
+        }
+        Ok(total / all.len().max(1) as f64)
+    }
+
+    /// Trains for up to `config.epochs` epochs, scoring `validation` (when given) after
+    /// each: with `config.patience` > 0 it stops after that many epochs without a better
+    /// validation NLL and restores the best epoch's weights. The learning rate is
+    /// multiplied by `config.learning_rate_decay` after each epoch. Calls `on_step` after
+    /// every update and `on_epoch` after every epoch.
+    pub fn fit(
+        &mut self,
+        backend: &B,
+        train: &Dataset,
+        validation: Option<&Dataset>,
+        mut on_step: impl FnMut(StepReport),
+        mut on_epoch: impl FnMut(&EpochReport),
+    ) -> Result<Vec<EpochReport>, TrainError> {
+        let mut reports = Vec::new();
+        let mut best: Option<(f64, usize, Vec<u8>)> = None;
+        for _ in 0..self.config.epochs {
+            let started = std::time::Instant::now();
+            let learning_rate = self.optimizer.learning_rate();
+            let (mut loss, mut nll, mut steps) = (0.0, 0.0, 0usize);
+            self.epoch(backend, train, |r| {
+                loss += r.loss;
+                nll += r.nll;
+                steps += 1;
+                on_step(r);
+            })?;
+            let seconds = started.elapsed().as_secs_f64();
+            let validation_nll = match validation {
+                Some(v) if !v.samples.is_empty() => Some(self.mean_nll(backend, v)?),
+                _ => None,
+            };
+            let epoch = self.epochs_done - 1;
+            if let Some(v) = validation_nll {
+                if best.as_ref().is_none_or(|(b, _, _)| v < *b) {
+                    let bytes = crate::nn::weights::to_safetensors(backend, &self.network)?;
+                    best = Some((v, epoch, bytes));
+                }
+            }
+            let best_epoch = best.as_ref().map(|(_, e, _)| *e);
+            let report = EpochReport {
+                epoch,
+                steps: self.optimizer.steps(),
+                loss: loss / steps.max(1) as f64,
+                train_nll: nll / steps.max(1) as f64,
+                validation_nll,
+                best_epoch,
+                learning_rate,
+                samples_per_s: train.samples.len() as f64 / seconds.max(1e-9),
+            };
+            on_epoch(&report);
+            reports.push(report);
+            self.optimizer
+                .set_learning_rate(learning_rate * self.config.learning_rate_decay);
+            let patience = self.config.patience;
+            if patience > 0 && best_epoch.is_some_and(|b| epoch >= b + patience) {
+                break;
+            }
+        }
+        if self.config.patience > 0 {
+            if let Some((_, _, bytes)) = best {
+                let mut network = crate::nn::weights::from_safetensors(backend, &bytes)?;
+                network.batch_norm = self.network.batch_norm;
+                self.network = network;
+            }
+        }
+        Ok(reports)
     }
 
     /// One pass over `dataset` in a seeded random order; calls `on_step` after each update.
@@ -77,9 +187,21 @@ impl<B: TrainingBackend> Trainer<B> {
         }
         let mut order: Vec<usize> = (0..dataset.samples.len()).collect();
         order.shuffle(&mut self.rng);
+        let symmetries = Dihedral::preserving(dataset.shape);
         for batch in order.chunks(self.config.batch_size) {
-            let (features, spec) =
-                dataset.batch(backend, batch, self.config.discount, self.config.iterations)?;
+            let transforms: Option<Vec<Dihedral>> = self.config.augment.then(|| {
+                batch
+                    .iter()
+                    .map(|_| symmetries[self.augment_rng.random_range(0..symmetries.len())])
+                    .collect()
+            });
+            let (features, spec) = dataset.batch_transformed(
+                backend,
+                batch,
+                transforms.as_deref(),
+                self.config.discount,
+                self.config.iterations,
+            )?;
             let outcome = maxent_step(backend, &mut self.network, features, &spec)?;
             self.optimizer.apply(
                 backend,
