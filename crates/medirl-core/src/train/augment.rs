@@ -110,7 +110,7 @@ mod tests {
         assert_eq!(Dihedral::preserving(shape).len(), 4);
         for k in 0..8 {
             let d = Dihedral::from_index(k);
-            let mut seen = vec![false; 28];
+            let mut seen = [false; 28];
             for i in 0..28 {
                 let to = d.cell(shape, shape.cell(i));
                 let out = d.shape(shape);
