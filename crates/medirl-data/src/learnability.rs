@@ -11,7 +11,7 @@ use medirl_core::evaluation::reference::{
     best_constant_cost, oracle, ConstantReference, HeldOut, OracleReference, ReferenceError,
     SearchOptions,
 };
-use medirl_core::metrics::{collision_trajectories, COLLISION_SHIFTS};
+use medirl_core::metrics::{area_under_curve, collision_trajectories, COLLISION_SHIFTS};
 use medirl_core::Backend;
 use serde::Serialize;
 
@@ -158,9 +158,14 @@ pub fn measure<B: Backend>(
         .channel_names
         .iter()
         .zip(&values)
-        .map(|(name, v)| ChannelAuc {
-            channel: name.clone(),
-            auc: auc(v, &labels),
+        .map(|(name, v)| {
+            let (pos, neg): (Vec<(f32, bool)>, Vec<(f32, bool)>) =
+                v.iter().copied().zip(labels.iter().copied()).partition(|&(_, p)| p);
+            let first = |x: Vec<(f32, bool)>| x.into_iter().map(|(v, _)| v).collect::<Vec<_>>();
+            ChannelAuc {
+                channel: name.clone(),
+                auc: area_under_curve(&first(pos), &first(neg)),
+            }
         })
         .collect();
     Ok(Learnability {
@@ -179,44 +184,4 @@ pub fn measure<B: Backend>(
         collision_trajectories: Some(collisions),
         needs_ground_truth,
     })
-}
-
-/// Area under the ROC curve of `score` for `positive` (Mann–Whitney, ties counted half);
-/// `None` without both classes.
-pub fn auc(score: &[f32], positive: &[bool]) -> Option<f64> {
-    let mut order: Vec<usize> = (0..score.len()).collect();
-    order.sort_by(|&a, &b| score[a].total_cmp(&score[b]));
-    let pos = positive.iter().filter(|&&p| p).count();
-    let neg = positive.len() - pos;
-    if pos == 0 || neg == 0 {
-        return None;
-    }
-    // Sum of the positives' mid-ranks.
-    let mut rank_sum = 0.0;
-    let mut i = 0;
-    while i < order.len() {
-        let mut j = i;
-        while j + 1 < order.len() && score[order[j + 1]] == score[order[i]] {
-            j += 1;
-        }
-        let mid = (i + j) as f64 / 2.0 + 1.0;
-        rank_sum += mid * order[i..=j].iter().filter(|&&k| positive[k]).count() as f64;
-        i = j + 1;
-    }
-    let (p, q) = (pos as f64, neg as f64);
-    Some((rank_sum - p * (p + 1.0) / 2.0) / (p * q))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn auc_by_hand() {
-        let s = [0.1, 0.4, 0.35, 0.8];
-        let p = [false, false, true, true];
-        assert_eq!(auc(&s, &p), Some(0.75));
-        assert_eq!(auc(&[1.0, 1.0], &[true, false]), Some(0.5));
-        assert_eq!(auc(&[1.0], &[true]), None);
-    }
 }
