@@ -167,3 +167,92 @@ fn training_on_the_gpu_follows_the_cpu() {
         "the GPU run learns: {gpu_losses:?}"
     );
 }
+
+/// What one training step asks of the device once warm, from the backend's own counters:
+/// `preset` at K = `iterations`, four maps a step, each step waited for as
+/// `bench train-step` does.
+fn steady_step(preset: &str, iterations: usize) -> medirl_gpu::GpuCounters {
+    // Its own device, so that tests running beside it do not move its counters.
+    let backend =
+        medirl_gpu::GpuBackend::new(&medirl_gpu::AdapterChoice::from_flag_or_env(None)).unwrap();
+    let world = world();
+    let config = TrainConfig {
+        seed: 3,
+        epochs: 1,
+        batch_size: world.dataset.samples.len(),
+        iterations,
+        network: NetworkConfig {
+            preset: preset.into(),
+            initial_cost: Some(3.0),
+            ..NetworkConfig::default()
+        },
+        ..TrainConfig::default()
+    };
+    let mut trainer = Trainer::new(&backend, config, world.dataset.channels).unwrap();
+    let mut step = || {
+        // One epoch over one batch is one step.
+        trainer.epoch(&backend, &world.dataset, |_| {}).unwrap();
+        backend.wait_idle().unwrap();
+    };
+    for _ in 0..3 {
+        step();
+    }
+    let before = backend.counters();
+    step();
+    step();
+    let two = backend.counters().since(&before);
+    medirl_gpu::GpuCounters {
+        submissions: two.submissions / 2,
+        buffers_created: two.buffers_created / 2,
+        bind_groups_created: two.bind_groups_created / 2,
+        bytes_read_back: two.bytes_read_back / 2,
+    }
+}
+
+#[test]
+fn a_warm_gpu_step_submits_a_fixed_number_of_times_and_creates_nothing() {
+    let maps = world().dataset.samples.len() as u64;
+    let fcn = steady_step("fcn", 40);
+    for (what, other) in [
+        ("K = 80", steady_step("fcn", 80)),
+        ("ms-fcn", steady_step("ms-fcn", 40)),
+    ] {
+        assert_eq!(other, fcn, "{what} against fcn at K = 40");
+    }
+    // The scores' read-back and the wait for the backward pass and the optimiser.
+    assert_eq!(fcn.submissions, 2, "{fcn:?}");
+    assert_eq!(fcn.buffers_created, 0, "{fcn:?}");
+    assert_eq!(fcn.bind_groups_created, 0, "{fcn:?}");
+    // Three f32 scores a map and the reward check's two-word flag.
+    assert_eq!(fcn.bytes_read_back, maps * 3 * 4 + 8, "{fcn:?}");
+}
+
+#[test]
+fn a_non_finite_reward_is_named_by_the_device_check() {
+    let backend = gpu();
+    let world = world();
+    let (_, spec) = world.dataset.batch(backend, &[0, 1], 0.99, 40).unwrap();
+    let cells = spec.shape().cells();
+    let mut reward = vec![-1.0f32; spec.grid_len()];
+    // The first failing value in raster order is named: map 1's cell 5 before map 1's 7.
+    reward[cells + 7] = f32::NAN;
+    reward[cells + 5] = -2e15;
+    let reward = medirl_core::Backend::upload(backend, &reward).unwrap();
+    backend.check_step_reward(&spec, &reward).unwrap();
+    let problem = medirl_core::Backend::prepare(backend, &spec).unwrap();
+    let values = medirl_core::Backend::soft_value_iteration(backend, &problem, &reward).unwrap();
+    let error = backend
+        .step_scores(&problem, &reward, &values)
+        .err()
+        .expect("the check fails");
+    let cell = spec.shape().cell(5);
+    assert_eq!(
+        error.to_string(),
+        medirl_core::problem::ProblemError::RewardTooLarge {
+            map: 1,
+            cell,
+            value: -2e15f32 as f64
+        }
+        .to_string()
+    );
+}

@@ -5,9 +5,10 @@ use crate::select::{self, BackendKind};
 use crate::{input_bail, with_backend};
 use anyhow::Result;
 use clap::Args;
-use medirl_core::nn::{Architecture, LayerBackend, PRESETS};
+use medirl_core::nn::{Architecture, PRESETS};
 use medirl_core::train::{Dataset, NetworkConfig, Sample, TrainConfig, Trainer, TrainingBackend};
 use medirl_core::{Backend, Cell, Demonstration, GridShape};
+use medirl_gpu::GpuCounters;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -55,6 +56,19 @@ struct TrainStepReport {
     samples_per_s: f64,
     peak_mem_mb: Option<f64>,
     repeats: usize,
+    /// `--backend gpu`: what each timed step asked of the device, counted by the backend.
+    #[serde(flatten)]
+    device: Option<DeviceCounts>,
+}
+
+/// Per timed step, from the GPU backend's own counters (its submission and
+/// buffer-creation paths and its read-backs).
+#[derive(Serialize)]
+struct DeviceCounts {
+    submissions_per_step: f64,
+    buffers_created_per_step: f64,
+    bind_groups_created_per_step: f64,
+    bytes_read_back_per_step: f64,
 }
 
 /// Peak resident memory of this process (Linux `VmHWM`), in MiB.
@@ -110,29 +124,43 @@ fn random_dataset(args: &TrainStepArgs) -> Dataset {
     }
 }
 
-/// Milliseconds of each of `repeats` training steps after one warm-up.
+/// Milliseconds of each of `repeats` training steps after one warm-up, and what the
+/// timed steps asked of the device when `counters` reads a GPU backend's counters.
 fn time_steps<B: TrainingBackend>(
     backend: &B,
     config: TrainConfig,
     data: &Dataset,
     channels: usize,
     repeats: usize,
-) -> Result<Vec<f64>> {
+    counters: impl Fn() -> Option<GpuCounters>,
+) -> Result<(Vec<f64>, Option<DeviceCounts>)> {
     let mut trainer = Trainer::new(backend, config, channels)?;
     let mut times = Vec::new();
+    let mut after_warm_up = None;
     for i in 0..=repeats.max(1) {
-        let t = Instant::now();
-        // One epoch over exactly one batch is one training step. Reading a parameter
-        // back waits for the optimiser's updates, the step's last work on a device.
-        trainer.epoch(backend, data, |_| {})?;
-        if let Some((_, parameter)) = trainer.network.parameters().first() {
-            LayerBackend::to_host(backend, parameter)?;
+        if i == 1 {
+            after_warm_up = counters();
         }
+        let t = Instant::now();
+        // One epoch over exactly one batch is one training step; waiting for the device
+        // includes the optimiser's updates, the step's last work there.
+        trainer.epoch(backend, data, |_| {})?;
+        backend.wait_idle()?;
         if i > 0 {
             times.push(t.elapsed().as_secs_f64() * 1e3);
         }
     }
-    Ok(times)
+    let steps = times.len() as f64;
+    let device = after_warm_up.zip(counters()).map(|(before, after)| {
+        let d = after.since(&before);
+        DeviceCounts {
+            submissions_per_step: d.submissions as f64 / steps,
+            buffers_created_per_step: d.buffers_created as f64 / steps,
+            bind_groups_created_per_step: d.bind_groups_created as f64 / steps,
+            bytes_read_back_per_step: d.bytes_read_back as f64 / steps,
+        }
+    });
+    Ok((times, device))
 }
 
 pub fn run(args: TrainStepArgs) -> Result<()> {
@@ -166,9 +194,13 @@ pub fn run(args: TrainStepArgs) -> Result<()> {
         ..TrainConfig::default()
     };
     let backend = select::open(args.backend, args.adapter.as_deref())?;
-    let (info, mut times) = with_backend!(&backend, |b| (
+    let counters = || match &backend {
+        select::AnyBackend::Gpu(gpu) => Some(gpu.counters()),
+        select::AnyBackend::Cpu(_) => None,
+    };
+    let (info, (mut times, device)) = with_backend!(&backend, |b| (
         b.info(),
-        time_steps(b, config, &data, args.channels, args.repeats)?
+        time_steps(b, config, &data, args.channels, args.repeats, counters)?
     ));
     times.sort_by(f64::total_cmp);
     let median = times[times.len() / 2];
@@ -183,6 +215,7 @@ pub fn run(args: TrainStepArgs) -> Result<()> {
         samples_per_s: args.batch as f64 / (median / 1e3),
         peak_mem_mb: peak_mem_mb(),
         repeats: times.len(),
+        device,
     };
     println!("{}", serde_json::to_string(&report)?);
     Ok(())

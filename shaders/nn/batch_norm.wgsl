@@ -6,12 +6,34 @@
 // Per-channel pairs travel as one [2·C] array: statistics are [mean | biased variance],
 // backward sums are [Σ dy·x̂ | Σ dy].
 
-@group(0) @binding(1) var<storage, read_write> a: array<f32>;
-@group(0) @binding(2) var<storage, read_write> b: array<f32>;
-@group(0) @binding(3) var<storage, read_write> c: array<f32>;
-@group(0) @binding(4) var<storage, read_write> d: array<f32>;
-@group(0) @binding(5) var<storage, read_write> e: array<f32>;
-@group(0) @binding(6) var<storage, read_write> f: array<f32>;
+// Mirrors `BatchNormParams` in crates/medirl-gpu/src/nn/batch_norm.rs.
+struct BatchNormParams {
+    batch: u32,
+    channels: u32,
+    height: u32,
+    width: u32,
+    // Values the element-wise kernels write.
+    len: u32,
+    // How far the running statistics move towards the batch's.
+    momentum: f32,
+    epsilon: f32,
+    // M / (M − 1) for M values a channel: makes the running variance unbiased.
+    unbias: f32,
+}
+
+@group(0) @binding(0) var<uniform> params: BatchNormParams;
+@group(0) @binding(1) var<storage, read_write> input: array<f32>;
+// [mean | biased variance] per channel.
+@group(0) @binding(2) var<storage, read_write> statistics: array<f32>;
+@group(0) @binding(3) var<storage, read_write> running_mean: array<f32>;
+@group(0) @binding(4) var<storage, read_write> running_variance: array<f32>;
+@group(0) @binding(5) var<storage, read_write> gamma: array<f32>;
+@group(0) @binding(6) var<storage, read_write> beta: array<f32>;
+@group(0) @binding(7) var<storage, read_write> output: array<f32>;
+@group(0) @binding(8) var<storage, read_write> grad_output: array<f32>;
+// [Σ dy·x̂ | Σ dy] per channel: the gradients of γ and β.
+@group(0) @binding(9) var<storage, read_write> sums: array<f32>;
+@group(0) @binding(10) var<storage, read_write> grad_input: array<f32>;
 
 // The j-th value (over batch, row, col) of `channel`.
 fn value_index(j: u32, channel: u32) -> u32 {
@@ -22,9 +44,9 @@ fn channel_of(i: u32) -> u32 {
     return (i / (params.height * params.width)) % params.channels;
 }
 
-// Statistics (b) of input a, two passes (mean, then squared deviations); then the running
-// mean (c) and variance (d) move towards them by momentum params.a, the variance made
-// unbiased by the factor params.c. One workgroup per channel.
+// The statistics of the input, two passes (mean, then squared deviations); then the
+// running mean and variance move towards them by the momentum, the variance made unbiased.
+// One workgroup per channel.
 @compute @workgroup_size(256, 1, 1)
 fn statistics_main(
     @builtin(workgroup_id) group: vec3<u32>,
@@ -36,37 +58,37 @@ fn statistics_main(
     let count = params.batch * params.height * params.width;
     var sum = 0.0;
     for (var j = local; j < count; j += WORKGROUP) {
-        sum = sum + a[value_index(j, channel)];
+        sum = sum + input[value_index(j, channel)];
     }
     let mean = workgroup_sum(local, sum) / f32(count);
     var squares = 0.0;
     for (var j = local; j < count; j += WORKGROUP) {
-        let deviation = a[value_index(j, channel)] - mean;
+        let deviation = input[value_index(j, channel)] - mean;
         squares = squares + deviation * deviation;
     }
     let variance = workgroup_sum(local, squares) / f32(count);
     if (local == 0u) {
-        b[channel] = mean;
-        b[params.channels + channel] = variance;
-        let m = params.a;
-        c[channel] = (1.0 - m) * c[channel] + m * mean;
-        d[channel] = (1.0 - m) * d[channel] + m * variance * params.c;
+        statistics[channel] = mean;
+        statistics[params.channels + channel] = variance;
+        let m = params.momentum;
+        running_mean[channel] = (1.0 - m) * running_mean[channel] + m * mean;
+        running_variance[channel] = (1.0 - m) * running_variance[channel] + m * variance * params.unbias;
     }
 }
 
-// out (e) = γ (b) · (x (a) − mean) / √(variance + ε) + β (c), statistics d; ε = params.b.
+// output = γ · (input − mean) / √(variance + ε) + β.
 @compute @workgroup_size(256, 1, 1)
 fn normalise_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let i = flat_index(id, groups);
     if (i >= params.len) { return; }
     let channel = channel_of(i);
-    let scale = b[channel] * inverseSqrt(d[params.channels + channel] + params.b);
-    let shift = c[channel] - d[channel] * scale;
-    e[i] = a[i] * scale + shift;
+    let scale = gamma[channel] * inverseSqrt(statistics[params.channels + channel] + params.epsilon);
+    let shift = beta[channel] - statistics[channel] * scale;
+    output[i] = input[i] * scale + shift;
 }
 
-// Backward sums (d) per channel from grad_out (a), input (b) and statistics (c). One
-// workgroup per channel.
+// The backward sums per channel from grad_output, input and statistics. One workgroup per
+// channel.
 @compute @workgroup_size(256, 1, 1)
 fn backward_sums_main(
     @builtin(workgroup_id) group: vec3<u32>,
@@ -76,34 +98,34 @@ fn backward_sums_main(
     let channel = flat_group(group, groups);
     if (channel >= params.channels) { return; }
     let count = params.batch * params.height * params.width;
-    let mean = c[channel];
+    let mean = statistics[channel];
     var sum_dy = 0.0;
     var sum_dy_centred = 0.0;
     for (var j = local; j < count; j += WORKGROUP) {
         let index = value_index(j, channel);
-        let dy = a[index];
+        let dy = grad_output[index];
         sum_dy = sum_dy + dy;
         // Σ dy·(x − mean) directly: Σ dy·x − mean·Σ dy would cancel in f32.
-        sum_dy_centred = sum_dy_centred + dy * (b[index] - mean);
+        sum_dy_centred = sum_dy_centred + dy * (input[index] - mean);
     }
     let total_dy = workgroup_sum(local, sum_dy);
     let total_centred = workgroup_sum(local, sum_dy_centred);
     if (local == 0u) {
-        d[channel] = total_centred * inverseSqrt(c[params.channels + channel] + params.b);
-        d[params.channels + channel] = total_dy;
+        sums[channel] = total_centred * inverseSqrt(statistics[params.channels + channel] + params.epsilon);
+        sums[params.channels + channel] = total_dy;
     }
 }
 
-// grad_input (f) = γ·inv_std/M · (M·dy − Σdy − x̂·Σ(dy·x̂)) from grad_out (a), input (b),
-// statistics (c), γ (d) and the backward sums (e); M values per channel.
+// grad_input = γ·inv_std/M · (M·dy − Σdy − x̂·Σ(dy·x̂)) from grad_output, input,
+// statistics, γ and the backward sums; M values per channel.
 @compute @workgroup_size(256, 1, 1)
 fn input_gradient_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let i = flat_index(id, groups);
     if (i >= params.len) { return; }
     let channel = channel_of(i);
     let count = f32(params.batch * params.height * params.width);
-    let inv_std = inverseSqrt(c[params.channels + channel] + params.b);
-    let x_hat = (b[i] - c[channel]) * inv_std;
-    let scale = d[channel] * inv_std / count;
-    f[i] = scale * (count * a[i] - e[params.channels + channel] - x_hat * e[channel]);
+    let inv_std = inverseSqrt(statistics[params.channels + channel] + params.epsilon);
+    let x_hat = (input[i] - statistics[channel]) * inv_std;
+    let scale = gamma[channel] * inv_std / count;
+    grad_input[i] = scale * (count * grad_output[i] - sums[params.channels + channel] - x_hat * sums[channel]);
 }

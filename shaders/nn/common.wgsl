@@ -1,39 +1,12 @@
-// Shared by every network-layer kernel (prepended by the host). Mirrors `NnParams` in
-// crates/medirl-gpu/src/nn/mod.rs. Tensors are [batch][channel][row][col], f32.
+// Shared by every network-layer kernel (prepended by the host); host side:
+// crates/medirl-gpu/src/nn/common.rs. Tensors are [batch][channel][row][col], f32. Each
+// family declares its own parameter struct at binding 0, mirrored by a `#[repr(C)]` struct
+// in its host file, and names its tensors (one binding number per name).
 //
 // Element-wise and gather kernels run one invocation per output value, the flat index
 // spread over a 2-D grid of 256-wide workgroups (65 535 per dimension); the conv gathers
 // one per cell and block of channels. Reductions run one 256-invocation workgroup per
 // reduced value or block of values, its id spread the same way.
-
-struct Params {
-    batch: u32,
-    channels: u32,
-    height: u32,
-    width: u32,
-    // Output channels and spatial size, where they differ from the input's.
-    out_channels: u32,
-    out_height: u32,
-    out_width: u32,
-    // The square kernel's side (convolutions).
-    kernel: u32,
-    // Values the kernel writes (element-wise and gather kernels).
-    len: u32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
-    // Per-kernel scalars: learning rates, momenta, ε.
-    a: f32,
-    b: f32,
-    c: f32,
-    d: f32,
-    e: f32,
-    _pad3: f32,
-    _pad4: f32,
-    _pad5: f32,
-}
-
-@group(0) @binding(0) var<uniform> params: Params;
 
 const WORKGROUP: u32 = 256u;
 

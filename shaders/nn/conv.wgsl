@@ -4,13 +4,34 @@
 // Shapes: input [batch][channels][height][width], weight [out_channels][channels][k][k],
 // output [batch][out_channels][height][width].
 
-@group(0) @binding(1) var<storage, read_write> a: array<f32>;
-@group(0) @binding(2) var<storage, read_write> b: array<f32>;
-@group(0) @binding(3) var<storage, read_write> c: array<f32>;
-@group(0) @binding(4) var<storage, read_write> d: array<f32>;
+// Mirrors `ConvParams` in crates/medirl-gpu/src/nn/conv.rs.
+struct ConvParams {
+    batch: u32,
+    // Input channels.
+    channels: u32,
+    height: u32,
+    width: u32,
+    out_channels: u32,
+    // The square kernel's side.
+    kernel: u32,
+    // Values the kernel writes (the packing kernels: vec4s).
+    len: u32,
+    _pad0: u32,
+}
+
+@group(0) @binding(0) var<uniform> params: ConvParams;
+@group(0) @binding(1) var<storage, read_write> input: array<f32>;
+@group(0) @binding(2) var<storage, read_write> weight: array<f32>;
+@group(0) @binding(3) var<storage, read_write> bias: array<f32>;
+@group(0) @binding(4) var<storage, read_write> output: array<f32>;
 // Weights re-laid for the gathers, BLOCK channels of a tap side by side as two vec4s:
 // software adapters load per lane, so one vec4 load replaces four.
 @group(0) @binding(5) var<storage, read_write> packed: array<vec4<f32>>;
+// The gradient of the output, and those of the input, the weight and the bias.
+@group(0) @binding(6) var<storage, read_write> grad_output: array<f32>;
+@group(0) @binding(7) var<storage, read_write> grad_input: array<f32>;
+@group(0) @binding(8) var<storage, read_write> grad_weight: array<f32>;
+@group(0) @binding(9) var<storage, read_write> grad_bias: array<f32>;
 
 // Taps one weight-gradient workgroup accumulates; wider kernels take several workgroups.
 const TAPS: u32 = 4u;
@@ -22,7 +43,7 @@ fn padded(channels: u32) -> u32 {
     return (channels + BLOCK - 1u) / BLOCK * BLOCK;
 }
 
-// packed (binding 5, as floats [in][tap][out padded to BLOCK]) from weight (b), zeros in
+// packed (as floats [in][tap][out padded to BLOCK]) from weight, zeros in
 // the padding; one invocation per vec4 (params.len of them). Feeds forward_main.
 @compute @workgroup_size(256, 1, 1)
 fn pack_by_input_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
@@ -37,13 +58,13 @@ fn pack_by_input_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num
     for (var q = 0u; q < 4u; q++) {
         let o = f % outs + q;
         if (o < params.out_channels) {
-            v[q] = b[(o * params.channels + ic) * taps + tap];
+            v[q] = weight[(o * params.channels + ic) * taps + tap];
         }
     }
     packed[i] = v;
 }
 
-// packed (as floats [out][tap][in padded to BLOCK]) from weight (a); one invocation per
+// packed (as floats [out][tap][in padded to BLOCK]) from weight; one invocation per
 // vec4. Feeds input_gradient_main.
 @compute @workgroup_size(256, 1, 1)
 fn pack_by_output_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
@@ -58,13 +79,13 @@ fn pack_by_output_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(nu
     for (var q = 0u; q < 4u; q++) {
         let ic = f % ins + q;
         if (ic < params.channels) {
-            v[q] = a[(o * params.channels + ic) * taps + tap];
+            v[q] = weight[(o * params.channels + ic) * taps + tap];
         }
     }
     packed[i] = v;
 }
 
-// out (d) = bias (c) + Σ weight (packed by input) · input (a). Workgroups: x over the cells of a plane,
+// output = bias + Σ weight (packed by input) · input. Workgroups: x over the cells of a plane,
 // y over (item, block of BLOCK output channels); one invocation per cell and block.
 @compute @workgroup_size(256, 1, 1)
 fn forward_main(
@@ -84,8 +105,8 @@ fn forward_main(
     let y = i32(cell / w);
     let x = i32(cell % w);
     let last = params.out_channels - 1u;
-    var lo = vec4<f32>(c[first], c[min(first + 1u, last)], c[min(first + 2u, last)], c[min(first + 3u, last)]);
-    var hi = vec4<f32>(c[min(first + 4u, last)], c[min(first + 5u, last)], c[min(first + 6u, last)], c[min(first + 7u, last)]);
+    var lo = vec4<f32>(bias[first], bias[min(first + 1u, last)], bias[min(first + 2u, last)], bias[min(first + 3u, last)]);
+    var hi = vec4<f32>(bias[min(first + 4u, last)], bias[min(first + 5u, last)], bias[min(first + 6u, last)], bias[min(first + 7u, last)]);
     // vec4s per tap row of the packed weights, and this block's offset in it.
     let row = padded(params.out_channels) / 4u;
     let column = first / 4u;
@@ -97,7 +118,7 @@ fn forward_main(
                 let ix = x + i32(kx) - pad;
                 var v = 0.0;
                 if (inside && iy >= 0 && iy < i32(h) && ix >= 0 && ix < i32(w)) {
-                    v = a[plane + u32(iy) * w + u32(ix)];
+                    v = input[plane + u32(iy) * w + u32(ix)];
                 }
                 let at = ((ic * k + ky) * k + kx) * row + column;
                 lo = lo + packed[at] * v;
@@ -109,13 +130,13 @@ fn forward_main(
         let sums = array<f32, 8>(lo.x, lo.y, lo.z, lo.w, hi.x, hi.y, hi.z, hi.w);
         for (var j = 0u; j < BLOCK; j++) {
             if (first + j < params.out_channels) {
-                d[(n * params.out_channels + first + j) * cells + cell] = sums[j];
+                output[(n * params.out_channels + first + j) * cells + cell] = sums[j];
             }
         }
     }
 }
 
-// grad_input (c) = Σ weight (packed by output) · grad_out (b) at the mirrored taps. Workgroups: x over the
+// grad_input = Σ weight (packed by output) · grad_output at the mirrored taps. Workgroups: x over the
 // cells of a plane, y over (item, block of BLOCK input channels).
 @compute @workgroup_size(256, 1, 1)
 fn input_gradient_main(
@@ -146,7 +167,7 @@ fn input_gradient_main(
                 let ox = x - i32(kx) + pad;
                 var v = 0.0;
                 if (inside && oy >= 0 && oy < i32(h) && ox >= 0 && ox < i32(w)) {
-                    v = b[plane + u32(oy) * w + u32(ox)];
+                    v = grad_output[plane + u32(oy) * w + u32(ox)];
                 }
                 let at = ((o * k + ky) * k + kx) * row + column;
                 lo = lo + packed[at] * v;
@@ -158,13 +179,13 @@ fn input_gradient_main(
         let sums = array<f32, 8>(lo.x, lo.y, lo.z, lo.w, hi.x, hi.y, hi.z, hi.w);
         for (var j = 0u; j < BLOCK; j++) {
             if (first + j < params.channels) {
-                c[(n * params.channels + first + j) * cells + cell] = sums[j];
+                grad_input[(n * params.channels + first + j) * cells + cell] = sums[j];
             }
         }
     }
 }
 
-// grad_weight (c) = Σ over batch and cells of grad_out (b) · shifted input (a). One
+// grad_weight = Σ over batch and cells of grad_output · shifted input. One
 // workgroup per (block of BLOCK output channels, input channel, group of TAPS taps): each
 // invocation walks a stride of the cells, loading TAPS inputs (one vec4) and BLOCK
 // gradients per cell for BLOCK·TAPS partial sums in eight vec4 registers, which the
@@ -226,18 +247,18 @@ fn weight_gradient_main(
             let iy = y + dy[t];
             let ix = x + dx[t];
             if (iy >= 0 && iy < h && ix >= 0 && ix < w) {
-                v[t] = a[plane + u32(iy) * params.width + u32(ix)];
+                v[t] = input[plane + u32(iy) * params.width + u32(ix)];
             }
         }
         let base = n * params.out_channels * cells + cell;
-        s0 = s0 + b[base + o0] * v;
-        s1 = s1 + b[base + o1] * v;
-        s2 = s2 + b[base + o2] * v;
-        s3 = s3 + b[base + o3] * v;
-        s4 = s4 + b[base + o4] * v;
-        s5 = s5 + b[base + o5] * v;
-        s6 = s6 + b[base + o6] * v;
-        s7 = s7 + b[base + o7] * v;
+        s0 = s0 + grad_output[base + o0] * v;
+        s1 = s1 + grad_output[base + o1] * v;
+        s2 = s2 + grad_output[base + o2] * v;
+        s3 = s3 + grad_output[base + o3] * v;
+        s4 = s4 + grad_output[base + o4] * v;
+        s5 = s5 + grad_output[base + o5] * v;
+        s6 = s6 + grad_output[base + o6] * v;
+        s7 = s7 + grad_output[base + o7] * v;
     }
     let sums = array<vec4<f32>, 8>(s0, s1, s2, s3, s4, s5, s6, s7);
     for (var s = 0u; s < BLOCK * TAPS; s++) {
@@ -246,12 +267,12 @@ fn weight_gradient_main(
         let o = first_o + s / TAPS;
         let tap = first_tap + s % TAPS;
         if (local == 0u && o < params.out_channels && tap < k * k) {
-            c[(o * params.channels + ic) * k * k + tap] = total;
+            grad_weight[(o * params.channels + ic) * k * k + tap] = total;
         }
     }
 }
 
-// grad_bias (c) = Σ over batch and cells of grad_out (b); one workgroup per out channel.
+// grad_bias = Σ over batch and cells of grad_output; one workgroup per out channel.
 @compute @workgroup_size(256, 1, 1)
 fn bias_gradient_main(
     @builtin(workgroup_id) group: vec3<u32>,
@@ -263,10 +284,10 @@ fn bias_gradient_main(
     let cells = params.height * params.width;
     var sum = 0.0;
     for (var j = local; j < params.batch * cells; j += WORKGROUP) {
-        sum = sum + b[channel_value(j, o, params.out_channels, cells)];
+        sum = sum + grad_output[channel_value(j, o, params.out_channels, cells)];
     }
     let total = workgroup_sum(local, sum);
     if (local == 0u) {
-        c[o] = total;
+        grad_bias[o] = total;
     }
 }

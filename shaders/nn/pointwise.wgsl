@@ -1,10 +1,47 @@
 // Element-wise layers and optimiser updates. Host: crates/medirl-gpu/src/nn/pointwise.rs;
 // CPU reference: crates/medirl-core/src/nn/kernels/pointwise.rs.
 
-@group(0) @binding(1) var<storage, read_write> x: array<f32>;
-@group(0) @binding(2) var<storage, read_write> y: array<f32>;
-@group(0) @binding(3) var<storage, read_write> z: array<f32>;
-@group(0) @binding(4) var<storage, read_write> w: array<f32>;
+// Mirrors `PointwiseParams` in crates/medirl-gpu/src/nn/pointwise.rs; each kernel reads
+// `len` and its own scalars.
+struct PointwiseParams {
+    // Values the kernel writes.
+    len: u32,
+    // scale: output = factor · input.
+    factor: f32,
+    // elastic net: grad += l1 · sign(param) + two_l2 · param.
+    l1: f32,
+    two_l2: f32,
+    // SGD: the step; Adam: the step over its bias correction, lr / (1 − β1^t).
+    learning_rate: f32,
+    // SGD's momentum μ.
+    momentum: f32,
+    // Adam's decay rates, ε, and the second moment's bias correction √(1 − β2^t).
+    beta1: f32,
+    beta2: f32,
+    epsilon: f32,
+    second_correction: f32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+@group(0) @binding(0) var<uniform> params: PointwiseParams;
+// The element-wise layers' input and output.
+@group(0) @binding(1) var<storage, read_write> input: array<f32>;
+@group(0) @binding(2) var<storage, read_write> output: array<f32>;
+// An incoming gradient (backward passes, optimiser updates, elastic net in place).
+@group(0) @binding(3) var<storage, read_write> grad: array<f32>;
+// A backward pass's gradient with respect to its layer's input.
+@group(0) @binding(4) var<storage, read_write> grad_input: array<f32>;
+// The ReLU's output, which its backward pass gates by.
+@group(0) @binding(5) var<storage, read_write> relu_output: array<f32>;
+// add_assign: accumulator += addend.
+@group(0) @binding(6) var<storage, read_write> accumulator: array<f32>;
+@group(0) @binding(7) var<storage, read_write> addend: array<f32>;
+// The optimisers' parameter and state.
+@group(0) @binding(8) var<storage, read_write> param: array<f32>;
+@group(0) @binding(9) var<storage, read_write> velocity: array<f32>;
+@group(0) @binding(10) var<storage, read_write> first_moment: array<f32>;
+@group(0) @binding(11) var<storage, read_write> second_moment: array<f32>;
 
 // ln(1 + u) accurate for small u (Goldberg): WGSL has no log1p, and softplus of a very
 // negative input is e^x, which 1 + e^x would round away.
@@ -16,84 +53,83 @@ fn log1p(u: f32) -> f32 {
     return log(v) * u / (v - 1.0);
 }
 
-// y = max(x, 0)
+// output = max(input, 0)
 @compute @workgroup_size(256, 1, 1)
 fn relu_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let i = flat_index(id, groups);
     if (i >= params.len) { return; }
-    y[i] = max(x[i], 0.0);
+    output[i] = max(input[i], 0.0);
 }
 
-// z = y where the ReLU's output x is positive, else 0
+// grad_input = grad where the ReLU's output is positive, else 0
 @compute @workgroup_size(256, 1, 1)
 fn relu_backward_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let i = flat_index(id, groups);
     if (i >= params.len) { return; }
-    z[i] = select(0.0, y[i], x[i] > 0.0);
+    grad_input[i] = select(0.0, grad[i], relu_output[i] > 0.0);
 }
 
-// y = softplus(x) = max(x, 0) + ln(1 + e^−|x|)
+// output = softplus(input) = max(x, 0) + ln(1 + e^−|x|)
 @compute @workgroup_size(256, 1, 1)
 fn softplus_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let i = flat_index(id, groups);
     if (i >= params.len) { return; }
-    let v = x[i];
-    y[i] = max(v, 0.0) + log1p(exp(-abs(v)));
+    let v = input[i];
+    output[i] = max(v, 0.0) + log1p(exp(-abs(v)));
 }
 
-// z = y · σ(x), softplus's backward from its input x
+// grad_input = grad · σ(input), softplus's backward from its input
 @compute @workgroup_size(256, 1, 1)
 fn softplus_backward_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let i = flat_index(id, groups);
     if (i >= params.len) { return; }
-    z[i] = y[i] / (1.0 + exp(-x[i]));
+    grad_input[i] = grad[i] / (1.0 + exp(-input[i]));
 }
 
-// y = a · x (the reward −cost, and the batch-mean MaxEnt gradient)
+// output = factor · input (the reward −cost, and the batch-mean MaxEnt gradient)
 @compute @workgroup_size(256, 1, 1)
 fn scale_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let i = flat_index(id, groups);
     if (i >= params.len) { return; }
-    y[i] = params.a * x[i];
+    output[i] = params.factor * input[i];
 }
 
-// x += y
+// accumulator += addend
 @compute @workgroup_size(256, 1, 1)
 fn add_assign_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let i = flat_index(id, groups);
     if (i >= params.len) { return; }
-    x[i] = x[i] + y[i];
+    accumulator[i] = accumulator[i] + addend[i];
 }
 
-// gradient x += λ1 · sign(w) + 2 λ2 · w, with the parameter w in y; a = λ1, b = 2 λ2
+// grad += λ1 · sign(param) + 2 λ2 · param
 @compute @workgroup_size(256, 1, 1)
 fn elastic_net_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let i = flat_index(id, groups);
     if (i >= params.len) { return; }
-    let p = y[i];
-    x[i] = x[i] + params.a * sign(p) + params.b * p;
+    let p = param[i];
+    grad[i] = grad[i] + params.l1 * sign(p) + params.two_l2 * p;
 }
 
-// SGD with momentum: parameter x, gradient y, velocity z; a = lr, b = μ
+// SGD with momentum
 @compute @workgroup_size(256, 1, 1)
 fn sgd_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let i = flat_index(id, groups);
     if (i >= params.len) { return; }
-    let v = params.b * z[i] + y[i];
-    z[i] = v;
-    x[i] = x[i] - params.a * v;
+    let v = params.momentum * velocity[i] + grad[i];
+    velocity[i] = v;
+    param[i] = param[i] - params.learning_rate * v;
 }
 
-// Adam: parameter x, gradient y, moments z and w; a = lr / (1 − β1^t), b = β1, c = β2,
-// d = ε, e = √(1 − β2^t)
+// Adam, the bias corrections folded into learning_rate and second_correction
 @compute @workgroup_size(256, 1, 1)
 fn adam_main(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let i = flat_index(id, groups);
     if (i >= params.len) { return; }
-    let g = y[i];
-    let m = params.b * z[i] + (1.0 - params.b) * g;
-    let v = params.c * w[i] + (1.0 - params.c) * g * g;
-    z[i] = m;
-    w[i] = v;
-    x[i] = x[i] - params.a * m / (sqrt(v) / params.e + params.d);
+    let g = grad[i];
+    let m = params.beta1 * first_moment[i] + (1.0 - params.beta1) * g;
+    let v = params.beta2 * second_moment[i] + (1.0 - params.beta2) * g * g;
+    first_moment[i] = m;
+    second_moment[i] = v;
+    param[i] = param[i] - params.learning_rate * m / (sqrt(v) / params.second_correction + params.epsilon);
 }

@@ -2,7 +2,38 @@
 //! errors become `BackendError`s instead of panics.
 
 use medirl_core::BackendError;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
+
+/// What the backend has asked of the device so far, counted where it asks: every queue
+/// submission, every buffer and bind group it creates, every byte it maps back to the host.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct GpuCounters {
+    pub submissions: u64,
+    pub buffers_created: u64,
+    pub bind_groups_created: u64,
+    pub bytes_read_back: u64,
+}
+
+impl GpuCounters {
+    /// What happened between `earlier` and `self`.
+    pub fn since(&self, earlier: &GpuCounters) -> GpuCounters {
+        GpuCounters {
+            submissions: self.submissions - earlier.submissions,
+            buffers_created: self.buffers_created - earlier.buffers_created,
+            bind_groups_created: self.bind_groups_created - earlier.bind_groups_created,
+            bytes_read_back: self.bytes_read_back - earlier.bytes_read_back,
+        }
+    }
+}
+
+#[derive(Default)]
+struct Counters {
+    submissions: AtomicU64,
+    buffers_created: AtomicU64,
+    bind_groups_created: AtomicU64,
+    bytes_read_back: AtomicU64,
+}
 
 /// Which adapter the user asked for: a name substring (`--adapter` or `MEDIRL_ADAPTER`),
 /// or none for the default ranking (discrete, integrated, virtual, then software).
@@ -36,6 +67,7 @@ pub struct GpuContext {
     pub timestamps: bool,
     /// Errors the device reported outside an error scope, kept for the next check.
     errors: Arc<Mutex<Vec<String>>>,
+    counters: Counters,
 }
 
 fn rank(info: &wgpu::AdapterInfo) -> (u8, u8) {
@@ -154,6 +186,7 @@ impl GpuContext {
             limits,
             timestamps,
             errors,
+            counters: Counters::default(),
         })
     }
 
@@ -192,6 +225,39 @@ impl GpuContext {
         self.check()
     }
 
+    /// The counts so far.
+    pub fn counters(&self) -> GpuCounters {
+        let c = &self.counters;
+        GpuCounters {
+            submissions: c.submissions.load(Ordering::Relaxed),
+            buffers_created: c.buffers_created.load(Ordering::Relaxed),
+            bind_groups_created: c.bind_groups_created.load(Ordering::Relaxed),
+            bytes_read_back: c.bytes_read_back.load(Ordering::Relaxed),
+        }
+    }
+
+    /// Creates a buffer: every buffer of the backend is made here, and counted.
+    pub fn create_buffer(&self, descriptor: &wgpu::BufferDescriptor<'_>) -> wgpu::Buffer {
+        self.counters
+            .buffers_created
+            .fetch_add(1, Ordering::Relaxed);
+        self.device.create_buffer(descriptor)
+    }
+
+    /// Submits recorded commands: every submission of the backend goes through here.
+    pub fn submit(&self, commands: wgpu::CommandBuffer) -> Result<(), BackendError> {
+        self.counters.submissions.fetch_add(1, Ordering::Relaxed);
+        self.queue.submit([commands]);
+        self.check()
+    }
+
+    /// Counts `bytes` mapped back to the host.
+    pub(crate) fn count_read_back(&self, bytes: u64) {
+        self.counters
+            .bytes_read_back
+            .fetch_add(bytes, Ordering::Relaxed);
+    }
+
     /// A bind group for `pipeline`'s group 0 from `(binding, buffer range)` pairs.
     pub fn bind(
         &self,
@@ -206,6 +272,9 @@ impl GpuContext {
                 resource: resource.clone(),
             })
             .collect();
+        self.counters
+            .bind_groups_created
+            .fetch_add(1, Ordering::Relaxed);
         self.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some(label),
             layout: &pipeline.get_bind_group_layout(0),

@@ -7,11 +7,12 @@ pub mod context;
 pub mod mdp;
 pub mod nn;
 pub mod pool;
+pub mod recorder;
 pub mod shaders;
 pub mod tensor;
 
 pub use backend::{GpuBackend, MdpGpuTimes};
-pub use context::{AdapterChoice, GpuContext};
+pub use context::{AdapterChoice, GpuContext, GpuCounters};
 pub use mdp::GpuProblem;
 pub use nn::{GpuBatchStatistics, GpuTensor4};
 pub use tensor::GpuTensor;

@@ -1,7 +1,13 @@
 //! Reusing device buffers across calls: a training loop asks for the same shapes every
 //! step, so buffers are kept by size and handed out again instead of reallocated.
+//!
+//! A request gets the oldest free buffer of its size and usage (not the last one freed):
+//! which buffer it gets then depends only on which are free, not on the order they came
+//! back in, so a step that repeats the last one's requests binds the same buffers and
+//! reuses its bind groups.
 
-use std::collections::HashMap;
+use crate::context::GpuContext;
+use std::collections::{BTreeMap, HashMap};
 use std::sync::{Arc, Mutex};
 
 /// Every pooled buffer can be bound as storage, copied out for read-back and written.
@@ -9,7 +15,14 @@ pub const TENSOR_USAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
     .union(wgpu::BufferUsages::COPY_SRC)
     .union(wgpu::BufferUsages::COPY_DST);
 
-type Free = Arc<Mutex<HashMap<(u64, wgpu::BufferUsages), Vec<wgpu::Buffer>>>>;
+/// Free buffers by (byte size, usage), each by its creation number; and the next number.
+#[derive(Default)]
+struct Shelves {
+    free: HashMap<(u64, wgpu::BufferUsages), BTreeMap<u64, wgpu::Buffer>>,
+    created: u64,
+}
+
+type Free = Arc<Mutex<Shelves>>;
 
 /// Free buffers by (byte size, usage).
 #[derive(Clone, Default)]
@@ -20,6 +33,8 @@ pub struct BufferPool {
 /// A buffer on loan from the pool; it goes back when dropped.
 pub struct PooledBuffer {
     buffer: Option<wgpu::Buffer>,
+    /// Its creation number: the pool hands out the lowest free one first.
+    number: u64,
     usage: wgpu::BufferUsages,
     free: Free,
 }
@@ -32,10 +47,12 @@ impl PooledBuffer {
 
 impl Drop for PooledBuffer {
     fn drop(&mut self) {
-        if let (Some(buffer), Ok(mut free)) = (self.buffer.take(), self.free.lock()) {
-            free.entry((buffer.size(), self.usage))
+        if let (Some(buffer), Ok(mut shelves)) = (self.buffer.take(), self.free.lock()) {
+            shelves
+                .free
+                .entry((buffer.size(), self.usage))
                 .or_default()
-                .push(buffer);
+                .insert(self.number, buffer);
         }
     }
 }
@@ -44,20 +61,30 @@ impl BufferPool {
     /// A buffer of exactly `size` bytes with `usage`, reused when one is free.
     pub fn get(
         &self,
-        device: &wgpu::Device,
+        ctx: &GpuContext,
         size: u64,
         usage: wgpu::BufferUsages,
         label: &str,
     ) -> PooledBuffer {
         // wgpu rejects zero-sized bindings; the smallest tensor is one f32.
         let size = size.max(4);
-        let reused = self
-            .free
-            .lock()
-            .ok()
-            .and_then(|mut free| free.get_mut(&(size, usage)).and_then(Vec::pop));
+        let (reused, number) = match self.free.lock() {
+            Ok(mut shelves) => match shelves
+                .free
+                .get_mut(&(size, usage))
+                .and_then(BTreeMap::pop_first)
+            {
+                Some((number, buffer)) => (Some(buffer), number),
+                None => {
+                    shelves.created += 1;
+                    (None, shelves.created)
+                }
+            },
+            // A poisoned pool still lends buffers; they just never come back.
+            Err(_) => (None, u64::MAX),
+        };
         let buffer = reused.unwrap_or_else(|| {
-            device.create_buffer(&wgpu::BufferDescriptor {
+            ctx.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(label),
                 size,
                 usage,
@@ -66,6 +93,7 @@ impl BufferPool {
         });
         PooledBuffer {
             buffer: Some(buffer),
+            number,
             usage,
             free: self.free.clone(),
         }
@@ -75,7 +103,7 @@ impl BufferPool {
     pub fn free_buffers(&self) -> usize {
         self.free
             .lock()
-            .map(|f| f.values().map(Vec::len).sum())
+            .map(|f| f.free.values().map(BTreeMap::len).sum())
             .unwrap_or(0)
     }
 }

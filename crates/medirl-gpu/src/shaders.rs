@@ -35,6 +35,11 @@ pub fn maxent_gradient() -> String {
     include_str!("../../../shaders/mdp/maxent_gradient.wgsl").to_string()
 }
 
+/// `shaders/mdp/reward_check.wgsl` (elementwise; needs no grid).
+pub fn reward_check() -> String {
+    include_str!("../../../shaders/mdp/reward_check.wgsl").to_string()
+}
+
 /// Compiles WGSL into a module, reporting validation errors instead of panicking.
 pub fn compile(
     device: &wgpu::Device,

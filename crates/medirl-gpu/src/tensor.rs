@@ -25,12 +25,12 @@ impl GpuTensor {
     }
 
     /// The exact `len`-float range, so that `arrayLength` in a shader is the tensor's length.
-    pub fn binding(&self) -> wgpu::BindingResource<'_> {
-        wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+    pub fn binding(&self) -> wgpu::BufferBinding<'_> {
+        wgpu::BufferBinding {
             buffer: self.buffer(),
             offset: 0,
             size: NonZeroU64::new((self.len.max(1) * 4) as u64),
-        })
+        }
     }
 
     pub fn check_len(&self, what: &'static str, expected: usize) -> Result<(), BackendError> {

@@ -3,12 +3,13 @@
 //! gradient `∂(−L)/∂r = −(μ_D − E[μ])` → through the softplus into z → backprop.
 //!
 //! The loss is the mean over the batch of `−L`, `L` the discounted log-likelihood.
-//! Every map stays on the backend's device; the host sees the reward once (to check it)
-//! and the per-map scores.
+//! Every map stays on the backend's device; the host sees the per-map scores, and the
+//! reward once to check it unless the backend checks it on its device.
 
 use super::TrainError;
 use crate::backend::{Backend, BackendError};
 use crate::cpu::CpuBackend;
+use crate::mdp::DemonstrationScore;
 use crate::nn::{HostTensor, LayerBackend, Mode, Network, Shape4};
 use crate::problem::ProblemSpec;
 
@@ -29,6 +30,36 @@ pub trait TrainingBackend: Backend + LayerBackend<Scalar = f32> {
         shape: Shape4,
         scale: f32,
     ) -> Result<<Self as LayerBackend>::Tensor, BackendError>;
+
+    /// Checks the reward before the MDP uses it, as [`ProblemSpec::check_reward`]. The
+    /// default reads it back; a device backend may record the check on its device and
+    /// report a failure from [`TrainingBackend::step_scores`] instead, so that the scores
+    /// are the step's only read-back.
+    fn check_step_reward(
+        &self,
+        spec: &ProblemSpec,
+        reward: &<Self as Backend>::Tensor,
+    ) -> Result<(), TrainError> {
+        spec.check_reward(&Backend::download(self, reward)?)?;
+        Ok(())
+    }
+
+    /// The step's demonstration scores ([`Backend::demonstration_scores`]), or the error
+    /// of a reward check that [`TrainingBackend::check_step_reward`] left to the device.
+    fn step_scores(
+        &self,
+        problem: &<Self as Backend>::Problem,
+        reward: &<Self as Backend>::Tensor,
+        values: &<Self as Backend>::Tensor,
+    ) -> Result<Vec<DemonstrationScore>, BackendError> {
+        self.demonstration_scores(problem, reward, values)
+    }
+
+    /// Waits until the device has done all the work handed to it so far (benchmarks time
+    /// whole steps by it). The default has nothing to wait for.
+    fn wait_idle(&self) -> Result<(), BackendError> {
+        Ok(())
+    }
 }
 
 impl TrainingBackend for CpuBackend {
@@ -77,8 +108,9 @@ pub fn maxent_step<B: TrainingBackend>(
     let z = tape.output();
     let cost = backend.softplus(z)?;
     let reward = backend.reward_of_cost(&cost)?;
-    // A diverging network shows here, named by map and cell, rather than as a NaN loss.
-    spec.check_reward(&Backend::download(backend, &reward)?)?;
+    // A diverging network shows here (or with the scores), named by map and cell, rather
+    // than as a NaN loss.
+    backend.check_step_reward(spec, &reward)?;
     let problem = backend.prepare(spec)?;
     let values = backend.soft_value_iteration(&problem, &reward)?;
     let policy = backend.policy(&problem, &reward, &values)?;
@@ -86,7 +118,7 @@ pub fn maxent_step<B: TrainingBackend>(
     let demonstrated = backend.demonstration_visitation(&problem)?;
     // μ_D − E[μ] = ∂L/∂r; with r = −cost and loss = −mean L, ∂loss/∂cost = (μ_D − E[μ])/N.
     let gradient = backend.maxent_gradient(&demonstrated, &expected)?;
-    let scores = backend.demonstration_scores(&problem, &reward, &values)?;
+    let scores = backend.step_scores(&problem, &reward, &values)?;
     let shape = spec.shape();
     let grad_cost = backend.layer_of_grid(
         &gradient,

@@ -2,7 +2,7 @@
 //! live with soft value iteration.)
 
 use super::GpuProblem;
-use crate::context::GpuContext;
+use crate::recorder::Session;
 use crate::shaders;
 use crate::tensor::GpuTensor;
 use medirl_core::BackendError;
@@ -26,27 +26,28 @@ impl DemonstrationKernels {
     /// Records μ_D into `out` (cleared first: each map's walk adds into it).
     pub fn record_visitation(
         &self,
-        ctx: &GpuContext,
-        encoder: &mut wgpu::CommandEncoder,
+        session: &mut Session<'_>,
         problem: &GpuProblem,
         out: &GpuTensor,
     ) {
-        encoder.clear_buffer(out.buffer(), 0, None);
-        let group = ctx.bind(
+        session.encoder.clear_buffer(out.buffer(), 0, None);
+        let group = session.bind(
             &self.visitation,
             "demo visitation",
             &[
-                (0, problem.params.as_entire_binding()),
-                (1, problem.tasks.as_entire_binding()),
-                (2, problem.demo_states.as_entire_binding()),
-                (3, problem.demo_moves.as_entire_binding()),
+                (0, problem.params.buffer().as_entire_buffer_binding()),
+                (1, problem.tasks.buffer().as_entire_buffer_binding()),
+                (2, problem.demo_states.buffer().as_entire_buffer_binding()),
+                (3, problem.demo_moves.buffer().as_entire_buffer_binding()),
                 (5, out.binding()),
             ],
         );
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some("demonstration visitation"),
-            timestamp_writes: None,
-        });
+        let mut pass = session
+            .encoder
+            .begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("demonstration visitation"),
+                timestamp_writes: None,
+            });
         pass.set_pipeline(&self.visitation);
         pass.set_bind_group(0, &group, &[]);
         pass.dispatch_workgroups(map_workgroups(problem), 1, 1);

@@ -2,7 +2,7 @@
 //! between two mass buffers inside one pass, then the length weighting.
 
 use super::GpuProblem;
-use crate::context::GpuContext;
+use crate::recorder::Session;
 use crate::shaders;
 use crate::tensor::GpuTensor;
 use medirl_core::BackendError;
@@ -40,8 +40,7 @@ impl ExpectedVisitation {
     #[allow(clippy::too_many_arguments)]
     pub fn record(
         &self,
-        ctx: &GpuContext,
-        encoder: &mut wgpu::CommandEncoder,
+        session: &mut Session<'_>,
         problem: &GpuProblem,
         policy: &GpuTensor,
         a: &GpuTensor,
@@ -50,33 +49,33 @@ impl ExpectedVisitation {
         inflow: &GpuTensor,
         timestamp_writes: Option<wgpu::ComputePassTimestampWrites<'_>>,
     ) {
-        let gather = ctx.bind(
+        let gather = session.bind(
             &self.gather_policy,
             "visitation gather policy",
             &[
-                (0, problem.params.as_entire_binding()),
-                (1, problem.tasks.as_entire_binding()),
+                (0, problem.params.buffer().as_entire_buffer_binding()),
+                (1, problem.tasks.buffer().as_entire_buffer_binding()),
                 (2, policy.binding()),
                 (6, inflow.binding()),
             ],
         );
-        let init = ctx.bind(
+        let init = session.bind(
             &self.initialise,
             "visitation initialise",
             &[
-                (0, problem.params.as_entire_binding()),
-                (1, problem.tasks.as_entire_binding()),
+                (0, problem.params.buffer().as_entire_buffer_binding()),
+                (1, problem.tasks.buffer().as_entire_buffer_binding()),
                 (4, a.binding()),
                 (5, visitation.binding()),
             ],
         );
-        let step = |from: &GpuTensor, to: &GpuTensor| {
-            ctx.bind(
+        let mut step = |from: &GpuTensor, to: &GpuTensor| {
+            session.bind(
                 &self.step,
                 "visitation step",
                 &[
-                    (0, problem.params.as_entire_binding()),
-                    (1, problem.tasks.as_entire_binding()),
+                    (0, problem.params.buffer().as_entire_buffer_binding()),
+                    (1, problem.tasks.buffer().as_entire_buffer_binding()),
                     (3, from.binding()),
                     (4, to.binding()),
                     (5, visitation.binding()),
@@ -86,20 +85,22 @@ impl ExpectedVisitation {
         };
         let a_to_b = step(a, b);
         let b_to_a = step(b, a);
-        let finalise = ctx.bind(
+        let finalise = session.bind(
             &self.finalise,
             "visitation finalise",
             &[
-                (0, problem.params.as_entire_binding()),
+                (0, problem.params.buffer().as_entire_buffer_binding()),
                 (2, policy.binding()),
                 (5, visitation.binding()),
             ],
         );
         let (x, y, z) = problem.cell_workgroups();
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some("expected visitation"),
-            timestamp_writes,
-        });
+        let mut pass = session
+            .encoder
+            .begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("expected visitation"),
+                timestamp_writes,
+            });
         pass.set_pipeline(&self.gather_policy);
         pass.set_bind_group(0, &gather, &[]);
         pass.dispatch_workgroups(x, y, z);

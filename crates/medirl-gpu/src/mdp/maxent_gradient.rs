@@ -1,6 +1,6 @@
 //! Host side of `shaders/mdp/maxent_gradient.wgsl`: μ_D − E[μ], elementwise.
 
-use crate::context::GpuContext;
+use crate::recorder::Session;
 use crate::shaders;
 use crate::tensor::GpuTensor;
 use medirl_core::BackendError;
@@ -29,13 +29,12 @@ impl MaxentGradient {
 
     pub fn record(
         &self,
-        ctx: &GpuContext,
-        encoder: &mut wgpu::CommandEncoder,
+        session: &mut Session<'_>,
         demo_visitation: &GpuTensor,
         expected_visitation: &GpuTensor,
         gradient: &GpuTensor,
     ) {
-        let group = ctx.bind(
+        let group = session.bind(
             &self.gradient,
             "maxent gradient",
             &[
@@ -46,12 +45,14 @@ impl MaxentGradient {
         );
         let (x, y) = elementwise_workgroups(
             gradient.len(),
-            ctx.limits.max_compute_workgroups_per_dimension,
+            session.limits().max_compute_workgroups_per_dimension,
         );
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some("maxent gradient"),
-            timestamp_writes: None,
-        });
+        let mut pass = session
+            .encoder
+            .begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("maxent gradient"),
+                timestamp_writes: None,
+            });
         pass.set_pipeline(&self.gradient);
         pass.set_bind_group(0, &group, &[]);
         pass.dispatch_workgroups(x, y, 1);

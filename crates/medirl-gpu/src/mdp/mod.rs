@@ -4,12 +4,14 @@
 pub mod demonstration;
 pub mod expected_visitation;
 pub mod maxent_gradient;
+pub mod reward_check;
 pub mod soft_value_iteration;
 
+use crate::backend::GpuBackend;
+use crate::pool::PooledBuffer;
 use crate::tensor::GpuTensor;
 use bytemuck::{Pod, Zeroable};
 use medirl_core::{BackendError, ProblemSpec};
-use wgpu::util::DeviceExt;
 
 /// Workgroup shape of the per-cell kernels (x = column, y = row); must match the WGSL.
 pub const TILE: u32 = 16;
@@ -42,23 +44,23 @@ pub struct Task {
     pub pad: [u32; 3],
 }
 
-/// A batch's shapes, tasks and demonstrations, resident on the device.
+/// A batch's shapes, tasks and demonstrations, resident on the device in pooled buffers
+/// (a training loop prepares a problem every step and creates no buffer for it).
 pub struct GpuProblem {
     pub spec: ProblemSpec,
-    pub params: wgpu::Buffer,
-    pub tasks: wgpu::Buffer,
-    /// s_i of every demonstration, concatenated (one zero when there are none).
-    pub demo_states: wgpu::Buffer,
-    /// a_i of every demonstration, concatenated.
-    pub demo_moves: wgpu::Buffer,
+    pub params: PooledBuffer,
+    pub tasks: PooledBuffer,
+    /// s_i of every demonstration, concatenated (one zero when there are none); the
+    /// buffer is rounded up to a power of two entries, so that batches of demonstrations
+    /// of different lengths share buffers. Kernels read it through the task table.
+    pub demo_states: PooledBuffer,
+    /// a_i of every demonstration, concatenated, in a buffer as large as `demo_states`'.
+    pub demo_moves: PooledBuffer,
 }
 
 impl GpuProblem {
-    pub fn new(
-        device: &wgpu::Device,
-        limits: &wgpu::Limits,
-        spec: &ProblemSpec,
-    ) -> Result<Self, BackendError> {
+    pub fn new(backend: &GpuBackend, spec: &ProblemSpec) -> Result<Self, BackendError> {
+        let limits = &backend.context().limits;
         let shape = spec.shape();
         let maps = spec.maps() as u64;
         let policy_bytes = spec.grid_len() as u64 * 8 * 4;
@@ -110,36 +112,28 @@ impl GpuProblem {
             states.push(0);
             moves.push(0);
         }
-        let init = |label, contents: &[u8], usage| {
-            device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some(label),
-                contents,
-                usage,
-            })
-        };
-        Ok(Self {
+        let storage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
+        let demo_bytes = (states.len().next_power_of_two().max(64) * 4) as u64;
+        let problem = Self {
             spec: spec.clone(),
-            params: init(
+            params: backend.buffer(
+                std::mem::size_of::<Params>() as u64,
+                wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
                 "mdp params",
-                bytemuck::bytes_of(&params),
-                wgpu::BufferUsages::UNIFORM,
-            ),
-            tasks: init(
+            )?,
+            tasks: backend.buffer(
+                (tasks.len() * std::mem::size_of::<Task>()) as u64,
+                storage,
                 "mdp tasks",
-                bytemuck::cast_slice(&tasks),
-                wgpu::BufferUsages::STORAGE,
-            ),
-            demo_states: init(
-                "demonstration states",
-                bytemuck::cast_slice(&states),
-                wgpu::BufferUsages::STORAGE,
-            ),
-            demo_moves: init(
-                "demonstration moves",
-                bytemuck::cast_slice(&moves),
-                wgpu::BufferUsages::STORAGE,
-            ),
-        })
+            )?,
+            demo_states: backend.buffer(demo_bytes, storage, "demonstration states")?,
+            demo_moves: backend.buffer(demo_bytes, storage, "demonstration moves")?,
+        };
+        backend.write(problem.params.buffer(), bytemuck::bytes_of(&params))?;
+        backend.write(problem.tasks.buffer(), bytemuck::cast_slice(&tasks))?;
+        backend.write(problem.demo_states.buffer(), bytemuck::cast_slice(&states))?;
+        backend.write(problem.demo_moves.buffer(), bytemuck::cast_slice(&moves))?;
+        Ok(problem)
     }
 
     /// Workgroups covering every cell of every map.

@@ -3,7 +3,7 @@
 //! demonstrations' scores from V_K.
 
 use super::GpuProblem;
-use crate::context::GpuContext;
+use crate::recorder::Session;
 use crate::shaders;
 use crate::tensor::GpuTensor;
 use medirl_core::BackendError;
@@ -38,30 +38,29 @@ impl SoftValueIteration {
     #[allow(clippy::too_many_arguments)]
     pub fn record_values(
         &self,
-        ctx: &GpuContext,
-        encoder: &mut wgpu::CommandEncoder,
+        session: &mut Session<'_>,
         problem: &GpuProblem,
         reward: &GpuTensor,
         a: &GpuTensor,
         b: &GpuTensor,
         timestamp_writes: Option<wgpu::ComputePassTimestampWrites<'_>>,
     ) -> bool {
-        let init = ctx.bind(
+        let init = session.bind(
             &self.initialise,
             "svi initialise",
             &[
-                (0, problem.params.as_entire_binding()),
-                (1, problem.tasks.as_entire_binding()),
+                (0, problem.params.buffer().as_entire_buffer_binding()),
+                (1, problem.tasks.buffer().as_entire_buffer_binding()),
                 (4, a.binding()),
             ],
         );
-        let sweep = |from: &GpuTensor, to: &GpuTensor| {
-            ctx.bind(
+        let mut sweep = |from: &GpuTensor, to: &GpuTensor| {
+            session.bind(
                 &self.sweep,
                 "svi sweep",
                 &[
-                    (0, problem.params.as_entire_binding()),
-                    (1, problem.tasks.as_entire_binding()),
+                    (0, problem.params.buffer().as_entire_buffer_binding()),
+                    (1, problem.tasks.buffer().as_entire_buffer_binding()),
                     (2, reward.binding()),
                     (3, from.binding()),
                     (4, to.binding()),
@@ -71,10 +70,12 @@ impl SoftValueIteration {
         let a_to_b = sweep(a, b);
         let b_to_a = sweep(b, a);
         let (x, y, z) = problem.cell_workgroups();
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some("soft value iteration"),
-            timestamp_writes,
-        });
+        let mut pass = session
+            .encoder
+            .begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("soft value iteration"),
+                timestamp_writes,
+            });
         pass.set_pipeline(&self.initialise);
         pass.set_bind_group(0, &init, &[]);
         pass.dispatch_workgroups(x, y, z);
@@ -92,29 +93,30 @@ impl SoftValueIteration {
     /// Records π from V_K into `policy` (`[map][row][col][move]`).
     pub fn record_policy(
         &self,
-        ctx: &GpuContext,
-        encoder: &mut wgpu::CommandEncoder,
+        session: &mut Session<'_>,
         problem: &GpuProblem,
         reward: &GpuTensor,
         values: &GpuTensor,
         policy: &GpuTensor,
     ) {
-        let group = ctx.bind(
+        let group = session.bind(
             &self.policy,
             "svi policy",
             &[
-                (0, problem.params.as_entire_binding()),
-                (1, problem.tasks.as_entire_binding()),
+                (0, problem.params.buffer().as_entire_buffer_binding()),
+                (1, problem.tasks.buffer().as_entire_buffer_binding()),
                 (2, reward.binding()),
                 (3, values.binding()),
                 (5, policy.binding()),
             ],
         );
         let (x, y, z) = problem.cell_workgroups();
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some("policy"),
-            timestamp_writes: None,
-        });
+        let mut pass = session
+            .encoder
+            .begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("policy"),
+                timestamp_writes: None,
+            });
         pass.set_pipeline(&self.policy);
         pass.set_bind_group(0, &group, &[]);
         pass.dispatch_workgroups(x, y, z);
@@ -124,30 +126,31 @@ impl SoftValueIteration {
     /// from the reward and `V_K`.
     pub fn record_scores(
         &self,
-        ctx: &GpuContext,
-        encoder: &mut wgpu::CommandEncoder,
+        session: &mut Session<'_>,
         problem: &GpuProblem,
         reward: &GpuTensor,
         values: &GpuTensor,
         scores: &GpuTensor,
     ) {
-        let group = ctx.bind(
+        let group = session.bind(
             &self.score,
             "demo score",
             &[
-                (0, problem.params.as_entire_binding()),
-                (1, problem.tasks.as_entire_binding()),
+                (0, problem.params.buffer().as_entire_buffer_binding()),
+                (1, problem.tasks.buffer().as_entire_buffer_binding()),
                 (2, reward.binding()),
                 (3, values.binding()),
-                (6, problem.demo_states.as_entire_binding()),
-                (7, problem.demo_moves.as_entire_binding()),
+                (6, problem.demo_states.buffer().as_entire_buffer_binding()),
+                (7, problem.demo_moves.buffer().as_entire_buffer_binding()),
                 (8, scores.binding()),
             ],
         );
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some("demonstration score"),
-            timestamp_writes: None,
-        });
+        let mut pass = session
+            .encoder
+            .begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("demonstration score"),
+                timestamp_writes: None,
+            });
         pass.set_pipeline(&self.score);
         pass.set_bind_group(0, &group, &[]);
         pass.dispatch_workgroups((problem.spec.maps() as u32).div_ceil(64), 1, 1);
