@@ -243,8 +243,7 @@ fn a_non_finite_reward_is_named_by_the_device_check() {
     let values = medirl_core::Backend::soft_value_iteration(backend, &problem, &reward).unwrap();
     let error = backend
         .step_scores(&problem, &reward, &values)
-        .err()
-        .expect("the check fails");
+        .expect_err("the check fails");
     let cell = spec.shape().cell(5);
     assert_eq!(
         error.to_string(),
