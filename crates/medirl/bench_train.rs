@@ -198,7 +198,7 @@ pub fn run(args: TrainStepArgs) -> Result<()> {
     let backend = select::open(args.backend, args.adapter.as_deref())?;
     let counters = || match &backend {
         select::AnyBackend::Gpu(gpu) => Some(gpu.counters()),
-        select::AnyBackend::Cpu(_) => None,
+        select::AnyBackend::Cpu(_) | select::AnyBackend::CpuReference(_) => None,
     };
     let (info, (mut times, device)) = with_backend!(&backend, |b| (
         b.info(),

@@ -65,10 +65,10 @@ pub fn styles(count: usize, seed: u64) -> Vec<DriverStyle> {
                 temperature: uniform(&mut rng, 0.03, 0.08),
                 controller: Controller {
                     speed_m_s: uniform(&mut rng, 1.8, 3.6),
-                    lookahead_m: uniform(&mut rng, 1.0, 2.0),
+                    lookahead_m: uniform(&mut rng, 1.5, 3.0),
                     steer_rate: uniform(&mut rng, 0.4, 1.5),
                 },
-                smoothing_cells: rng.random_range(1..4),
+                smoothing_cells: rng.random_range(1..6),
             }
         })
         .collect()

@@ -497,10 +497,7 @@ fn pick_destination<R: Rng>(world: &World, s: &State, rng: &mut R) -> [f64; 2] {
     for attempt in 0..200 {
         let d = world.destinations[rng.random_range(0..world.destinations.len())];
         let (dx, dy) = (d[0] - s.x, d[1] - s.y);
-        // Near destinations: routes of a few lattice blocks turn at junctions often, as
-        // errands through a town centre do, instead of running straight across the world.
-        let distance = dx.hypot(dy);
-        let far = (20.0..=45.0).contains(&distance);
+        let far = dx.hypot(dy) >= 25.0;
         let ahead = dx * s.yaw.cos() + dy * s.yaw.sin() > 0.0;
         if far {
             fallback = d;
