@@ -184,7 +184,7 @@ fn flags_that_would_do_nothing_are_refused() {
         "llvmpipe",
     ]);
     assert!(
-        msg.contains("--adapter llvmpipe: --backend cpu runs the CPU reference"),
+        msg.contains("--adapter llvmpipe: --backend cpu runs on the CPU and opens no adapter"),
         "{msg}"
     );
     assert!(!out.exists());
@@ -294,27 +294,25 @@ fn no_input_shape_panics() {
 
 #[test]
 fn the_backend_help_says_what_auto_does() {
+    // Every command's auto takes a hardware GPU, else the fast CPU path, passing over a
+    // software adapter unless --adapter names it (crates/medirl/select.rs).
     for command in ["infer", "train", "evaluate"] {
         let out = medirl().args([command, "--help"]).output().unwrap();
         let help = String::from_utf8_lossy(&out.stdout).into_owned();
         assert!(out.status.success());
-        // auto passes over a software adapter for these commands.
         assert!(
-            help.contains("auto takes a hardware GPU, else the CPU reference"),
+            help.contains("auto takes a hardware GPU, else the fast CPU path, passing over a software adapter"),
             "{command}: {help}"
         );
+    }
+    for command in ["solve", "infer"] {
+        let out = medirl().args([command, "--help"]).output().unwrap();
+        let help = String::from_utf8_lossy(&out.stdout).into_owned();
         assert!(
             help.contains(
-                "`train`, `infer` and `evaluate`: a hardware GPU, else the CPU reference"
+                "auto:          The fastest path here: a hardware GPU, else the fast CPU path"
             ),
             "{command}: {help}"
         );
     }
-    // solve and bench take a software adapter too.
-    let out = medirl().args(["solve", "--help"]).output().unwrap();
-    let help = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        help.contains("`solve` and `bench`: a GPU adapter when one opens (hardware first, else a software one"),
-        "{help}"
-    );
 }

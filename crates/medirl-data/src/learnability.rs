@@ -159,8 +159,11 @@ pub fn measure<B: Backend>(
         .iter()
         .zip(&values)
         .map(|(name, v)| {
-            let (pos, neg): (Vec<(f32, bool)>, Vec<(f32, bool)>) =
-                v.iter().copied().zip(labels.iter().copied()).partition(|&(_, p)| p);
+            let (pos, neg): (Vec<(f32, bool)>, Vec<(f32, bool)>) = v
+                .iter()
+                .copied()
+                .zip(labels.iter().copied())
+                .partition(|&(_, p)| p);
             let first = |x: Vec<(f32, bool)>| x.into_iter().map(|(v, _)| v).collect::<Vec<_>>();
             ChannelAuc {
                 channel: name.clone(),

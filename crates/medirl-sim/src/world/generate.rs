@@ -603,6 +603,8 @@ mod tests {
     #[test]
     fn roads_are_a_kerb_below_their_footways_and_dropped_where_paths_cross() {
         let mut c = SimConfig::parse(SMALL_TEST_CONFIG, "t").unwrap();
+        // Roads take inner lattice lines: a 100 m world at 20 m spacing has three each way.
+        (c.world.width_m, c.world.height_m, c.world.path_spacing_m) = (100.0, 100.0, 20.0);
         c.world.roads = 2;
         let w = generate(&c.world, c.seed);
         let roads: Vec<_> = w
