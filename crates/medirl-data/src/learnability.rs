@@ -129,7 +129,12 @@ pub fn measure<B: Backend>(
 
     progress("oracle fit");
     let hidden: Vec<Vec<f32>> = truths.iter().map(|t| t.hidden_cost.clone()).collect();
-    let oracle = oracle(backend, &held_out, &hidden, best_constant.cost, &options)?;
+    let mut oracle = oracle(backend, &held_out, &hidden, best_constant.cost, &options)?;
+    // s = 0 is the constant cost: the family holds the best constant, whatever the 2-D
+    // search found.
+    if oracle.nll > best_constant.nll {
+        (oracle.nll, oracle.a, oracle.s) = (best_constant.nll, best_constant.cost, 0.0);
+    }
     let known: Vec<Vec<usize>> = truths.iter().map(|t| known_cells(t).collect()).collect();
 
     // Seen in-world cells: traversability shares and per-channel separation.
@@ -159,15 +164,16 @@ pub fn measure<B: Backend>(
         .iter()
         .zip(&values)
         .map(|(name, v)| {
-            let (pos, neg): (Vec<(f32, bool)>, Vec<(f32, bool)>) = v
-                .iter()
-                .copied()
-                .zip(labels.iter().copied())
-                .partition(|&(_, p)| p);
-            let first = |x: Vec<(f32, bool)>| x.into_iter().map(|(v, _)| v).collect::<Vec<_>>();
+            let of = |class: bool| -> Vec<f32> {
+                v.iter()
+                    .zip(&labels)
+                    .filter(|(_, &l)| l == class)
+                    .map(|(&x, _)| x)
+                    .collect()
+            };
             ChannelAuc {
                 channel: name.clone(),
-                auc: area_under_curve(&first(pos), &first(neg)),
+                auc: area_under_curve(&of(true), &of(false)),
             }
         })
         .collect();
@@ -187,4 +193,93 @@ pub fn measure<B: Backend>(
         collision_trajectories: Some(collisions),
         needs_ground_truth,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use medirl_core::train::{Dataset, Sample};
+    use medirl_core::{Cell, CpuBackend, Demonstration, GridShape};
+
+    /// Two 9 × 13 samples whose demonstrations follow an L-shaped cheap path (hidden cost
+    /// 1: row 6 to column 6, up to row 2, on to column 12) through grass (5), beside a wall
+    /// of non-traversable cells (40) on row 4, columns 8–12. The maps see every cell but
+    /// the bottom row.
+    fn corridor_set(truth: bool) -> TrainingSet {
+        let shape = GridShape::new(9, 13);
+        let n = shape.cells();
+        let mut route: Vec<Cell> = (0..=6).map(|c| Cell::new(6, c)).collect();
+        route.extend((2..6).rev().map(|r| Cell::new(r, 6)));
+        route.extend((7..13).map(|c| Cell::new(2, c)));
+        let mut hidden = vec![5f32; n];
+        let mut traversable = vec![1u8; n];
+        for c in &route {
+            hidden[shape.state(*c)] = 1.0;
+        }
+        for c in 8..13 {
+            hidden[4 * 13 + c] = 40.0;
+            traversable[4 * 13 + c] = 0;
+        }
+        let mut visibility = vec![1f32; n];
+        for v in &mut visibility[8 * 13..] {
+            *v = 0.0;
+        }
+        let map: Vec<f32> = [vec![0f32; n], visibility].concat();
+        let samples = (0..2)
+            .map(|i| Sample {
+                map: i,
+                demonstration: Demonstration::from_cells(shape, route.clone()).unwrap(),
+            })
+            .collect();
+        TrainingSet {
+            dataset: Dataset {
+                shape,
+                channels: 2,
+                maps: vec![map.clone(), map],
+                samples,
+            },
+            channel_names: vec!["mean_height".into(), "visibility".into()],
+            cell_size_m: 0.25,
+            truth: (0..2)
+                .map(|_| {
+                    truth.then(|| SampleTruth {
+                        hidden_cost: hidden.clone(),
+                        traversable: traversable.clone(),
+                    })
+                })
+                .collect(),
+            dropped_loops: 0,
+            format_version: 3,
+        }
+    }
+
+    #[test]
+    fn the_hidden_cost_explains_a_turning_path_better_than_any_constant() {
+        let l = measure(&CpuBackend::new(), &corridor_set(true), 0.99, 40, |_| {}).unwrap();
+        let oracle = l.oracle.unwrap();
+        // A constant cost prefers the straight cut across the grass; the hidden cost keeps
+        // the turns, so it explains the demonstrations by a wide margin.
+        assert!(l.oracle_margin.unwrap() > 0.3, "{l:?}");
+        assert!(oracle.s > 0.0);
+        assert_eq!(l.demo_cells_seen, Some(1.0));
+        // 8 × 13 seen cells a map, 5 of them wall.
+        assert_eq!(l.seen_in_world_cells, 2 * 8 * 13);
+        let share = l.not_traversable_share_seen.unwrap();
+        assert!((share - 5.0 / 104.0).abs() < 1e-12, "{share}");
+        // The path shifted two rows down runs its last leg along the wall.
+        assert!(l.collision_trajectories.unwrap() >= 2, "{l:?}");
+        // Mean height is 0 everywhere: no separation.
+        assert_eq!(l.channel_auc[0].auc, Some(0.5));
+        assert!(l.needs_ground_truth.is_empty());
+    }
+
+    #[test]
+    fn without_ground_truth_only_the_constant_and_the_coverage_are_reported() {
+        let l = measure(&CpuBackend::new(), &corridor_set(false), 0.99, 40, |_| {}).unwrap();
+        assert!(l.best_constant.nll.is_finite() && l.best_constant.cost > 0.0);
+        assert!(l.oracle.is_none() && l.oracle_margin.is_none());
+        assert_eq!(l.demo_cells_seen, Some(1.0));
+        assert!(l.needs_ground_truth.contains(&"oracle_margin"));
+        assert!(l.needs_ground_truth.contains(&"collision_trajectories"));
+    }
 }
