@@ -122,7 +122,11 @@ fn evaluate_on<B: TrainingBackend>(
 ) -> Result<()> {
     let (mut network, standardisation) = read_network(backend, &args.weights)?;
     let shard = args.shard.display().to_string();
-    let set = read_training_set(&args.shard).map_err(input(&shard))?;
+    // The shard's errors name the file themselves.
+    let set = read_training_set(&args.shard).map_err(crate::data_args::user_error)?;
+    if let Some(notice) = medirl_data::shard::unchecked_notice(&args.shard, set.format_version) {
+        eprintln!("{notice}");
+    }
     if set.dataset.samples.is_empty() {
         input_bail!("{shard}: the shard holds no samples");
     }

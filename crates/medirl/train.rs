@@ -161,7 +161,12 @@ fn shards(dir: &Path, file: &TrainFile, name: &str) -> Result<Prepared> {
     }
     let read = |split: &str| {
         let path = dir.join(format!("{split}.shard"));
-        read_training_set(&path).map_err(input(format!("--dataset {}", dir.display())))
+        let set =
+            read_training_set(&path).map_err(input(format!("--dataset {}", dir.display())))?;
+        if let Some(notice) = medirl_data::shard::unchecked_notice(&path, set.format_version) {
+            eprintln!("{notice}");
+        }
+        Ok::<_, anyhow::Error>(set)
     };
     let mut train = read("train")?;
     let test = read("test")?;

@@ -203,6 +203,7 @@ mod tests {
     use super::*;
     use crate::config::{SimConfig, SMALL_TEST_CONFIG};
     use crate::world::generate::generate;
+    use crate::world::World;
 
     #[test]
     fn the_ring_table_spans_the_datasheet() {
@@ -211,15 +212,22 @@ mod tests {
         assert_eq!(firings_per_revolution(10.0), 2170);
     }
 
-    #[test]
-    fn a_sweep_sees_the_ground_near_minus_two_metres_and_never_the_cart() {
+    /// The test world, and the left lidar's mount on a cart standing at its first
+    /// destination heading 0.3 rad.
+    fn standing_cart() -> (SimConfig, World, Pose3, Pose3) {
         let c = SimConfig::parse(SMALL_TEST_CONFIG, "t").unwrap();
         let w = generate(&c.world, c.seed);
-        let scene = Scene::new(&w);
         let [x, y] = w.destinations[0];
         let g = w.ground_height(x, y);
         let mount = Pose3::new([0.9, 0.8, 1.9], 0.0, 0.0, 0.0);
-        let pose = move |_t: f64| Pose3::new([x, y, g], 0.0, 0.0, 0.3);
+        (c, w, mount, Pose3::new([x, y, g], 0.0, 0.0, 0.3))
+    }
+
+    #[test]
+    fn a_sweep_sees_the_ground_near_minus_two_metres_and_never_the_cart() {
+        let (c, w, mount, at) = standing_cart();
+        let scene = Scene::new(&w);
+        let pose = move |_t: f64| at;
         let points = sweep(&scene, &scene.movers_at(0.0), &c.lidar, &mount, &pose, 9);
         assert!(points.len() > 20_000, "{}", points.len());
         assert!(points
@@ -241,13 +249,9 @@ mod tests {
 
     #[test]
     fn a_firing_stride_keeps_every_ring_and_casts_that_share_of_the_firings() {
-        let c = SimConfig::parse(SMALL_TEST_CONFIG, "t").unwrap();
-        let w = generate(&c.world, c.seed);
+        let (c, w, mount, at) = standing_cart();
         let scene = Scene::new(&w);
-        let [x, y] = w.destinations[0];
-        let g = w.ground_height(x, y);
-        let mount = Pose3::new([0.9, 0.8, 1.9], 0.0, 0.0, 0.0);
-        let pose = move |_t: f64| Pose3::new([x, y, g], 0.0, 0.0, 0.3);
+        let pose = move |_t: f64| at;
         let all = sweep(&scene, &scene.movers_at(0.0), &c.lidar, &mount, &pose, 9);
         let strided = LidarConfig {
             firing_stride: 4,
