@@ -129,12 +129,7 @@ pub fn measure<B: Backend>(
 
     progress("oracle fit");
     let hidden: Vec<Vec<f32>> = truths.iter().map(|t| t.hidden_cost.clone()).collect();
-    let mut oracle = oracle(backend, &held_out, &hidden, best_constant.cost, &options)?;
-    // s = 0 is the constant cost: the family holds the best constant, whatever the 2-D
-    // search found.
-    if oracle.nll > best_constant.nll {
-        (oracle.nll, oracle.a, oracle.s) = (best_constant.nll, best_constant.cost, 0.0);
-    }
+    let oracle = oracle(backend, &held_out, &hidden, best_constant.cost, &options)?;
     let known: Vec<Vec<usize>> = truths.iter().map(|t| known_cells(t).collect()).collect();
 
     // Seen in-world cells: traversability shares and per-channel separation.

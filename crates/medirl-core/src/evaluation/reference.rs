@@ -319,21 +319,28 @@ pub fn oracle<B: Backend>(
             relative_hidden_cost(h).ok_or(ReferenceError::NoHiddenCost(i))
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let (x, nll, evaluations, converged) = search_pair(
-        |a, s| {
-            let (a, s) = (a as f32, s as f32);
-            held_out.mean_nll(backend, |i, out| {
-                out.extend(relative[i].iter().map(|&h| a + s * h))
-            })
-        },
-        [start_cost, start_cost / 4.0],
-        options,
-    )?;
+    let nll_at = |a: f64, s: f64| {
+        let (a, s) = (a as f32, s as f32);
+        held_out.mean_nll(backend, |i, out| {
+            out.extend(relative[i].iter().map(|&h| a + s * h))
+        })
+    };
+    let (x, nll, evaluations, converged) =
+        search_pair(nll_at, [start_cost, start_cost / 4.0], options)?;
+    // The search runs in ln s, so it never reaches s = 0, the constant cost the family
+    // holds: a hidden cost that explains nothing beyond distance gets s = 0, not a fit
+    // worse than the constant.
+    let at_constant = nll_at(start_cost, 0.0)?;
+    let (nll, a, s) = if at_constant < nll {
+        (at_constant, start_cost, 0.0)
+    } else {
+        (nll, x[0], x[1])
+    };
     Ok(OracleReference {
         nll,
-        a: x[0],
-        s: x[1],
-        evaluations,
+        a,
+        s,
+        evaluations: evaluations + 1,
         converged,
     })
 }
