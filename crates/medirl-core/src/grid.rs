@@ -75,6 +75,26 @@ impl Cell {
     }
 }
 
+/// An 8-connected chain of cells with the corner of every L-shaped step removed: where
+/// `a → b → c` turns by a right angle and `a`, `c` are diagonal neighbours, the chain takes
+/// the diagonal move `a → c`. A curve discretised cell by cell crosses a cell side at a
+/// time (a 4-connected staircase); the MDP moves diagonally, at √2 of a cell's cost where
+/// the staircase pays 2, so a demonstration keeps the diagonal. Other cells are kept.
+pub fn thin_corners(cells: &[Cell]) -> Vec<Cell> {
+    let mut out: Vec<Cell> = Vec::with_capacity(cells.len());
+    for &c in cells {
+        if let [.., a, b] = out[..] {
+            let diagonal = a.row.abs_diff(c.row) == 1 && a.col.abs_diff(c.col) == 1;
+            let corner = (b.row == a.row || b.col == a.col) && (b.row == c.row || b.col == c.col);
+            if diagonal && corner {
+                out.pop();
+            }
+        }
+        out.push(c);
+    }
+    out
+}
+
 impl std::fmt::Display for Cell {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "({}, {})", self.row, self.col)
@@ -161,6 +181,24 @@ impl Move {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_staircase_becomes_a_diagonal_and_straight_runs_and_turns_stay() {
+        let c = |r, col| Cell::new(r, col);
+        // E, N, E, N: two diagonal moves.
+        let stair = [c(5, 5), c(5, 6), c(4, 6), c(4, 7), c(3, 7)];
+        assert_eq!(thin_corners(&stair), [c(5, 5), c(4, 6), c(3, 7)]);
+        // A straight run, a diagonal run and a turn without an L step are unchanged.
+        let kept = [c(5, 5), c(4, 5), c(3, 5), c(2, 6), c(1, 7), c(1, 8), c(1, 9)];
+        assert_eq!(thin_corners(&kept), kept);
+        // A back-and-forth is not a corner.
+        let back = [c(5, 5), c(5, 6), c(5, 5)];
+        assert_eq!(thin_corners(&back), back);
+        // Each result is 8-adjacent.
+        for w in thin_corners(&stair).windows(2) {
+            assert!(Move::between(w[0], w[1]).is_some());
+        }
+    }
 
     #[test]
     fn moves_follow_the_canonical_order() {

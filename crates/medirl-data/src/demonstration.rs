@@ -1,10 +1,12 @@
 //! Demonstrations: the vehicle's path over the next ~15 m, mapped into the sample's map
-//! frame, discretised to cells, repeats removed, gaps filled to 8-adjacency and turned into
+//! frame, discretised to cells, repeats removed, gaps filled to 8-adjacency, the corner of
+//! every staircase step dropped (the diagonal move, [`thin_corners`]) and turned into
 //! canonical moves. A path that leaves the grid is **cut** at its last in-grid cell; it is
 //! dropped only when what is left is shorter than `min_length_m`.
 
 use crate::pose::{Trajectory, Transform};
 use crate::static_map::MapConfig;
+use medirl_core::grid::thin_corners;
 use medirl_core::{Cell, Demonstration, GridShape, Move};
 use serde::{Deserialize, Serialize};
 
@@ -76,7 +78,8 @@ pub fn demonstration_at(
             [q[0], q[1]]
         })
         .collect();
-    let (mut cells, kept_length_m, cut) = cells_along(&in_map, map);
+    let (cells, kept_length_m, cut) = cells_along(&in_map, map);
+    let mut cells = thin_corners(&cells);
     let min_length_m = config.min_length_m.min(config.length_m);
     if kept_length_m < min_length_m || cells.len() < 2 {
         return Err(DemoSkip::LeavesGrid);
