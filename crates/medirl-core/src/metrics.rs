@@ -140,10 +140,10 @@ pub fn classify_at_false_positive_rate(
     })
 }
 
-/// Sideways shifts of a demonstration, in cells, that make collision candidates (0.5 m
-/// and 1 m at the default 0.25 m cells, either side): the evaluation's and the dataset
-/// learnability report's.
-pub const COLLISION_SHIFTS: [isize; 4] = [-4, -2, 2, 4];
+/// Sideways shifts of a demonstration, in cells, that make collision candidates (0.5, 1,
+/// 1.5 and 2 m at the default 0.25 m cells, either side: a cart off its line by up to
+/// about its own width): the evaluation's and the dataset learnability report's.
+pub const COLLISION_SHIFTS: [isize; 8] = [-8, -6, -4, -2, 2, 4, 6, 8];
 
 /// The area under the ROC curve of a score that should be higher on `positive` than on
 /// `negative`: the probability that a random positive outscores a random negative, ties
