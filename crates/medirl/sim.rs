@@ -7,7 +7,7 @@ use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use medirl_sim::config::SimConfig;
-use medirl_sim::{realism, simulate};
+use medirl_sim::{check, realism, simulate};
 use serde::Serialize;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -70,6 +70,28 @@ pub fn run_simulate(args: SimulateArgs) -> Result<()> {
 pub enum SimCommand {
     /// Compare a simulated HDL-32E sweep with a real one (points per ring, ranges, ground).
     CompareReal(CompareArgs),
+    /// Score the drivers of a config before simulating: the oracle margin of their plans
+    /// and of their driven paths in the world frame (no lidar, no log).
+    CheckDrivers(CheckArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct CheckArgs {
+    /// Dataset configuration (e.g. datasets/sim-small.toml).
+    #[arg(long)]
+    config: PathBuf,
+    /// Drive only the first N logs of the config.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    logs: Option<u64>,
+    /// Discount of the scoring MDP.
+    #[arg(long, default_value_t = 0.99, allow_negative_numbers = true)]
+    discount: f64,
+    /// Sweeps of the scoring MDP.
+    #[arg(long, default_value_t = 150)]
+    iterations: usize,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args, Debug)]
@@ -93,7 +115,63 @@ pub struct CompareArgs {
 pub fn run_sim(command: SimCommand) -> Result<()> {
     match command {
         SimCommand::CompareReal(args) => compare_real(args),
+        SimCommand::CheckDrivers(args) => check_drivers(args),
     }
+}
+
+fn check_drivers(args: CheckArgs) -> Result<()> {
+    let text = std::fs::read_to_string(&args.config).map_err(input(args.config.display()))?;
+    let config = SimConfig::parse(&text, &args.config.display().to_string())
+        .map_err(|e| anyhow::Error::new(InputError(e.to_string())))?;
+    if !(args.discount > 0.0 && args.discount <= 1.0) {
+        return Err(InputError(format!("--discount {}: must lie in (0, 1]", args.discount)).into());
+    }
+    if args.iterations == 0 {
+        return Err(InputError("--iterations 0: at least one sweep is needed".into()).into());
+    }
+    let logs = args
+        .logs
+        .map_or(config.recording.logs, |n| (n as usize).min(config.recording.logs));
+    let bar = ProgressBar::new((logs * config.recording.trajectories_per_log) as u64).with_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} segments driven")
+            .expect("the template is valid")
+            .progress_chars("=> "),
+    );
+    let options = check::CheckOptions {
+        discount: args.discount,
+        iterations: args.iterations,
+        window: 100,
+        logs: Some(logs),
+        search: medirl_data::learnability::search_options(),
+    };
+    let report = check::check_drivers(&config, &options, &|| bar.inc(1))
+        .context("scoring the drivers")?;
+    bar.finish_and_clear();
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    println!(
+        "{} segments scored ({} left out), γ {}, K {}, 100 × 100 world-aligned windows",
+        report.segments, report.segments_skipped, report.discount, report.iterations
+    );
+    for (name, p) in [("planned", &report.planned), ("driven", &report.driven)] {
+        println!(
+            "{name:>8}: best constant {:.3} NLL {:.2}; oracle a {:.3} s {:.3} NLL {:.2}; margin {:.1} %; \
+             {} of {} cells not traversable, {} moves onto costly cells",
+            p.best_constant.cost,
+            p.best_constant.nll,
+            p.oracle.a,
+            p.oracle.s,
+            p.oracle.nll,
+            100.0 * p.oracle_margin,
+            p.not_traversable_cells,
+            p.cells,
+            p.moves_onto_costly_cells
+        );
+    }
+    println!("plan deviation {:.3} m", report.plan_deviation_m);
+    Ok(())
 }
 
 fn compare_real(args: CompareArgs) -> Result<()> {

@@ -7,8 +7,10 @@
 //! [`ground_truth`]; [`simulate`] runs the whole chain, [`realism`] compares a sweep with
 //! a real one.
 
+pub mod check;
 pub mod config;
 pub mod drivers;
+pub mod driving;
 pub mod ground_truth;
 pub mod lidar;
 pub mod log;

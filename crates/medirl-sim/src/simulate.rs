@@ -5,20 +5,20 @@
 
 use crate::config::SimConfig;
 use crate::drivers::{self, DriverStyle};
+use crate::driving::{self, Session};
 use crate::ground_truth::{Layout, MountTruth, SegmentTruth, WorldTruth};
 use crate::lidar::Lidar;
 use crate::log::{Channel, LogWriter};
 use crate::mechanisms::{self, MechanismCounts};
 use crate::odometry::VisualOdometry;
 use crate::pose::Pose3;
-use crate::rng::{mix, stream, uniform};
+use crate::rng::mix;
 use crate::ros::msgs::{self, Transform};
 use crate::scene::Scene;
 use crate::vehicle::{self, State, Track};
 use crate::world::features::Features;
-use crate::world::{generate::generate, World};
+use crate::world::generate::generate;
 use medirl_core::picture::Image;
-use rand::Rng;
 use rayon::prelude::*;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -190,16 +190,16 @@ fn simulate_log(
     .map_err(wrap_err)?;
     drop(truth);
 
-    let mut rng = stream(log_seed, "drive");
-    let mut state = start_state(&world, &features, &mut rng);
-    let start_pose = vehicle::pose_on_ground(&world, &state);
-    let mut vo = VisualOdometry::new(log_seed, start_pose);
-    let mut destination = pick_destination(&world, &state, &mut rng);
-    let mut dist = drivers::distance_to(
+    let mut session = Session::new(
+        &world,
         &features,
         &cost,
-        features.cell_of(destination[0], destination[1]),
+        style,
+        config.recording.trajectory_length_m,
+        log_seed,
     );
+    let start_pose = vehicle::pose_on_ground(&world, &session.state());
+    let mut vo = VisualOdometry::new(log_seed, start_pose);
     let mut next_odom_s = 0.0;
     let mut driven_cells: Vec<(usize, usize)> = Vec::new();
     let mut summary = LogSummary {
@@ -214,39 +214,20 @@ fn simulate_log(
         mechanisms: MechanismCounts::default(),
     };
     let mut deviation_sum_m = 0.0;
-    let length = config.recording.trajectory_length_m;
     let sweep_s = 1.0 / config.lidar.rotation_hz;
     let sweeps_per_segment = (config.recording.scan_window_s / sweep_s).ceil() as usize;
 
     for segment_index in 0..config.recording.trajectories_per_log {
-        let start = features.cell_of(state.x, state.y);
-        let mut goal = drivers::route_goal(&features, &dist, start, length);
-        for _ in 0..8 {
-            if cell_distance_m(&features, start, goal) >= 0.5 * length {
-                break;
-            }
-            // The destination is (nearly) reached: choose the next one.
-            destination = pick_destination(&world, &state, &mut rng);
-            dist = drivers::distance_to(
-                &features,
-                &cost,
-                features.cell_of(destination[0], destination[1]),
-            );
-            goal = drivers::route_goal(&features, &dist, start, length);
-        }
-        let plan = drivers::plan(&features, &cost, style, start, goal, &mut rng);
-        let waypoints = drivers::smoothed_waypoints(&features, &plan.cells, style.smoothing_cells);
-        let max_time = 4.0 * length / style.controller.speed_m_s + 10.0;
-        let states = vehicle::follow(&waypoints, state, &style.controller, max_time);
-        let states = within_world(&world, states);
+        let driven = session.next_segment();
+        let states = &driven.states;
         let track = Track {
-            t0_s: state.t_s,
+            t0_s: states[0].t_s,
             poses: states
                 .iter()
                 .map(|s| vehicle::pose_on_ground(&world, s))
                 .collect(),
         };
-        let t_start = state.t_s;
+        let t_start = states[0].t_s;
         let end = *states
             .last()
             .expect("follow returns the start state at least");
@@ -334,22 +315,12 @@ fn simulate_log(
         flush(&mut log, &mut pending, u64::MAX).map_err(wrap_err)?;
         next_odom_s = t_odom;
 
-        let demonstration_cells = dedup_cells(states.iter().map(|s| features.cell_of(s.x, s.y)));
-        deviation_sum_m += demonstration_cells
-            .iter()
-            .map(|&d| {
-                plan.cells
-                    .iter()
-                    .map(|&p| cell_distance_m(&features, d, p))
-                    .fold(f64::INFINITY, f64::min)
-            })
-            .filter(|d| d.is_finite())
-            .sum::<f64>();
-        driven_cells.extend_from_slice(&demonstration_cells);
+        deviation_sum_m += driving::deviation_sum_m(&features, &driven);
+        driven_cells.extend_from_slice(&driven.demonstration_cells);
         let segment_mechanisms = mechanisms::count(
             &features,
-            &demonstration_cells,
-            [state.x, state.y],
+            &driven.demonstration_cells,
+            [states[0].x, states[0].y],
             &pedestrians_seen,
             miscalibrated,
         );
@@ -359,7 +330,7 @@ fn simulate_log(
             .map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y))
             .sum::<f64>();
         summary.segments += 1;
-        summary.segments_reaching_goal += usize::from(plan.reached_goal);
+        summary.segments_reaching_goal += usize::from(driven.plan.reached_goal);
         let segment = SegmentTruth {
             schema: "medirl-sim/ground_truth/segment/v1",
             log_index,
@@ -367,11 +338,11 @@ fn simulate_log(
             driver_id: style.id,
             t_start_ns: stamp(t_start),
             t_end_ns: stamp(end.t_s),
-            start_cell: start,
-            goal_cell: goal,
-            reached_goal: plan.reached_goal,
-            planned_cells: plan.cells,
-            demonstration_cells,
+            start_cell: driven.start,
+            goal_cell: driven.goal,
+            reached_goal: driven.plan.reached_goal,
+            planned_cells: driven.plan.cells.clone(),
+            demonstration_cells: driven.demonstration_cells.clone(),
             true_poses: states
                 .iter()
                 .step_by(10)
@@ -388,12 +359,7 @@ fn simulate_log(
             &serde_json::to_vec(&segment)?,
         )
         .map_err(wrap_err)?;
-        // The next segment starts where this one ended (the clock may have run past the
-        // cart's arrival while the scan window finished).
-        state = State { t_s: t_end, ..end };
-        if t_end > end.t_s {
-            state.v_m_s = 0.0;
-        }
+        session.continue_after(&driven, t_end);
         progress();
     }
     log.finish().map_err(wrap_err)?;
@@ -449,83 +415,4 @@ fn rates_at(states: &[State], t: f64) -> (f64, f64) {
     }
     let (a, b) = (states[i], states[i + 1]);
     (a.v_m_s, crate::pose::wrap(b.yaw - a.yaw) / (b.t_s - a.t_s))
-}
-
-fn cell_distance_m(f: &Features, a: (usize, usize), b: (usize, usize)) -> f64 {
-    let (pa, pb) = (f.centre(a.0, a.1), f.centre(b.0, b.1));
-    (pa[0] - pb[0]).hypot(pa[1] - pb[1])
-}
-
-fn dedup_cells(cells: impl Iterator<Item = (usize, usize)>) -> Vec<(usize, usize)> {
-    let mut out: Vec<(usize, usize)> = Vec::new();
-    for c in cells {
-        if out.last() != Some(&c) {
-            out.push(c);
-        }
-    }
-    out
-}
-
-/// A traversable destination cell to start at, heading along a random direction.
-fn start_state<R: Rng>(world: &World, features: &Features, rng: &mut R) -> State {
-    for _ in 0..1000 {
-        let [x, y] = world.destinations[rng.random_range(0..world.destinations.len())];
-        let (r, c) = features.cell_of(x, y);
-        if features.traversable[r * features.cols + c] {
-            return State {
-                t_s: 0.0,
-                x,
-                y,
-                yaw: uniform(rng, -std::f64::consts::PI, std::f64::consts::PI),
-                v_m_s: 0.0,
-            };
-        }
-    }
-    let [x, y] = world.destinations[0];
-    State {
-        t_s: 0.0,
-        x,
-        y,
-        yaw: 0.0,
-        v_m_s: 0.0,
-    }
-}
-
-/// A destination at least 25 m away, preferably ahead of the cart.
-fn pick_destination<R: Rng>(world: &World, s: &State, rng: &mut R) -> [f64; 2] {
-    let mut fallback = world.destinations[0];
-    for attempt in 0..200 {
-        let d = world.destinations[rng.random_range(0..world.destinations.len())];
-        let (dx, dy) = (d[0] - s.x, d[1] - s.y);
-        let far = dx.hypot(dy) >= 25.0;
-        let ahead = dx * s.yaw.cos() + dy * s.yaw.sin() > 0.0;
-        if far {
-            fallback = d;
-            if ahead || attempt > 100 {
-                return d;
-            }
-        }
-    }
-    fallback
-}
-
-/// The cart's states up to the first that would put its body (half its length from the
-/// reference point) outside the world: a back-up manoeuvre near the edge must not drive the
-/// cart off the map, where the scene has no ground and the ground truth no cells.
-fn within_world(world: &World, states: Vec<State>) -> Vec<State> {
-    let margin = 0.5 * vehicle::CART_LENGTH_M;
-    let inside = |s: &State| {
-        s.x >= margin
-            && s.y >= margin
-            && s.x <= world.width_m - margin
-            && s.y <= world.height_m - margin
-    };
-    let keep = states
-        .iter()
-        .skip(1)
-        .position(|s| !inside(s))
-        .map_or(states.len(), |i| i + 1);
-    let mut states = states;
-    states.truncate(keep);
-    states
 }
