@@ -18,6 +18,9 @@ use std::collections::BinaryHeap;
 /// Cost per metre of a cell the cart cannot occupy: high, but finite so the MDP stays defined.
 pub const BLOCKED_COST: f32 = 40.0;
 
+/// How far from a kerb the driver still feels it (m): about half the cart's width.
+const KERB_FELT_M: f64 = 0.35;
+
 /// One driver's weights over the shared features.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct DriverStyle {
@@ -60,15 +63,15 @@ pub fn styles(count: usize, seed: u64) -> Vec<DriverStyle> {
                 dropped_kerb_cost: uniform(&mut rng, 0.0, 1.5),
                 ramp_cost: uniform(&mut rng, 0.3, 2.0),
                 road_cost: uniform(&mut rng, 3.0, 8.0),
-                // Per 0.25 m cell a unit cost is then 3–8 nats, above the log-branching of
-                // the grid, so the policy wanders little but visibly.
-                temperature: uniform(&mut rng, 0.03, 0.08),
+                // Per 0.25 m cell a unit cost is then 5–12.5 nats, well above the log-branching
+                // of the grid, so the policy wanders little but visibly.
+                temperature: uniform(&mut rng, 0.02, 0.05),
                 controller: Controller {
                     speed_m_s: uniform(&mut rng, 1.8, 3.6),
-                    lookahead_m: uniform(&mut rng, 1.5, 3.0),
-                    steer_rate: uniform(&mut rng, 0.4, 1.5),
+                    lookahead_m: uniform(&mut rng, 0.6, 1.0),
+                    steer_rate: uniform(&mut rng, 1.0, 2.5),
                 },
-                smoothing_cells: rng.random_range(1..6),
+                smoothing_cells: rng.random_range(1..3),
             }
         })
         .collect()
@@ -89,6 +92,10 @@ pub fn cost_map(features: &Features, style: &DriverStyle) -> Vec<f32> {
                 + style.edge_weight * (offset - style.lateral_preference).powi(2)
                 + style.grass_cost * has(flag::GRASS)
                 + style.kerb_cost * has(flag::KERB)
+                // A wheel over the kerb's edge: half a cart's width from it, the driver
+                // still feels it.
+                + 0.5 * style.kerb_cost * (-(features.kerb_distance_m[i] as f64) / KERB_FELT_M).exp()
+                    * (1.0 - has(flag::KERB))
                 + style.dropped_kerb_cost * has(flag::DROPPED_KERB)
                 + style.ramp_cost * has(flag::STEEP_RAMP)
                 + style.road_cost * has(flag::ROAD)

@@ -9,7 +9,7 @@ use serde::Serialize;
 pub const CART_LENGTH_M: f64 = 2.6;
 pub const CART_WIDTH_M: f64 = 1.4;
 /// A golf cart turns no tighter than this.
-pub const MIN_TURN_RADIUS_M: f64 = 3.5;
+pub const MIN_TURN_RADIUS_M: f64 = 2.75;
 pub const MAX_ACCEL_M_S2: f64 = 1.0;
 pub const MAX_DECEL_M_S2: f64 = 1.5;
 pub const MAX_LATERAL_ACCEL_M_S2: f64 = 1.2;

@@ -40,6 +40,9 @@ pub struct Features {
     pub flags: Vec<u16>,
     /// Distance to the nearest non-traversable cell, capped at 10 m.
     pub clearance_m: Vec<f32>,
+    /// Distance to the nearest kerb cell (a step a dropped kerb does not smooth), capped
+    /// at 10 m.
+    pub kerb_distance_m: Vec<f32>,
     /// |offset from a path centreline| / half width: 0 centre, 1 edge; 0.4 on open paving,
     /// 1.5 off paths.
     pub path_offset: Vec<f32>,
@@ -197,7 +200,10 @@ impl Features {
             }
         }
         let clearance_m = clearance(rows, cols, cell_m, &traversable);
+        let not_kerb: Vec<bool> = flags.iter().map(|f| f & flag::KERB == 0).collect();
+        let kerb_distance_m = chamfer(rows, cols, cell_m, &not_kerb, false);
         Features {
+            kerb_distance_m,
             rows,
             cols,
             cell_m,
@@ -244,23 +250,27 @@ fn for_cells_in<T: Copy>(shape: &Raster<T>, rect: [f64; 4], mut f: impl FnMut(us
 /// Two-pass chamfer distance (m) from each cell to the nearest non-traversable cell or the
 /// world's edge, capped at 10 m.
 fn clearance(rows: usize, cols: usize, cell_m: f64, traversable: &[bool]) -> Vec<f32> {
+    chamfer(rows, cols, cell_m, traversable, true)
+}
+
+/// Two-pass chamfer distance (m) from each cell to the nearest cell where `far` is false
+/// (and the world's edge when `edges` holds), capped at 10 m.
+fn chamfer(rows: usize, cols: usize, cell_m: f64, far: &[bool], edges: bool) -> Vec<f32> {
     let cap = 10.0f32;
+    let outside = if edges { 0.0 } else { cap };
     let (a, d) = (cell_m as f32, (cell_m * std::f64::consts::SQRT_2) as f32);
-    let mut dist: Vec<f32> = traversable
-        .iter()
-        .map(|&t| if t { cap } else { 0.0 })
-        .collect();
+    let mut dist: Vec<f32> = far.iter().map(|&t| if t { cap } else { 0.0 }).collect();
     for row in 0..rows {
         for col in 0..cols {
             let i = row * cols + col;
-            if row == 0 || col == 0 || row + 1 == rows || col + 1 == cols {
+            if edges && (row == 0 || col == 0 || row + 1 == rows || col + 1 == cols) {
                 dist[i] = dist[i].min(a);
             }
         }
     }
     let at = |dist: &[f32], r: isize, c: isize| {
         if r < 0 || c < 0 || r >= rows as isize || c >= cols as isize {
-            0.0
+            outside
         } else {
             dist[r as usize * cols + c as usize]
         }
