@@ -217,7 +217,7 @@ impl Builder {
         let mut car_park_done = false;
         for i in 0..xs.len() - 1 {
             for j in 0..ys.len() - 1 {
-                let block = [xs[i] + 6.0, ys[j] + 6.0, xs[i + 1] - 6.0, ys[j + 1] - 6.0];
+                let block = [xs[i] + 4.0, ys[j] + 4.0, xs[i + 1] - 4.0, ys[j + 1] - 4.0];
                 if block[2] - block[0] < 6.0 || block[3] - block[1] < 6.0 {
                     continue;
                 }
@@ -255,8 +255,8 @@ impl Builder {
                 } else if roll < 0.45 + 0.3 * f64::from(u8::from(car_park_done)) {
                     let cx = (block[0] + block[2]) / 2.0;
                     let cy = (block[1] + block[3]) / 2.0;
-                    let hx = uniform(rng, 0.25, 0.45) * (block[2] - block[0]);
-                    let hy = uniform(rng, 0.25, 0.45) * (block[3] - block[1]);
+                    let hx = uniform(rng, 0.35, 0.48) * (block[2] - block[0]);
+                    let hy = uniform(rng, 0.35, 0.48) * (block[3] - block[1]);
                     let g = self.base_height(cx, cy);
                     self.world.primitives.push(Primitive {
                         kind: Kind::Building,
