@@ -13,7 +13,7 @@ use super::NnError;
 use crate::mdp::Real;
 use num_traits::ToPrimitive;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 
 /// Metadata key holding the architecture as JSON.
 pub const ARCHITECTURE_KEY: &str = "medirl.architecture";
@@ -100,73 +100,149 @@ pub fn to_safetensors_with<B: LayerBackend>(
     network: &Network<B>,
     standardisation: Option<&Standardisation>,
 ) -> Result<Vec<u8>, NnError> {
-    // (name, shape, little-endian bytes, dtype), kept alive for the views below.
-    let mut tensors: Vec<(String, Vec<usize>, Vec<u8>, Dtype)> = Vec::new();
-    let mut counts: Vec<(String, Vec<u8>)> = Vec::new();
-    let mut push = |name: String, tensor: &B::Tensor, shape: Vec<usize>| -> Result<(), NnError> {
+    let tensors = network_tensors(backend, network, "")?;
+    let mut metadata = network_metadata(network)?;
+    if let Some(s) = standardisation {
+        let json = serde_json::to_string(s).map_err(|e| bad(format!("standardisation: {e}")))?;
+        metadata.insert(STANDARDISATION_KEY.to_string(), json);
+    }
+    serialize(&tensors, metadata)
+}
+
+/// One tensor ready to be written: its name, shape, dtype and little-endian bytes.
+pub(crate) struct OwnedTensor {
+    pub name: String,
+    pub shape: Vec<usize>,
+    pub dtype: Dtype,
+    pub bytes: Vec<u8>,
+}
+
+impl OwnedTensor {
+    /// A tensor's values as `F32` (exact: every training backend computes in f32).
+    pub fn f32<B: LayerBackend>(
+        backend: &B,
+        name: String,
+        tensor: &B::Tensor,
+        shape: Vec<usize>,
+    ) -> Result<Self, NnError> {
         let bytes = backend
             .to_host(tensor)?
             .iter()
             .flat_map(|v| v.to_f32().unwrap_or(f32::NAN).to_le_bytes())
             .collect();
-        tensors.push((name, shape, bytes, Dtype::F32));
-        Ok(())
-    };
+        Ok(Self {
+            name,
+            shape,
+            dtype: Dtype::F32,
+            bytes,
+        })
+    }
+}
+
+/// The network's tensors in PyTorch's names after `prefix`: per conv layer its weight and
+/// bias, and for its batch norm γ, β, the running statistics and the batch count.
+pub(crate) fn network_tensors<B: LayerBackend>(
+    backend: &B,
+    network: &Network<B>,
+    prefix: &str,
+) -> Result<Vec<OwnedTensor>, NnError> {
+    let mut tensors = Vec::new();
     for (name, p) in network.conv_layers() {
         let w = backend.shape(&p.weight);
-        push(
-            format!("{name}.weight"),
-            &p.weight,
-            vec![w.batch, w.channels, w.height, w.width],
-        )?;
-        push(format!("{name}.bias"), &p.bias, vec![w.batch])?;
+        let name = format!("{prefix}{name}");
+        let mut push = |suffix: &str, tensor: &B::Tensor, shape: Vec<usize>| {
+            tensors.push(OwnedTensor::f32(
+                backend,
+                format!("{name}{suffix}"),
+                tensor,
+                shape,
+            )?);
+            Ok::<_, NnError>(())
+        };
+        push(".weight", &p.weight, vec![w.batch, w.channels, w.height, w.width])?;
+        push(".bias", &p.bias, vec![w.batch])?;
         if let Some(bn) = &p.batch_norm {
-            push(format!("{name}_bn.weight"), &bn.gamma, vec![w.batch])?;
-            push(format!("{name}_bn.bias"), &bn.beta, vec![w.batch])?;
-            push(
-                format!("{name}_bn.running_mean"),
-                &bn.running_mean,
-                vec![w.batch],
-            )?;
-            push(
-                format!("{name}_bn.running_var"),
-                &bn.running_variance,
-                vec![w.batch],
-            )?;
-            counts.push((
-                format!("{name}_bn.num_batches_tracked"),
-                (bn.batches_tracked as i64).to_le_bytes().to_vec(),
-            ));
+            push("_bn.weight", &bn.gamma, vec![w.batch])?;
+            push("_bn.bias", &bn.beta, vec![w.batch])?;
+            push("_bn.running_mean", &bn.running_mean, vec![w.batch])?;
+            push("_bn.running_var", &bn.running_variance, vec![w.batch])?;
+            tensors.push(OwnedTensor {
+                name: format!("{name}_bn.num_batches_tracked"),
+                shape: vec![],
+                dtype: Dtype::I64,
+                bytes: (bn.batches_tracked as i64).to_le_bytes().to_vec(),
+            });
         }
     }
-    tensors.extend(
-        counts
-            .into_iter()
-            .map(|(name, bytes)| (name, vec![], bytes, Dtype::I64)),
-    );
-    let views = tensors
-        .iter()
-        .map(|(name, shape, bytes, dtype)| {
-            TensorView::new(*dtype, shape.clone(), bytes)
-                .map(|v| (name.clone(), v))
-                .map_err(|e| bad(format!("{name}: {e}")))
-        })
-        .collect::<Result<Vec<_>, _>>()?;
+    Ok(tensors)
+}
+
+/// The metadata of a weights file: the format tag, the architecture and BN's ε.
+pub(crate) fn network_metadata<B: LayerBackend>(
+    network: &Network<B>,
+) -> Result<HashMap<String, String>, NnError> {
     let architecture = serde_json::to_string(network.architecture())
         .map_err(|e| bad(format!("architecture: {e}")))?;
-    let mut metadata = HashMap::from([
+    Ok(HashMap::from([
         ("format".to_string(), "pt".to_string()),
         (ARCHITECTURE_KEY.to_string(), architecture),
         (
             EPSILON_KEY.to_string(),
             network.batch_norm.epsilon.to_string(),
         ),
-    ]);
-    if let Some(s) = standardisation {
-        let json = serde_json::to_string(s).map_err(|e| bad(format!("standardisation: {e}")))?;
-        metadata.insert(STANDARDISATION_KEY.to_string(), json);
+    ]))
+}
+
+/// Serialises tensors and metadata to safetensors bytes, the same bytes for the same
+/// contents: safetensors writes its metadata map in hash order, which differs from one
+/// process to the next, so the header is written again with its entries sorted.
+pub(crate) fn serialize(
+    tensors: &[OwnedTensor],
+    metadata: HashMap<String, String>,
+) -> Result<Vec<u8>, NnError> {
+    let views = tensors
+        .iter()
+        .map(|t| {
+            TensorView::new(t.dtype, t.shape.clone(), &t.bytes)
+                .map(|v| (t.name.clone(), v))
+                .map_err(|e| bad(format!("{}: {e}", t.name)))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let bytes = safetensors::serialize(views, Some(metadata)).map_err(|e| bad(e.to_string()))?;
+    sorted_header(&bytes)
+}
+
+/// `bytes` with the header's JSON keys (metadata and tensor entries) in sorted order.
+fn sorted_header(bytes: &[u8]) -> Result<Vec<u8>, NnError> {
+    #[derive(serde::Serialize, serde::Deserialize)]
+    struct Header {
+        #[serde(
+            rename = "__metadata__",
+            default,
+            skip_serializing_if = "Option::is_none"
+        )]
+        metadata: Option<BTreeMap<String, String>>,
+        #[serde(flatten)]
+        tensors: BTreeMap<String, serde_json::Value>,
     }
-    safetensors::serialize(views, Some(metadata)).map_err(|e| bad(e.to_string()))
+    let unreadable = |e: String| bad(format!("safetensors header: {e}"));
+    let length = bytes
+        .get(..8)
+        .and_then(|b| b.try_into().ok())
+        .map(u64::from_le_bytes)
+        .ok_or_else(|| unreadable("shorter than 8 bytes".into()))? as usize;
+    let json = bytes
+        .get(8..8 + length)
+        .ok_or_else(|| unreadable(format!("length {length} runs past the end")))?;
+    let header: Header = serde_json::from_slice(json).map_err(|e| unreadable(e.to_string()))?;
+    let mut sorted = serde_json::to_vec(&header).map_err(|e| unreadable(e.to_string()))?;
+    // Safetensors pads the header with spaces to keep the data 8-byte aligned.
+    sorted.resize(sorted.len().next_multiple_of(8), b' ');
+    let mut out = Vec::with_capacity(bytes.len());
+    out.extend_from_slice(&(sorted.len() as u64).to_le_bytes());
+    out.extend_from_slice(&sorted);
+    out.extend_from_slice(&bytes[8 + length..]);
+    Ok(out)
 }
 
 /// Reads a network from safetensors bytes: the architecture from the metadata, every
@@ -180,29 +256,68 @@ pub fn from_safetensors<B: LayerBackend>(backend: &B, bytes: &[u8]) -> Result<Ne
         .ok_or_else(|| bad(format!("metadata has no {ARCHITECTURE_KEY:?} entry")))?;
     let architecture: Architecture = serde_json::from_str(json)
         .map_err(|e| bad(format!("metadata {ARCHITECTURE_KEY:?}: {e}")))?;
-    let graph = architecture.graph()?;
     let file = SafeTensors::deserialize(bytes).map_err(|e| bad(format!("not safetensors: {e}")))?;
-    let mut used = 0usize;
-    let mut read = |name: String, shape: Shape4, dims: Vec<usize>| -> Result<B::Tensor, NnError> {
-        let view = file
-            .tensor(&name)
-            .map_err(|_| bad(format!("tensor {name:?} is missing")))?;
-        if view.dtype() != Dtype::F32 {
-            return Err(bad(format!("{name} is {:?}, expected F32", view.dtype())));
-        }
-        if view.shape() != dims.as_slice() {
-            return Err(bad(format!(
-                "{name} has shape {:?}, the architecture needs {dims:?}",
-                view.shape()
-            )));
-        }
-        used += 1;
-        let values: Vec<B::Scalar> = view
-            .data()
-            .chunks_exact(4)
-            .map(|b| B::Scalar::of(f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64))
+    let (mut network, used) = read_network(backend, architecture, &file, "")?;
+    if used != file.len() {
+        let names = architecture_names(network.architecture());
+        let mut extra: Vec<&str> = file
+            .names()
+            .into_iter()
+            .filter(|n| !names.contains(&n.to_string()))
             .collect();
-        backend.tensor(shape, &values)
+        extra.sort();
+        return Err(bad(format!(
+            "tensors {extra:?} are not part of architecture {:?}",
+            network.architecture().name
+        )));
+    }
+    if let Some(eps) = meta.get(EPSILON_KEY).and_then(|e| e.parse::<f64>().ok()) {
+        network.batch_norm.epsilon = eps;
+    }
+    Ok(network)
+}
+
+/// Reads the `F32` tensor `name` of `file`, which must have the shape `dims`.
+pub(crate) fn read_f32<B: LayerBackend>(
+    backend: &B,
+    file: &SafeTensors,
+    name: &str,
+    shape: Shape4,
+    dims: &[usize],
+) -> Result<B::Tensor, NnError> {
+    let view = file
+        .tensor(name)
+        .map_err(|_| bad(format!("tensor {name:?} is missing")))?;
+    if view.dtype() != Dtype::F32 {
+        return Err(bad(format!("{name} is {:?}, expected F32", view.dtype())));
+    }
+    if view.shape() != dims {
+        return Err(bad(format!(
+            "{name} has shape {:?}, the architecture needs {dims:?}",
+            view.shape()
+        )));
+    }
+    let values: Vec<B::Scalar> = view
+        .data()
+        .chunks_exact(4)
+        .map(|b| B::Scalar::of(f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64))
+        .collect();
+    backend.tensor(shape, &values)
+}
+
+/// Reads `architecture`'s network from the tensors of `file` named after `prefix` (BN's
+/// ε is left at its default); returns it and how many of the file's tensors it used.
+pub(crate) fn read_network<B: LayerBackend>(
+    backend: &B,
+    architecture: Architecture,
+    file: &SafeTensors,
+    prefix: &str,
+) -> Result<(Network<B>, usize), NnError> {
+    let graph = architecture.graph()?;
+    let mut used = 0usize;
+    let mut read = |name: String, shape: Shape4, dims: Vec<usize>| {
+        used += 1;
+        read_f32(backend, file, &name, shape, &dims)
     };
     let mut layers = Vec::with_capacity(graph.nodes.len());
     let mut tracked = Vec::new();
@@ -216,7 +331,7 @@ pub fn from_safetensors<B: LayerBackend>(backend: &B, bytes: &[u8]) -> Result<Ne
             layers.push(None);
             continue;
         };
-        let name = &layer.name;
+        let name = format!("{prefix}{}", layer.name);
         let (w, v) = (Shape4::new(o, node.in_channels, k, k), Shape4::vector(o));
         let weight = read(format!("{name}.weight"), w, vec![o, node.in_channels, k, k])?;
         let bias = read(format!("{name}.bias"), v, vec![o])?;
@@ -257,18 +372,6 @@ pub fn from_safetensors<B: LayerBackend>(backend: &B, bytes: &[u8]) -> Result<Ne
             }
         });
     }
-    if used != file.len() {
-        let mut extra: Vec<&str> = file
-            .names()
-            .into_iter()
-            .filter(|n| !architecture_names(&architecture).contains(&n.to_string()))
-            .collect();
-        extra.sort();
-        return Err(bad(format!(
-            "tensors {extra:?} are not part of architecture {:?}",
-            architecture.name
-        )));
-    }
     let mut network = Network::from_parts(architecture, graph, layers);
     let mut counts = counts.into_iter();
     for p in network.layers.iter_mut().flatten() {
@@ -276,10 +379,7 @@ pub fn from_safetensors<B: LayerBackend>(backend: &B, bytes: &[u8]) -> Result<Ne
             bn.batches_tracked = counts.next().unwrap_or(0);
         }
     }
-    if let Some(eps) = meta.get(EPSILON_KEY).and_then(|e| e.parse::<f64>().ok()) {
-        network.batch_norm.epsilon = eps;
-    }
-    Ok(network)
+    Ok((network, used))
 }
 
 /// Every tensor name an architecture's file may hold.
@@ -339,6 +439,32 @@ mod tests {
         let bytes = to_safetensors_with(&b, &net, Some(&bad)).unwrap();
         let err = read_standardisation(&bytes).unwrap_err().to_string();
         assert!(err.contains(STANDARDISATION_KEY), "{err}");
+    }
+
+    #[test]
+    fn the_same_network_gives_the_same_bytes() {
+        // Each HashMap hashes with its own keys, so unsorted metadata would come out in a
+        // different order from one call to the next.
+        let b = CpuBackend::new();
+        let net: Network<CpuBackend> =
+            Network::initialise(&b, Architecture::preset("fcn", 2).unwrap(), 1).unwrap();
+        let s = Standardisation {
+            channels: vec!["a".into(), "b".into()],
+            mean: vec![1.0, -2.0],
+            std: vec![0.5, 4.0],
+        };
+        let first = to_safetensors_with(&b, &net, Some(&s)).unwrap();
+        for _ in 0..8 {
+            assert_eq!(to_safetensors_with(&b, &net, Some(&s)).unwrap(), first);
+        }
+        let length = u64::from_le_bytes(first[..8].try_into().unwrap()) as usize;
+        assert_eq!(length % 8, 0);
+        let header = String::from_utf8_lossy(&first[8..8 + length]).into_owned();
+        let at = |key: &str| header.find(key).unwrap();
+        assert!(at("\"format\"") < at(ARCHITECTURE_KEY), "{header}");
+        assert!(at(ARCHITECTURE_KEY) < at(EPSILON_KEY), "{header}");
+        let back: Network<CpuBackend> = from_safetensors(&b, &first).unwrap();
+        assert_eq!(to_safetensors_with(&b, &back, Some(&s)).unwrap(), first);
     }
 
     #[test]

@@ -82,6 +82,29 @@ impl Dataset {
         Ok(())
     }
 
+    /// A CRC-32 of the grid, the features and the demonstrations: equal for the same data,
+    /// almost surely different otherwise (a resumed run checks it against its checkpoint).
+    pub fn fingerprint(&self) -> u32 {
+        let mut hasher = crc32fast::Hasher::new();
+        let mut word = |v: usize| hasher.update(&(v as u64).to_le_bytes());
+        word(self.shape.height);
+        word(self.shape.width);
+        word(self.channels);
+        word(self.maps.len());
+        for map in &self.maps {
+            let bytes: Vec<u8> = map.iter().flat_map(|v| v.to_le_bytes()).collect();
+            hasher.update(&bytes);
+        }
+        for s in &self.samples {
+            let cells = s.demonstration.cells();
+            let mut words = vec![s.map as u64, cells.len() as u64];
+            words.extend(cells.iter().flat_map(|c| [c.row as u64, c.col as u64]));
+            let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+            hasher.update(&bytes);
+        }
+        hasher.finalize()
+    }
+
     /// The samples on the maps `keep` accepts, with every map (samples index maps), so a
     /// split keeps map indices valid.
     pub fn subset(&self, keep: impl Fn(usize) -> bool) -> Dataset {

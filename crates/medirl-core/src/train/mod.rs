@@ -1,7 +1,9 @@
 //! Training the network by MaxEnt deep IRL: configuration, data and mini-batches, the
-//! gradient step, the optimiser, the loop, and a synthetic world with a known reward.
+//! gradient step, the optimiser, the loop, its checkpoints, and a synthetic world with a
+//! known reward.
 
 pub mod augment;
+pub mod checkpoint;
 pub mod config;
 pub mod dataset;
 pub mod optimizer;
@@ -15,8 +17,9 @@ mod tests;
 pub use config::{ConfigError, NetworkConfig, OptimizerConfig, OptimizerKind, TrainConfig};
 pub use dataset::{Dataset, Sample};
 pub use step::{maxent_step, StepOutcome, TrainingBackend};
+pub use checkpoint::CheckpointInfo;
 pub use trainer::{
-    evaluate, evaluate_batch, mean_nll_under_reward, EpochReport, StepReport, Trainer,
+    evaluate, evaluate_batch, mean_nll_under_reward, Advanced, EpochReport, StepReport, Trainer,
 };
 
 use crate::backend::BackendError;
@@ -36,6 +39,9 @@ pub enum TrainError {
     Backend(#[from] BackendError),
     #[error("data: {0}")]
     Data(String),
+    /// A checkpoint that cannot be read or does not fit together.
+    #[error("checkpoint: {0}")]
+    Checkpoint(String),
 }
 
 impl From<crate::nn::ArchitectureError> for TrainError {

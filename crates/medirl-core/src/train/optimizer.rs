@@ -54,6 +54,44 @@ impl<B: LayerBackend> Optimizer<B> {
         self.steps
     }
 
+    /// The per-parameter state in [`Network::parameters`] order: the first moments (or
+    /// SGD's velocities), then the second moments (empty for SGD).
+    pub fn state(&self) -> (&[B::Tensor], &[B::Tensor]) {
+        (&self.first, &self.second)
+    }
+
+    /// Restores a saved state (a checkpoint's): the step count, the learning rate the next
+    /// step uses, and the moments as [`Optimizer::state`] gave them, each checked against
+    /// the shapes of a zero state for the same network.
+    pub fn restore(
+        &mut self,
+        backend: &B,
+        steps: u64,
+        learning_rate: f64,
+        first: Vec<B::Tensor>,
+        second: Vec<B::Tensor>,
+    ) -> Result<(), NnError> {
+        for (saved, zero) in [(&first, &self.first), (&second, &self.second)] {
+            let fits = saved.len() == zero.len()
+                && saved
+                    .iter()
+                    .zip(zero)
+                    .all(|(a, b)| backend.shape(a) == backend.shape(b));
+            if !fits {
+                return Err(NnError::Weights(format!(
+                    "optimiser state of {} tensors does not fit the network's {} parameters",
+                    saved.len(),
+                    zero.len()
+                )));
+            }
+        }
+        self.steps = steps;
+        self.config.learning_rate = learning_rate;
+        self.first = first;
+        self.second = second;
+        Ok(())
+    }
+
     /// Adds the Elastic Net gradient to the weights' gradients and updates every parameter.
     pub fn apply(
         &mut self,

@@ -1,15 +1,17 @@
 //! The training step against a finite difference of the discounted log-likelihood through
-//! the network, and the loop's determinism.
+//! the network, the loop's determinism, and runs resumed from checkpoints.
 
+use super::checkpoint::{read_info, STATE_KEY};
 use super::config::{NetworkConfig, OptimizerKind, TrainConfig};
 use super::dataset::{Dataset, Sample};
 use super::step::maxent_step;
-use super::trainer::Trainer;
+use super::trainer::{EpochReport, Trainer};
 use crate::cpu::CpuBackend;
 use crate::grid::{Cell, GridShape};
 use crate::mdp;
 use crate::nn::{Architecture, CpuF64Backend, HostTensor, Layer, Mode, Network, Op, Shape4};
 use crate::problem::Demonstration;
+use std::collections::BTreeMap;
 
 /// conv3 → pool → conv3 → upsample → conv1: every layer kind, BN included, on a 5×6 grid.
 fn tiny_layers() -> Vec<Layer> {
@@ -323,4 +325,86 @@ fn augmented_training_is_deterministic_and_differs_from_plain() {
     };
     assert_eq!(run(true), run(true));
     assert_ne!(run(true), run(false));
+}
+
+/// Runs `trainer` to the end of its run, as `fit` does.
+fn run_to_end(
+    cpu: &CpuBackend,
+    trainer: &mut Trainer<CpuBackend>,
+    train: &Dataset,
+    validation: &Dataset,
+) {
+    while trainer.advance(cpu, train, Some(validation)).unwrap().is_some() {}
+    trainer.finish(cpu).unwrap();
+}
+
+#[test]
+fn a_run_resumed_from_any_step_ends_as_the_uninterrupted_run() {
+    let cpu = CpuBackend::new();
+    let data = larger_dataset();
+    let (train, validation) = data.split_validation(25.0, 1);
+    for kind in [OptimizerKind::Adam, OptimizerKind::Sgd] {
+        // Every piece of state: augmentation, a partial last batch, decay, early stopping.
+        let mut config = tiny_config(5, kind);
+        config.epochs = 5;
+        config.batch_size = 4;
+        config.augment = true;
+        config.validation_percent = 25.0;
+        config.patience = 2;
+        config.learning_rate_decay = 0.7;
+        config.optimizer.learning_rate = 0.2;
+        let mut whole = Trainer::new(&cpu, config.clone(), 2).unwrap();
+        run_to_end(&cpu, &mut whole, &train, &validation);
+        let expected = crate::nn::weights::to_safetensors(&cpu, &whole.network).unwrap();
+        let total = whole.steps();
+        assert!(total >= 4, "{total} steps");
+        let metadata = BTreeMap::from([("caller.note".to_string(), "kept".to_string())]);
+        for stop in 0..=total {
+            let mut first = Trainer::new(&cpu, config.clone(), 2).unwrap();
+            while first.steps() < stop && !first.is_done() {
+                first.advance(&cpu, &train, Some(&validation)).unwrap();
+            }
+            let bytes = first.checkpoint(&cpu, &metadata).unwrap();
+            assert_eq!(first.checkpoint(&cpu, &metadata).unwrap(), bytes);
+            let info = read_info(&bytes).unwrap();
+            assert_eq!(
+                (info.steps, &info.config, &info.metadata),
+                (first.steps(), &config, &metadata)
+            );
+            let mut resumed = Trainer::resume(&cpu, &bytes).unwrap();
+            assert_eq!(resumed.checkpoint(&cpu, &metadata).unwrap(), bytes);
+            run_to_end(&cpu, &mut resumed, &train, &validation);
+            let got = crate::nn::weights::to_safetensors(&cpu, &resumed.network).unwrap();
+            assert!(got == expected, "{kind:?}: resumed after step {stop}");
+            assert_eq!(resumed.step_reports(), whole.step_reports());
+            let without_timing = |t: &Trainer<CpuBackend>| -> Vec<EpochReport> {
+                t.epoch_reports()
+                    .iter()
+                    .map(|r| EpochReport {
+                        samples_per_s: 0.0,
+                        ..*r
+                    })
+                    .collect()
+            };
+            assert_eq!(without_timing(&resumed), without_timing(&whole));
+        }
+    }
+}
+
+#[test]
+fn bad_checkpoints_are_errors() {
+    let cpu = CpuBackend::new();
+    let trainer = Trainer::new(&cpu, tiny_config(1, OptimizerKind::Adam), 2).unwrap();
+    let bytes = trainer.checkpoint(&cpu, &BTreeMap::new()).unwrap();
+    for cut in [0, 7, 100, bytes.len() - 1] {
+        let message = Trainer::resume(&cpu, &bytes[..cut]).err().unwrap().to_string();
+        assert!(message.starts_with("checkpoint:"), "{message}");
+    }
+    // The caller's entries may not shadow the checkpoint's own.
+    let own = BTreeMap::from([(STATE_KEY.to_string(), "{}".to_string())]);
+    assert!(trainer.checkpoint(&cpu, &own).is_err());
+    // A weights file is not a checkpoint.
+    let weights = crate::nn::weights::to_safetensors(&cpu, &trainer.network).unwrap();
+    let message = read_info(&weights).unwrap_err().to_string();
+    assert!(message.contains(STATE_KEY), "{message}");
 }

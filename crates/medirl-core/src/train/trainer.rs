@@ -1,5 +1,8 @@
 //! The training loop, generic over the backend: shuffled mini-batches, one MaxEnt step
-//! and one optimiser update each, and evaluation of the NLL in inference mode.
+//! and one optimiser update each, validation and early stopping after every epoch, and
+//! evaluation of the NLL in inference mode. The loop advances one step at a time
+//! ([`Trainer::advance`]), so a caller can stop it between any two steps and save it
+//! whole (`train::checkpoint`).
 
 use super::augment::Dihedral;
 use super::config::TrainConfig;
@@ -13,6 +16,7 @@ use crate::problem::ProblemSpec;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use std::time::Instant;
 
 /// What one optimiser step reports.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
@@ -38,19 +42,69 @@ pub struct EpochReport {
     pub best_epoch: Option<usize>,
     /// The learning rate the epoch ran with.
     pub learning_rate: f64,
-    /// Training samples per second of wall time over the epoch's steps.
+    /// Training samples per second of wall time over the epoch's steps (those of this
+    /// process, for an epoch resumed from a checkpoint).
     pub samples_per_s: f64,
 }
 
-/// A network and its optimiser, trained by [`Trainer::epoch`].
+/// What one call of [`Trainer::advance`] did.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Advanced {
+    /// The optimiser step taken; none only in an epoch without training samples.
+    pub step: Option<StepReport>,
+    /// The epoch's report, when this call ended it.
+    pub epoch: Option<EpochReport>,
+}
+
+/// The epoch under way in [`Trainer::advance`].
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct EpochUnderWay {
+    /// The training samples in this epoch's shuffled order.
+    pub order: Vec<usize>,
+    /// Mini-batches of `order` done.
+    pub batches_done: usize,
+    pub loss_sum: f64,
+    pub nll_sum: f64,
+    /// The learning rate the epoch runs with.
+    pub learning_rate: f64,
+}
+
+/// The best validation NLL so far and the epoch that reached it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Best {
+    pub validation_nll: f64,
+    pub epoch: usize,
+}
+
+/// Where a run stands, tensors aside: what a checkpoint keeps as JSON.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct Progress {
+    pub epochs_done: usize,
+    /// Shuffles each epoch's batch order.
+    pub order_rng: ChaCha8Rng,
+    /// Draws the augmentation transforms, apart from the batch order's stream.
+    pub augment_rng: ChaCha8Rng,
+    pub current: Option<EpochUnderWay>,
+    pub best: Option<Best>,
+    /// Early stopping ended the run.
+    pub stopped_early: bool,
+    /// Every epoch's and every step's report of the run, from its first step.
+    pub epochs: Vec<EpochReport>,
+    pub steps: Vec<StepReport>,
+}
+
+/// A network and its optimiser, trained by [`Trainer::advance`] (or [`Trainer::fit`],
+/// which runs it to the end).
 pub struct Trainer<B: LayerBackend> {
     pub network: Network<B>,
-    optimizer: Optimizer<B>,
-    config: TrainConfig,
-    rng: ChaCha8Rng,
-    /// Draws the augmentation transforms, apart from the batch order's stream.
-    augment_rng: ChaCha8Rng,
-    epochs_done: usize,
+    pub(crate) optimizer: Optimizer<B>,
+    pub(crate) config: TrainConfig,
+    pub(crate) progress: Progress,
+    /// The best epoch's weights (safetensors), kept when early stopping may restore them.
+    pub(crate) best_weights: Option<Vec<u8>>,
+    /// When this process started timing the epoch under way, and the samples stepped
+    /// since; none until the epoch (or the resumed trainer) takes its first step.
+    clock: Option<(Instant, usize)>,
 }
 
 impl<B: TrainingBackend> Trainer<B> {
@@ -66,20 +120,68 @@ impl<B: TrainingBackend> Trainer<B> {
         }
         let optimizer = Optimizer::new(backend, &network, config.optimizer.clone())?;
         // A stream apart from the weights' so that changing the architecture keeps the order.
-        let rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x05EE_D0FB_A7C4);
-        let augment_rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x0A06_3E47);
-        Ok(Self {
+        let progress = Progress {
+            epochs_done: 0,
+            order_rng: ChaCha8Rng::seed_from_u64(config.seed ^ 0x05EE_D0FB_A7C4),
+            augment_rng: ChaCha8Rng::seed_from_u64(config.seed ^ 0x0A06_3E47),
+            current: None,
+            best: None,
+            stopped_early: false,
+            epochs: Vec::new(),
+            steps: Vec::new(),
+        };
+        Ok(Self::from_parts(
+            network, optimizer, config, progress, None,
+        ))
+    }
+
+    /// A trainer from its state (a new one's, or a checkpoint's).
+    pub(crate) fn from_parts(
+        network: Network<B>,
+        optimizer: Optimizer<B>,
+        config: TrainConfig,
+        progress: Progress,
+        best_weights: Option<Vec<u8>>,
+    ) -> Self {
+        Self {
             network,
             optimizer,
             config,
-            rng,
-            augment_rng,
-            epochs_done: 0,
-        })
+            progress,
+            best_weights,
+            clock: None,
+        }
     }
 
     pub fn config(&self) -> &TrainConfig {
         &self.config
+    }
+
+    /// Optimiser steps taken.
+    pub fn steps(&self) -> u64 {
+        self.optimizer.steps()
+    }
+
+    /// Epochs ended.
+    pub fn epochs_done(&self) -> usize {
+        self.progress.epochs_done
+    }
+
+    /// The report of every epoch [`Trainer::advance`] ended, before a resume too.
+    pub fn epoch_reports(&self) -> &[EpochReport] {
+        &self.progress.epochs
+    }
+
+    /// The report of every step [`Trainer::advance`] took, before a resume too.
+    pub fn step_reports(&self) -> &[StepReport] {
+        &self.progress.steps
+    }
+
+    /// Whether [`Trainer::advance`] has nothing left to do: every epoch ran, or early
+    /// stopping ended the run.
+    pub fn is_done(&self) -> bool {
+        self.progress.stopped_early
+            || (self.progress.current.is_none() && self.progress.epochs_done >= self.config.epochs)
     }
 
     /// Mean NLL of every sample of `dataset` under the network (inference-mode BN), a
@@ -101,11 +203,9 @@ impl<B: TrainingBackend> Trainer<B> {
         Ok(total / all.len().max(1) as f64)
     }
 
-    /// Trains for up to `config.epochs` epochs, scoring `validation` (when given) after
-    /// each: with `config.patience` > 0 it stops after that many epochs without a better
-    /// validation NLL and restores the best epoch's weights. The learning rate is
-    /// multiplied by `config.learning_rate_decay` after each epoch. Calls `on_step` after
-    /// every update and `on_epoch` after every epoch.
+    /// Trains until `config.epochs` epochs are done (counting those before a resume) with
+    /// [`Trainer::advance`], then [`Trainer::finish`]es; calls `on_step` after every update
+    /// and `on_epoch` after every epoch. Returns every epoch's report.
     pub fn fit(
         &mut self,
         backend: &B,
@@ -114,110 +214,98 @@ impl<B: TrainingBackend> Trainer<B> {
         mut on_step: impl FnMut(StepReport),
         mut on_epoch: impl FnMut(&EpochReport),
     ) -> Result<Vec<EpochReport>, TrainError> {
-        let mut reports = Vec::new();
-        let mut best: Option<(f64, usize, Vec<u8>)> = None;
-        for _ in 0..self.config.epochs {
-            let started = std::time::Instant::now();
-            let learning_rate = self.optimizer.learning_rate();
-            let (mut loss, mut nll, mut steps) = (0.0, 0.0, 0usize);
-            self.epoch(backend, train, |r| {
-                loss += r.loss;
-                nll += r.nll;
-                steps += 1;
-                on_step(r);
-            })?;
-            let seconds = started.elapsed().as_secs_f64();
-            let validation_nll = match validation {
-                Some(v) if !v.samples.is_empty() => Some(self.mean_nll(backend, v)?),
-                _ => None,
-            };
-            let epoch = self.epochs_done - 1;
-            if let Some(v) = validation_nll {
-                if best.as_ref().is_none_or(|(b, _, _)| v < *b) {
-                    let bytes = crate::nn::weights::to_safetensors(backend, &self.network)?;
-                    best = Some((v, epoch, bytes));
-                }
+        while let Some(advanced) = self.advance(backend, train, validation)? {
+            if let Some(step) = advanced.step {
+                on_step(step);
             }
-            let best_epoch = best.as_ref().map(|(_, e, _)| *e);
-            let report = EpochReport {
-                epoch,
-                steps: self.optimizer.steps(),
-                loss: loss / steps.max(1) as f64,
-                train_nll: nll / steps.max(1) as f64,
-                validation_nll,
-                best_epoch,
-                learning_rate,
-                samples_per_s: train.samples.len() as f64 / seconds.max(1e-9),
-            };
-            on_epoch(&report);
-            reports.push(report);
-            self.optimizer
-                .set_learning_rate(learning_rate * self.config.learning_rate_decay);
-            let patience = self.config.patience;
-            if patience > 0 && best_epoch.is_some_and(|b| epoch >= b + patience) {
-                break;
+            if let Some(epoch) = &advanced.epoch {
+                on_epoch(epoch);
             }
         }
+        self.finish(backend)?;
+        Ok(self.progress.epochs.clone())
+    }
+
+    /// Takes the run's next optimiser step on `train`; when that ends the epoch, scores
+    /// `validation` (when given) and reports the epoch. With `config.patience` > 0 the run
+    /// ends after that many epochs without a better validation NLL; the learning rate is
+    /// multiplied by `config.learning_rate_decay` after each epoch. Returns none when the
+    /// run is over; [`Trainer::finish`] then restores the best epoch's weights.
+    pub fn advance(
+        &mut self,
+        backend: &B,
+        train: &Dataset,
+        validation: Option<&Dataset>,
+    ) -> Result<Option<Advanced>, TrainError> {
+        if self.is_done() {
+            return Ok(None);
+        }
+        if self.clock.is_none() {
+            // Once an epoch (and once after a resume), not every step: it reads every map.
+            self.check_data(train)?;
+            self.check_order(train)?;
+            self.clock = Some((Instant::now(), 0));
+        }
+        let batch_size = self.config.batch_size;
+        let learning_rate = self.optimizer.learning_rate();
+        let progress = &mut self.progress;
+        let current = progress.current.get_or_insert_with(|| EpochUnderWay {
+            order: shuffled(&mut progress.order_rng, train.samples.len()),
+            batches_done: 0,
+            loss_sum: 0.0,
+            nll_sum: 0.0,
+            learning_rate,
+        });
+        let batches = current.order.len().div_ceil(batch_size);
+        let batch = current
+            .order
+            .chunks(batch_size)
+            .nth(current.batches_done)
+            .map(<[usize]>::to_vec);
+        let step = match batch {
+            Some(batch) => Some(self.recorded_step(backend, train, &batch)?),
+            None => None,
+        };
+        let ended = self
+            .progress
+            .current
+            .as_ref()
+            .is_none_or(|c| c.batches_done >= batches);
+        let epoch = if ended {
+            Some(self.end_epoch(backend, validation)?)
+        } else {
+            None
+        };
+        Ok(Some(Advanced { step, epoch }))
+    }
+
+    /// Ends a run of [`Trainer::advance`]: with `config.patience` > 0 the network becomes
+    /// the best epoch's (BN settings kept).
+    pub fn finish(&mut self, backend: &B) -> Result<(), TrainError> {
         if self.config.patience > 0 {
-            if let Some((_, _, bytes)) = best {
-                let mut network = crate::nn::weights::from_safetensors(backend, &bytes)?;
+            if let Some(bytes) = &self.best_weights {
+                let mut network = crate::nn::weights::from_safetensors(backend, bytes)?;
                 network.batch_norm = self.network.batch_norm;
                 self.network = network;
             }
         }
-        Ok(reports)
+        Ok(())
     }
 
-    /// One pass over `dataset` in a seeded random order; calls `on_step` after each update.
+    /// One pass over `dataset` in a seeded random order, without validation or reports
+    /// (for callers driving epochs themselves); calls `on_step` after each update.
     pub fn epoch(
         &mut self,
         backend: &B,
         dataset: &Dataset,
         mut on_step: impl FnMut(StepReport),
     ) -> Result<(), TrainError> {
-        // Here rather than in `train`, so that callers driving epochs themselves get an error
-        // for a bad sample, not an index panic.
-        dataset.check()?;
-        if dataset.channels != self.network.architecture().input_channels {
-            return Err(TrainError::Data(format!(
-                "dataset has {} channels, the network expects {}",
-                dataset.channels,
-                self.network.architecture().input_channels
-            )));
-        }
-        let mut order: Vec<usize> = (0..dataset.samples.len()).collect();
-        order.shuffle(&mut self.rng);
-        let symmetries = Dihedral::preserving(dataset.shape);
+        self.check_data(dataset)?;
+        let order = shuffled(&mut self.progress.order_rng, dataset.samples.len());
         for batch in order.chunks(self.config.batch_size) {
-            let transforms: Option<Vec<Dihedral>> = self.config.augment.then(|| {
-                batch
-                    .iter()
-                    .map(|_| symmetries[self.augment_rng.random_range(0..symmetries.len())])
-                    .collect()
-            });
-            let (features, spec) = dataset.batch_transformed(
-                backend,
-                batch,
-                transforms.as_deref(),
-                self.config.discount,
-                self.config.iterations,
-            )?;
-            let outcome = maxent_step(backend, &mut self.network, features, &spec)?;
-            self.optimizer.apply(
-                backend,
-                &mut self.network,
-                outcome.gradients,
-                self.config.l1,
-                self.config.l2,
-            )?;
-            on_step(StepReport {
-                epoch: self.epochs_done,
-                step: self.optimizer.steps(),
-                loss: outcome.loss,
-                nll: outcome.nll,
-            });
+            on_step(self.step_batch(backend, dataset, batch)?);
         }
-        self.epochs_done += 1;
+        self.progress.epochs_done += 1;
         Ok(())
     }
 
@@ -233,6 +321,158 @@ impl<B: TrainingBackend> Trainer<B> {
         }
         Ok(())
     }
+
+    /// A bad sample or channel count as an error, not an index panic later.
+    fn check_data(&self, dataset: &Dataset) -> Result<(), TrainError> {
+        dataset.check()?;
+        if dataset.channels != self.network.architecture().input_channels {
+            return Err(TrainError::Data(format!(
+                "dataset has {} channels, the network expects {}",
+                dataset.channels,
+                self.network.architecture().input_channels
+            )));
+        }
+        Ok(())
+    }
+
+    /// The epoch under way must order exactly `train`'s samples (a resumed run's data may
+    /// not be the data it was saved with).
+    fn check_order(&self, train: &Dataset) -> Result<(), TrainError> {
+        let n = train.samples.len();
+        match &self.progress.current {
+            Some(c) if c.order.len() != n || c.order.iter().any(|&i| i >= n) => {
+                Err(TrainError::Data(format!(
+                    "the epoch under way orders {} training samples, the dataset has {n}",
+                    c.order.len()
+                )))
+            }
+            _ => Ok(()),
+        }
+    }
+
+    /// [`Trainer::step_batch`] within the epoch under way, recorded in its sums, its clock
+    /// and the run's step reports.
+    fn recorded_step(
+        &mut self,
+        backend: &B,
+        train: &Dataset,
+        batch: &[usize],
+    ) -> Result<StepReport, TrainError> {
+        let report = self.step_batch(backend, train, batch)?;
+        if let Some(c) = self.progress.current.as_mut() {
+            c.batches_done += 1;
+            c.loss_sum += report.loss;
+            c.nll_sum += report.nll;
+        }
+        if let Some((_, samples)) = self.clock.as_mut() {
+            *samples += batch.len();
+        }
+        self.progress.steps.push(report);
+        Ok(report)
+    }
+
+    /// One MaxEnt step and optimiser update on the samples `batch` of `dataset`.
+    fn step_batch(
+        &mut self,
+        backend: &B,
+        dataset: &Dataset,
+        batch: &[usize],
+    ) -> Result<StepReport, TrainError> {
+        let symmetries = Dihedral::preserving(dataset.shape);
+        let augment_rng = &mut self.progress.augment_rng;
+        let transforms: Option<Vec<Dihedral>> = self.config.augment.then(|| {
+            batch
+                .iter()
+                .map(|_| symmetries[augment_rng.random_range(0..symmetries.len())])
+                .collect()
+        });
+        let (features, spec) = dataset.batch_transformed(
+            backend,
+            batch,
+            transforms.as_deref(),
+            self.config.discount,
+            self.config.iterations,
+        )?;
+        let outcome = maxent_step(backend, &mut self.network, features, &spec)?;
+        self.optimizer.apply(
+            backend,
+            &mut self.network,
+            outcome.gradients,
+            self.config.l1,
+            self.config.l2,
+        )?;
+        Ok(StepReport {
+            epoch: self.progress.epochs_done,
+            step: self.optimizer.steps(),
+            loss: outcome.loss,
+            nll: outcome.nll,
+        })
+    }
+
+    /// Scores the validation split, keeps the best epoch, reports the epoch and decays the
+    /// learning rate.
+    fn end_epoch(
+        &mut self,
+        backend: &B,
+        validation: Option<&Dataset>,
+    ) -> Result<EpochReport, TrainError> {
+        let (started, samples) = self.clock.take().unwrap_or((Instant::now(), 0));
+        let seconds = started.elapsed().as_secs_f64();
+        let current = self
+            .progress
+            .current
+            .take()
+            .ok_or_else(|| TrainError::Data("no epoch under way".into()))?;
+        let validation_nll = match validation {
+            Some(v) if !v.samples.is_empty() => Some(self.mean_nll(backend, v)?),
+            _ => None,
+        };
+        let epoch = self.progress.epochs_done;
+        self.progress.epochs_done += 1;
+        if let Some(v) = validation_nll {
+            if self
+                .progress
+                .best
+                .is_none_or(|b| v < b.validation_nll)
+            {
+                self.progress.best = Some(Best {
+                    validation_nll: v,
+                    epoch,
+                });
+                if self.config.patience > 0 {
+                    let bytes = crate::nn::weights::to_safetensors(backend, &self.network)?;
+                    self.best_weights = Some(bytes);
+                }
+            }
+        }
+        let best_epoch = self.progress.best.map(|b| b.epoch);
+        let steps = current.batches_done.max(1) as f64;
+        let report = EpochReport {
+            epoch,
+            steps: self.optimizer.steps(),
+            loss: current.loss_sum / steps,
+            train_nll: current.nll_sum / steps,
+            validation_nll,
+            best_epoch,
+            learning_rate: current.learning_rate,
+            samples_per_s: samples as f64 / seconds.max(1e-9),
+        };
+        self.progress.epochs.push(report);
+        self.optimizer
+            .set_learning_rate(current.learning_rate * self.config.learning_rate_decay);
+        let patience = self.config.patience;
+        if patience > 0 && best_epoch.is_some_and(|b| epoch >= b + patience) {
+            self.progress.stopped_early = true;
+        }
+        Ok(report)
+    }
+}
+
+/// `0..n` in the next epoch's order.
+fn shuffled(rng: &mut ChaCha8Rng, n: usize) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..n).collect();
+    order.shuffle(rng);
+    order
 }
 
 /// Mean NLL of every sample of `dataset` under `reward` (`[sample][row][col]`).
