@@ -9,11 +9,14 @@ mod evaluate;
 mod infer;
 mod ingest_bench;
 mod input_error;
+mod interrupt;
 mod log_cmd;
 mod map_cmd;
 mod npy;
 mod output;
 mod plan;
+mod resume;
+mod run_dir;
 mod select;
 mod sim;
 mod solve;
@@ -125,6 +128,10 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if e.is::<interrupt::Interrupted>() => {
+            eprintln!("{e}");
+            ExitCode::from(interrupt::EXIT_CODE)
+        }
         Err(e) => {
             let is_input = e.chain().any(|c| c.is::<input_error::InputError>())
                 || e.chain()

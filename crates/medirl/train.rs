@@ -1,10 +1,15 @@
 //! `medirl train`: train a network by MaxEnt deep IRL from a TOML file, on dataset shards
 //! (`--dataset DIR`, from `medirl dataset build`) or on the config's synthetic world, then
-//! score it on the held-out demonstrations against reference cost maps.
+//! score it on the held-out demonstrations against reference cost maps. The run directory
+//! holds a checkpoint while it trains; `--resume RUN` continues it to the same weights
+//! (`crate::resume` checks it), and Ctrl-C stops it between two steps with a checkpoint.
 
 use crate::evaluate::{blame_evaluation, stage_bar};
 use crate::input_error::{input, InputError};
+use crate::interrupt::{Interrupt, Interrupted};
 use crate::output::StagedDir;
+use crate::resume::{self, TrainedOn, BACKEND_KEY, TRAINED_ON_KEY};
+use crate::run_dir::{RunDir, RunRecord, CHECKPOINT, RECORD, SUMMARY, TRAINING_FILE};
 use crate::select::NetworkBackendArgs;
 use crate::with_backend;
 use anyhow::{Context, Result};
@@ -19,29 +24,54 @@ use medirl_core::nn::NnError;
 use medirl_core::train::config::describe_toml_error;
 use medirl_core::train::synthetic::{generate, SyntheticConfig};
 use medirl_core::train::TrainError;
-use medirl_core::train::{Dataset, EpochReport, StepReport, TrainConfig, Trainer, TrainingBackend};
+use medirl_core::train::{
+    CheckpointInfo, Dataset, EpochReport, StepReport, TrainConfig, Trainer, TrainingBackend,
+};
 use medirl_core::{BackendError, BackendInfo};
 use medirl_data::training::read_training_set;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+
+/// Optimiser steps between checkpoints when neither the flag nor the file says.
+pub const DEFAULT_CHECKPOINT_EVERY: u64 = 100;
 
 #[derive(Args, Debug)]
 pub struct TrainArgs {
     /// Training file: `[training]` (every hyper-parameter) and, without --dataset,
-    /// `[synthetic]` (the data).
-    #[arg(long, value_name = "T.toml")]
-    config: PathBuf,
+    /// `[synthetic]` (the data). With --resume the run's own copy is used, and one given
+    /// must agree with it.
+    #[arg(long, value_name = "T.toml", required_unless_present = "resume")]
+    config: Option<PathBuf>,
     /// Train on DIR/train.shard and evaluate on DIR/test.shard (`medirl dataset build`)
     /// instead of the config's synthetic world.
     #[arg(long, value_name = "DIR")]
     dataset: Option<PathBuf>,
-    /// Output directory: weights.safetensors, history.json, summary.json.
-    #[arg(long, value_name = "DIR")]
-    out: PathBuf,
+    /// Output directory (the run): train.toml, run.json, checkpoint.safetensors and
+    /// log.jsonl while it trains; weights.safetensors, history.json, epochs.json and, last,
+    /// summary.json when it is done.
+    #[arg(
+        long,
+        value_name = "DIR",
+        required_unless_present = "resume",
+        conflicts_with = "resume"
+    )]
+    out: Option<PathBuf>,
     /// Replace a non-empty output directory.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "resume")]
     force: bool,
+    /// Continue the run in RUN from RUN/checkpoint.safetensors with the settings it
+    /// recorded, to the weights an uninterrupted run ends with.
+    #[arg(long, value_name = "RUN")]
+    resume: Option<PathBuf>,
+    /// Write RUN/checkpoint.safetensors every N optimiser steps, besides at the end and on
+    /// Ctrl-C (0: only then); default the training file's checkpoint_every, else 100.
+    #[arg(long, value_name = "N")]
+    checkpoint_every: Option<u64>,
+    /// Stop as Ctrl-C does once this many steps are done (tests of resuming).
+    #[arg(long, value_name = "STEPS", hide = true)]
+    stop_after_steps: Option<u64>,
     #[command(flatten)]
     backend: NetworkBackendArgs,
 }
@@ -56,6 +86,56 @@ pub struct TrainFile {
     /// How many of the synthetic maps (the last ones) are held out for evaluation; default
     /// a fifth.
     pub held_out_maps: Option<usize>,
+    /// Optimiser steps between checkpoints (0: only at the end and on Ctrl-C); default 100.
+    /// Not a setting of the run: a resume may change it.
+    pub checkpoint_every: Option<u64>,
+}
+
+impl TrainFile {
+    /// Everything that decides the run's result, as JSON: what a resume must not change.
+    pub fn settings(&self) -> serde_json::Value {
+        serde_json::json!({
+            "training": self.training,
+            "synthetic": self.synthetic,
+            "held_out_maps": self.held_out_maps,
+        })
+    }
+}
+
+/// Reads and checks a training file: its text and its contents.
+pub fn read_training_file(path: &Path) -> Result<(String, TrainFile)> {
+    let name = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(input(format!("{name}: cannot read")))?;
+    let file: TrainFile = toml::from_str(&text)
+        .map_err(|e| InputError(format!("{name}: {}", describe_toml_error(&text, &e))))?;
+    file.training.check().map_err(input(&name))?;
+    Ok((text, file))
+}
+
+/// The training file and the data it names.
+pub struct Source {
+    /// The training file's name in messages (RUN/train.toml for a resumed run).
+    pub name: String,
+    pub file: TrainFile,
+    pub record: RunRecord,
+}
+
+/// How a run starts.
+enum Start {
+    /// Into a new directory, written whole once the trainer is made.
+    New { out: StagedDir, text: String },
+    /// From the checkpoint of the run in `run`.
+    Resume {
+        run: RunDir,
+        checkpoint: Vec<u8>,
+        info: Box<CheckpointInfo>,
+    },
+}
+
+/// What the loop does besides training.
+struct LoopOptions {
+    checkpoint_every: u64,
+    stop_after_steps: Option<u64>,
 }
 
 /// Ground truth of a held-out sample: traversability (0, 1, 255 outside) and hidden cost.
@@ -230,28 +310,49 @@ fn shards(dir: &Path, file: &TrainFile, name: &str) -> Result<Prepared> {
 }
 
 pub fn run(args: TrainArgs) -> Result<()> {
-    let name = args.config.display().to_string();
-    let text =
-        std::fs::read_to_string(&args.config).map_err(input(format!("{name}: cannot read")))?;
-    let file: TrainFile = toml::from_str(&text)
-        .map_err(|e| InputError(format!("{name}: {}", describe_toml_error(&text, &e))))?;
-    file.training.check().map_err(input(&name))?;
-    let data = match &args.dataset {
-        Some(dir) => shards(dir, &file, &name)?,
-        None => synthetic(&file, &name)?,
+    let (source, start) = match &args.resume {
+        Some(dir) => {
+            let opened = resume::open(dir, args.config.as_deref(), args.dataset.as_deref())?;
+            let start = Start::Resume {
+                run: opened.run,
+                checkpoint: opened.checkpoint,
+                info: Box::new(opened.info),
+            };
+            (opened.source, start)
+        }
+        None => new_run(&args)?,
     };
-    let out = StagedDir::new(&args.out, args.force)?;
-    let config = file.training;
+    let data = match &source.record.dataset {
+        Some(dir) => {
+            // A new run names the data as given; a resumed one by its recorded path.
+            let given = args.dataset.as_deref().filter(|_| args.resume.is_none());
+            shards(given.unwrap_or(dir), &source.file, &source.name)?
+        }
+        None => synthetic(&source.file, &source.name)?,
+    };
+    let trained_on = TrainedOn::of(&data.channel_names, &data.train, data.train.fingerprint());
+    if let Start::Resume { run, info, .. } = &start {
+        resume::check(run, info, &source, &trained_on)?;
+    }
+    let options = LoopOptions {
+        checkpoint_every: args
+            .checkpoint_every
+            .or(source.file.checkpoint_every)
+            .unwrap_or(DEFAULT_CHECKPOINT_EVERY),
+        stop_after_steps: args.stop_after_steps,
+    };
     let backend = args.backend.open()?;
-    let log = out.path("log.jsonl");
-    let trained = with_backend!(&backend, |b| train_on(b, &config, &data, &name, &log)?);
-    let mut w = out.create("weights.safetensors")?;
-    w.write_all(&trained.weights)
-        .context("writing weights.safetensors")?;
-    w.flush().context("writing weights.safetensors")?;
-    drop(w);
-    out.write_json("history.json", &trained.history)?;
-    out.write_json("epochs.json", &trained.epochs)?;
+    let (run, trained) = with_backend!(&backend, |b| train_on(
+        b,
+        &source,
+        &data,
+        start,
+        &trained_on,
+        &options
+    )?);
+    run.write("weights.safetensors", &trained.weights)?;
+    run.write_json("history.json", &trained.history)?;
+    run.write_json("epochs.json", &trained.epochs)?;
     let report = &trained.report;
     let summary = Summary {
         backend: trained.info.backend,
@@ -271,11 +372,44 @@ pub fn run(args: TrainArgs) -> Result<()> {
         },
         evaluation: report,
     };
-    out.write_json("summary.json", &summary)?;
-    let dir = out.commit()?;
+    // Last: a run directory with a summary is finished.
+    run.write_json(SUMMARY, &summary)?;
     println!("{}", serde_json::to_string(&summary)?);
-    eprintln!("wrote {}", dir.display());
+    eprintln!("wrote {}", run.path().display());
     Ok(())
+}
+
+/// A new run: the training file read and checked, and its output directory prepared (it
+/// appears once the trainer is made).
+fn new_run(args: &TrainArgs) -> Result<(Source, Start)> {
+    let (Some(config), Some(out)) = (&args.config, &args.out) else {
+        crate::input_bail!("train needs --config and --out, or --resume RUN");
+    };
+    let (text, file) = read_training_file(config)?;
+    if !args.force && out.join(CHECKPOINT).is_file() {
+        crate::input_bail!(
+            "{}: holds a training run ({CHECKPOINT}); pass --resume {} to continue it or \
+             --force to replace it",
+            out.display(),
+            out.display()
+        );
+    }
+    let out = StagedDir::new(out, args.force)?;
+    let dataset = match &args.dataset {
+        Some(dir) => {
+            Some(std::path::absolute(dir).map_err(input(format!("--dataset {}", dir.display())))?)
+        }
+        None => None,
+    };
+    let source = Source {
+        name: config.display().to_string(),
+        file,
+        record: RunRecord {
+            config: config.display().to_string(),
+            dataset,
+        },
+    };
+    Ok((source, Start::New { out, text }))
 }
 
 /// A training failure as an input error naming the config (exit 2), unless the device
@@ -301,84 +435,170 @@ struct Trained {
     report: EvaluationReport,
 }
 
-/// Trains on `data.train` (less a seeded validation split) with a progress bar, one JSON
-/// line per epoch appended to `log`, scores the held-out split and serialises the weights,
-/// all on `backend`.
+/// Makes the trainer (new, or from the checkpoint) and, for a new run, its directory;
+/// trains on `data.train` (less a seeded validation split) with a progress bar, one JSON
+/// line per epoch appended to RUN/log.jsonl and a checkpoint every
+/// `options.checkpoint_every` steps and at the end; then scores the held-out split and
+/// serialises the weights, all on `backend`. Ctrl-C stops it after the current step with a
+/// checkpoint, as an [`Interrupted`] error.
 fn train_on<B: TrainingBackend>(
     backend: &B,
-    config: &TrainConfig,
+    source: &Source,
     data: &Prepared,
-    name: &str,
-    log: &Path,
-) -> Result<Trained> {
-    let mut trainer =
-        Trainer::new(backend, config.clone(), data.train.channels).map_err(input(name))?;
+    start: Start,
+    trained_on: &TrainedOn,
+    options: &LoopOptions,
+) -> Result<(RunDir, Trained)> {
+    let (name, config) = (&source.name, &source.file.training);
+    // Whether the trainer has moved on since the newest checkpoint on disk.
+    let mut unsaved = matches!(start, Start::New { .. });
+    let (mut trainer, run) = match start {
+        Start::New { out, text } => {
+            // Bad samples are refused before the run directory appears, not at the first step.
+            data.train.check().map_err(|e| blame(e, name))?;
+            let trainer =
+                Trainer::new(backend, config.clone(), data.train.channels).map_err(input(name))?;
+            let mut w = out.create(TRAINING_FILE)?;
+            w.write_all(text.as_bytes())
+                .and_then(|()| w.flush())
+                .context("writing train.toml")?;
+            drop(w);
+            out.write_json(RECORD, &source.record)?;
+            (trainer, RunDir::new(out.commit()?))
+        }
+        Start::Resume {
+            run,
+            checkpoint,
+            info,
+        } => {
+            let trainer = Trainer::resume(backend, &checkpoint)
+                .map_err(input(run.file(CHECKPOINT).display()))?;
+            let here = backend.info().backend;
+            if let Some(saved) = info.metadata.get(BACKEND_KEY).filter(|b| **b != here) {
+                // Another backend rounds otherwise: the run goes on, but not to the bit.
+                eprintln!(
+                    "note: {} was written on the {saved} backend; continuing on {here}, the \
+                     weights will not be the bytes an uninterrupted {saved} run ends with",
+                    run.file(CHECKPOINT).display()
+                );
+            }
+            eprintln!(
+                "resuming {} at step {} (epoch {})",
+                run.path().display(),
+                trainer.steps(),
+                trainer.epochs_done()
+            );
+            (trainer, run)
+        }
+    };
+    let info = backend.info();
+    let metadata = BTreeMap::from([
+        (
+            TRAINED_ON_KEY.to_string(),
+            serde_json::to_string(trained_on)?,
+        ),
+        (BACKEND_KEY.to_string(), info.backend.clone()),
+    ]);
+    let save = |trainer: &Trainer<B>| -> Result<()> {
+        let bytes = trainer
+            .checkpoint(backend, &metadata)
+            .map_err(|e| blame(e, name))?;
+        run.write(CHECKPOINT, &bytes)
+    };
     let (train, validation) = data
         .train
         .split_validation(config.validation_percent, config.seed);
+    let validation = (!validation.samples.is_empty()).then_some(validation);
     let steps_per_epoch = train.samples.len().div_ceil(config.batch_size);
     let bar = ProgressBar::new((steps_per_epoch * config.epochs) as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} steps, {msg} [{elapsed} < {eta}]")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let mut history = Vec::new();
-    let mut log_file = std::fs::File::create(log).context("creating log.jsonl")?;
-    let mut log_error = None;
-    let last_validation = std::cell::Cell::new(None::<f64>);
-    let epochs = trainer
-        .fit(
-            backend,
-            &train,
-            (!validation.samples.is_empty()).then_some(&validation),
-            |report| {
-                let validation = last_validation
-                    .get()
-                    .map_or("–".to_string(), |v| format!("{v:.3}"));
-                bar.set_message(format!(
-                    "loss {:.3}, NLL {:.3}, validation NLL {validation}",
-                    report.loss, report.nll
-                ));
-                bar.inc(1);
-                history.push(report);
-            },
-            |epoch| {
-                last_validation.set(epoch.validation_nll);
-                bar.println(format!(
-                    "epoch {}: loss {:.3}, validation NLL {}, {:.1} samples/s",
-                    epoch.epoch,
-                    epoch.loss,
-                    epoch
-                        .validation_nll
-                        .map_or("–".to_string(), |v| format!("{v:.3}")),
-                    epoch.samples_per_s
-                ));
-                let line = serde_json::to_string(epoch).map(|l| l + "\n");
-                if let Err(e) = line
-                    .map_err(std::io::Error::from)
-                    .and_then(|l| log_file.write_all(l.as_bytes()))
-                {
-                    log_error.get_or_insert(e);
-                }
-            },
-        )
-        .map_err(|e| blame(e, name))?;
-    bar.finish_and_clear();
-    if let Some(e) = log_error {
-        return Err(anyhow::Error::new(e).context("writing log.jsonl"));
+    bar.set_position(trainer.steps());
+    let mut log = run.start_log(trainer.epoch_reports())?;
+    let interrupt = Interrupt::arm()?;
+    let mut last_validation = trainer
+        .epoch_reports()
+        .last()
+        .and_then(|e| e.validation_nll);
+    loop {
+        let stop = interrupt.requested()
+            || options
+                .stop_after_steps
+                .is_some_and(|n| trainer.steps() >= n);
+        if stop && !trainer.is_done() {
+            if unsaved {
+                save(&trainer)?;
+            }
+            bar.finish_and_clear();
+            return Err(Interrupted(format!(
+                "stopped after step {} ({} of {} epochs done): {} holds the run; continue it \
+                 with `medirl train --resume {}`",
+                trainer.steps(),
+                trainer.epochs_done(),
+                config.epochs,
+                run.file(CHECKPOINT).display(),
+                run.path().display()
+            ))
+            .into());
+        }
+        let Some(advanced) = trainer
+            .advance(backend, &train, validation.as_ref())
+            .map_err(|e| blame(e, name))?
+        else {
+            break;
+        };
+        unsaved = true;
+        if let Some(step) = advanced.step {
+            let validation = last_validation.map_or("–".to_string(), |v| format!("{v:.3}"));
+            bar.set_message(format!(
+                "loss {:.3}, NLL {:.3}, validation NLL {validation}",
+                step.loss, step.nll
+            ));
+            bar.inc(1);
+        }
+        if let Some(epoch) = &advanced.epoch {
+            last_validation = epoch.validation_nll;
+            bar.println(format!(
+                "epoch {}: loss {:.3}, validation NLL {}, {:.1} samples/s",
+                epoch.epoch,
+                epoch.loss,
+                epoch
+                    .validation_nll
+                    .map_or("–".to_string(), |v| format!("{v:.3}")),
+                epoch.samples_per_s
+            ));
+            let line = serde_json::to_string(epoch)? + "\n";
+            log.write_all(line.as_bytes())
+                .context("writing log.jsonl")?;
+        }
+        // After the epoch's report, so a checkpoint at an epoch's last step holds it.
+        let every = options.checkpoint_every;
+        if every > 0 && advanced.step.is_some_and(|s| s.step % every == 0) {
+            save(&trainer)?;
+            unsaved = false;
+        }
     }
+    if unsaved {
+        save(&trainer)?;
+    }
+    interrupt.disarm();
+    bar.finish_and_clear();
+    trainer.finish(backend).map_err(|e| blame(e, name))?;
     let report = score_held_out(backend, &mut trainer, data, config, name)?;
     let weights =
         weights::to_safetensors_with(backend, &trainer.network, data.standardisation.as_ref())?;
-    Ok(Trained {
-        info: backend.info(),
+    let trained = Trained {
+        info,
         architecture: trainer.network.architecture().name.clone(),
         weights,
-        history,
-        epochs,
-        validation_demonstrations: validation.samples.len(),
+        history: trainer.step_reports().to_vec(),
+        epochs: trainer.epoch_reports().to_vec(),
+        validation_demonstrations: validation.map_or(0, |v| v.samples.len()),
         report,
-    })
+    };
+    Ok((run, trained))
 }
 
 /// The learned cost on the held-out split beside the references, by the evaluation

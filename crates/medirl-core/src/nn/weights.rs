@@ -159,7 +159,11 @@ pub(crate) fn network_tensors<B: LayerBackend>(
             )?);
             Ok::<_, NnError>(())
         };
-        push(".weight", &p.weight, vec![w.batch, w.channels, w.height, w.width])?;
+        push(
+            ".weight",
+            &p.weight,
+            vec![w.batch, w.channels, w.height, w.width],
+        )?;
         push(".bias", &p.bias, vec![w.batch])?;
         if let Some(bn) = &p.batch_norm {
             push("_bn.weight", &bn.gamma, vec![w.batch])?;

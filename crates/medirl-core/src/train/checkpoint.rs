@@ -270,7 +270,9 @@ impl<B: TrainingBackend> Trainer<B> {
         metadata: &BTreeMap<String, String>,
     ) -> Result<Vec<u8>, TrainError> {
         if let Some(key) = metadata.keys().find(|k| is_own_key(k)) {
-            return Err(invalid(format!("metadata key {key:?} is the checkpoint's own")));
+            return Err(invalid(format!(
+                "metadata key {key:?} is the checkpoint's own"
+            )));
         }
         let p = &self.progress;
         let state = State {
@@ -442,8 +444,8 @@ mod tests {
             let back: Exact = serde_json::from_str(&json).unwrap();
             assert_eq!(back.0.to_bits(), v.to_bits(), "{v} as {json}");
         }
-        let nan: Exact = serde_json::from_str(&serde_json::to_string(&Exact(f64::NAN)).unwrap())
-            .unwrap();
+        let nan: Exact =
+            serde_json::from_str(&serde_json::to_string(&Exact(f64::NAN)).unwrap()).unwrap();
         assert!(nan.0.is_nan());
         assert!(serde_json::from_str::<Exact>("\"many\"").is_err());
     }

@@ -14,10 +14,10 @@ pub mod trainer;
 #[cfg(test)]
 mod tests;
 
+pub use checkpoint::CheckpointInfo;
 pub use config::{ConfigError, NetworkConfig, OptimizerConfig, OptimizerKind, TrainConfig};
 pub use dataset::{Dataset, Sample};
 pub use step::{maxent_step, StepOutcome, TrainingBackend};
-pub use checkpoint::CheckpointInfo;
 pub use trainer::{
     evaluate, evaluate_batch, mean_nll_under_reward, Advanced, EpochReport, StepReport, Trainer,
 };

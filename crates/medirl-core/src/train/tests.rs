@@ -334,7 +334,11 @@ fn run_to_end(
     train: &Dataset,
     validation: &Dataset,
 ) {
-    while trainer.advance(cpu, train, Some(validation)).unwrap().is_some() {}
+    while trainer
+        .advance(cpu, train, Some(validation))
+        .unwrap()
+        .is_some()
+    {}
     trainer.finish(cpu).unwrap();
 }
 
@@ -397,7 +401,10 @@ fn bad_checkpoints_are_errors() {
     let trainer = Trainer::new(&cpu, tiny_config(1, OptimizerKind::Adam), 2).unwrap();
     let bytes = trainer.checkpoint(&cpu, &BTreeMap::new()).unwrap();
     for cut in [0, 7, 100, bytes.len() - 1] {
-        let message = Trainer::resume(&cpu, &bytes[..cut]).err().unwrap().to_string();
+        let message = Trainer::resume(&cpu, &bytes[..cut])
+            .err()
+            .unwrap()
+            .to_string();
         assert!(message.starts_with("checkpoint:"), "{message}");
     }
     // The caller's entries may not shadow the checkpoint's own.

@@ -130,9 +130,7 @@ impl<B: TrainingBackend> Trainer<B> {
             epochs: Vec::new(),
             steps: Vec::new(),
         };
-        Ok(Self::from_parts(
-            network, optimizer, config, progress, None,
-        ))
+        Ok(Self::from_parts(network, optimizer, config, progress, None))
     }
 
     /// A trainer from its state (a new one's, or a checkpoint's).
@@ -430,11 +428,7 @@ impl<B: TrainingBackend> Trainer<B> {
         let epoch = self.progress.epochs_done;
         self.progress.epochs_done += 1;
         if let Some(v) = validation_nll {
-            if self
-                .progress
-                .best
-                .is_none_or(|b| v < b.validation_nll)
-            {
+            if self.progress.best.is_none_or(|b| v < b.validation_nll) {
                 self.progress.best = Some(Best {
                     validation_nll: v,
                     epoch,
