@@ -91,7 +91,7 @@ pub fn path_cost(cost: &[f32], shape: GridShape, path: &[Cell]) -> f32 {
 
 /// The paper's trajectory classification at an operating point: trajectories scoring
 /// above `threshold` are called collisions.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Classification {
     /// The lowest threshold that calls at most the allowed share of normal trajectories a
     /// collision (at a false-positive rate of 0: the highest normal score).

@@ -1,10 +1,12 @@
 //! The evaluation of cost maps against held-out demonstrations: the paper's figures and
-//! the ground-truth ones as one typed report ([`report`]), and the reference cost maps a
+//! the ground-truth ones as one typed report ([`report`]), the reference cost maps a
 //! learned one must beat, fitted by a proper search ([`reference`], on the minimisers of
-//! [`search`]).
+//! [`search`]), and the reproduction of the paper's Tables I–IV from such reports
+//! ([`reproduction`]).
 
 pub mod reference;
 pub mod report;
+pub mod reproduction;
 pub mod search;
 
 #[cfg(test)]

@@ -21,7 +21,7 @@ use super::search::{minimise_1d, minimise_2d};
 use crate::backend::{score_demonstrations, Backend, BackendError};
 use crate::grid::GridShape;
 use crate::problem::{Demonstration, MapTask, ProblemError, ProblemSpec};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Why a reference could not be fitted.
 #[derive(Debug, thiserror::Error)]
@@ -167,7 +167,7 @@ impl Default for SearchOptions {
 }
 
 /// The best constant cost and its NLL.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ConstantReference {
     pub cost: f64,
     /// Mean held-out NLL (nats).
@@ -179,7 +179,7 @@ pub struct ConstantReference {
 }
 
 /// The ground truth at its best affine fit `a + s·(H − min H)`.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct OracleReference {
     pub nll: f64,
     /// The cost of each sample's cheapest cell.

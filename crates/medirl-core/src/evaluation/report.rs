@@ -29,7 +29,7 @@ use crate::nn::weights::Standardisation;
 use crate::nn::{LayerBackend, Network, NnError, Shape4};
 use crate::problem::{MapTask, ProblemError, ProblemSpec};
 use crate::train::{Dataset, TrainingBackend};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Traversability of a cell outside the world (inside: 0 or 1), as the shards store it.
 pub const UNKNOWN_TRAVERSABILITY: u8 = 255;
@@ -122,7 +122,7 @@ pub enum EvaluationError {
 }
 
 /// The scores of one cost map.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct CostMapScores {
     /// Mean undiscounted NLL of the demonstrations (nats).
     pub nll: f64,
@@ -149,7 +149,7 @@ pub struct CostMapScores {
 }
 
 /// The best constant cost: the reference every learned NLL is set beside.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ConstantScores {
     pub cost: f64,
     pub nll: f64,
@@ -163,7 +163,7 @@ pub struct ConstantScores {
 /// The handcrafted map: its NLL and MHD at the two costs that explain the demonstrations
 /// best (a 2-D search), its classification, AUC and rank correlation from its blocked
 /// mask (they depend only on which cells are blocked while obstacle > free).
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct HandcraftedScores {
     pub free_cost: f64,
     pub obstacle_cost: f64,
@@ -174,7 +174,7 @@ pub struct HandcraftedScores {
 }
 
 /// The hidden cost at its best affine fit `a + s·(H − min H)`.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct OracleScores {
     pub nll: f64,
     pub a: f64,
@@ -187,7 +187,7 @@ pub struct OracleScores {
 }
 
 /// Figures of the data's ground truth, independent of any cost map.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GroundTruthFigures {
     /// In-world cells of the samples with ground truth, and how many a scan saw.
     pub in_world_cells: usize,
@@ -203,7 +203,7 @@ pub struct GroundTruthFigures {
 }
 
 /// Everything one evaluation measured.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EvaluationReport {
     pub backend: String,
     pub adapter: String,
