@@ -24,8 +24,8 @@ fn percent(v: Option<f64>) -> String {
     v.map_or(NONE.to_string(), |v| format!("{:.1} %", 100.0 * v))
 }
 
-/// Seconds as `12.3 s` or `5 min 12 s`.
-pub(super) fn duration(s: f64) -> String {
+/// Seconds as `12.3 s`, `5 min 12 s` or `2 h 1 min`.
+pub fn duration(s: f64) -> String {
     if s < 60.0 {
         format!("{s:.1} s")
     } else {
@@ -42,15 +42,25 @@ fn row(out: &mut String, cells: &[String]) {
     let _ = writeln!(out, "| {} |", cells.join(" | "));
 }
 
-fn header(out: &mut String, cells: &[&str]) {
+/// A table's header; `align` holds `l` or `r` per column (numbers to the right).
+fn header(out: &mut String, cells: &[&str], align: &str) {
     row(
         out,
         &cells.iter().map(|c| c.to_string()).collect::<Vec<_>>(),
     );
     let rule: Vec<String> = (0..cells.len())
-        .map(|i| if i == 0 { "---" } else { "---:" }.to_string())
+        .map(|i| match align.as_bytes().get(i) {
+            Some(b'r') => "---:",
+            _ => "---",
+        })
+        .map(String::from)
         .collect();
     row(out, &rule);
+}
+
+/// `l` then `r` for every further column.
+fn numbers_after_label(columns: usize) -> String {
+    format!("l{}", "r".repeat(columns.saturating_sub(1)))
 }
 
 /// One column of a paper table: its title, the paper's figures (none for maps the paper
@@ -109,7 +119,11 @@ fn prediction_table(out: &mut String, columns: &[Column], split: &SplitEvaluatio
     let mut titles = vec!["Prediction metrics".to_string()];
     titles.extend(columns.iter().map(|c| c.title.clone()));
     titles.extend(["best constant".to_string(), "oracle".to_string()]);
-    header(out, &titles.iter().map(String::as_str).collect::<Vec<_>>());
+    header(
+        out,
+        &titles.iter().map(String::as_str).collect::<Vec<_>>(),
+        &numbers_after_label(titles.len()),
+    );
     let paper = |f: fn(&PaperFigures) -> f64, decimals| {
         columns
             .iter()
@@ -157,7 +171,11 @@ fn prediction_table(out: &mut String, columns: &[Column], split: &SplitEvaluatio
 fn classification_table(out: &mut String, columns: &[Column]) {
     let mut titles = vec!["Error metrics".to_string()];
     titles.extend(columns.iter().map(|c| c.title.clone()));
-    header(out, &titles.iter().map(String::as_str).collect::<Vec<_>>());
+    header(
+        out,
+        &titles.iter().map(String::as_str).collect::<Vec<_>>(),
+        &numbers_after_label(titles.len()),
+    );
     let line = |label: &str, cell: &dyn Fn(&Column) -> String| {
         let mut cells = vec![label.to_string()];
         cells.extend(columns.iter().map(cell));
@@ -300,6 +318,7 @@ fn ground_truth_section(out: &mut String, r: &Reproduction) {
             "NLL − best constant",
             "share of the oracle margin",
         ],
+        "llrrrrrr",
     );
     ground_truth_rows(out, "calibrated", &r.calibrated);
     ground_truth_rows(out, "miscalibrated", &r.miscalibrated);
@@ -343,7 +362,7 @@ fn learnability_section(out: &mut String, r: &Reproduction) {
          K {}):\n",
         l.discount, l.iterations
     );
-    header(out, &["figure", "value"]);
+    header(out, &["figure", "value"], "lr");
     let mut line = |name: &str, value: String| row(out, &[name.to_string(), value]);
     line("test samples", l.samples.to_string());
     line(
@@ -394,6 +413,7 @@ fn training_section(out: &mut String, r: &Reproduction) {
             "backend",
             "adapter",
         ],
+        "lrrrll",
     );
     for t in &r.training {
         row(
@@ -458,7 +478,7 @@ fn stages_section(out: &mut String, r: &Reproduction) {
         r.calibrated.references().backend,
         r.calibrated.references().adapter
     );
-    header(out, &["stage", "wall time", "command"]);
+    header(out, &["stage", "wall time", "command"], "lrl");
     for s in &r.stages {
         row(
             out,

@@ -8,6 +8,8 @@ mod markdown;
 #[cfg(test)]
 mod tests;
 
+pub use markdown::duration;
+
 use super::reference::{ConstantReference, OracleReference};
 use super::report::{CostMapScores, EvaluationReport, HandcraftedScores};
 use serde::{Deserialize, Serialize};
