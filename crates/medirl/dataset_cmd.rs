@@ -86,6 +86,13 @@ pub struct InspectArgs {
     /// noisier look; default all.
     #[arg(long, value_name = "N")]
     learnability_samples: Option<usize>,
+    /// Write the --json object to DIR/inspect.json and the sample grid to DIR/inspect.png
+    /// (the directory whole or not at all), printing the statistics as text.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["png", "json"])]
+    out: Option<PathBuf>,
+    /// Replace a non-empty --out directory.
+    #[arg(long, requires = "out")]
+    force: bool,
 }
 
 #[derive(Args, Debug)]
@@ -206,19 +213,25 @@ fn inspect(args: InspectArgs) -> Result<()> {
             "--iterations 0: soft value iteration needs K ≥ 1",
         ));
     }
+    let out = match &args.out {
+        Some(dir) => Some(StagedDir::new(dir, args.force)?),
+        None => None,
+    };
     let learnability = learnability_of(&args, &paths[1])?;
-    if args.json {
+    let json = || -> Result<serde_json::Value> {
         let stats: Vec<_> = paths
             .iter()
             .map(|p| shard_stats(p).map_err(user_error))
             .collect::<Result<_>>()?;
-        let report = serde_json::json!({
+        Ok(serde_json::json!({
             "train": stats[0],
             "test": stats[1],
             "learnability": learnability,
             "mechanisms": mechanism_totals(&args.dir).map_err(user_error)?,
-        });
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        }))
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&json()?)?);
         return Ok(());
     }
     for path in &paths {
@@ -261,12 +274,30 @@ fn inspect(args: InspectArgs) -> Result<()> {
         ),
         None => println!("no mechanism counts: the logs do not record them (not simulated)"),
     }
-    // The grid: one row per sample, one image per channel with the demonstration in red.
-    let mut reader = ShardReader::open(&paths[0]).map_err(user_error)?;
+    // Where the grid is written, and where it will lie (an --out directory is staged).
+    let (png, shown) = match (&out, &args.out, &args.png) {
+        (Some(staged), Some(dir), _) => (staged.path("inspect.png"), dir.join("inspect.png")),
+        (_, _, Some(png)) => (png.clone(), png.clone()),
+        _ => (args.dir.join("inspect.png"), args.dir.join("inspect.png")),
+    };
+    draw_samples(&paths[0], args.samples, &png, &shown)?;
+    if let Some(out) = out {
+        out.write_json("inspect.json", &json()?)?;
+        let dir = out.commit()?;
+        println!("{}: inspect.json, inspect.png", dir.display());
+    }
+    Ok(())
+}
+
+/// The grid of `inspect.png`, written to `png` (named `shown`): one row per sample of
+/// `shard`, one image per channel with the demonstration in red, and the hidden cost when
+/// there is ground truth.
+fn draw_samples(shard: &Path, samples: u64, png: &Path, shown: &Path) -> Result<()> {
+    let mut reader = ShardReader::open(shard).map_err(user_error)?;
     let h = reader.header.clone();
     let n = h.rows * h.cols;
     let mut images = Vec::new();
-    let drawn: Vec<_> = (0..args.samples.min(reader.len()))
+    let drawn: Vec<_> = (0..samples.min(reader.len()))
         .map(|i| reader.get(i))
         .collect::<Result<_, _>>()
         .map_err(user_error)?;
@@ -307,13 +338,12 @@ fn inspect(args: InspectArgs) -> Result<()> {
         println!("no samples to draw");
         return Ok(());
     }
-    let png = args.png.unwrap_or_else(|| args.dir.join("inspect.png"));
     Image::tile(&images, columns, 4, [255, 255, 255])
-        .write_png(&png)
+        .write_png(png)
         .with_context(|| format!("writing {}", png.display()))?;
     println!(
         "{}: {} samples × [{}], demonstrations in red (start white)",
-        png.display(),
+        shown.display(),
         images.len() / columns.max(1),
         h.channel_names.join(", ")
             + if truth_column {
