@@ -26,3 +26,10 @@ macro_rules! input_bail {
 pub fn input<E: fmt::Display>(context: impl fmt::Display) -> impl FnOnce(E) -> anyhow::Error {
     move |e| anyhow::Error::new(InputError(format!("{context}: {e}")))
 }
+
+/// Whether `e` is the user's (exit code 2): an [`InputError`] or an invalid problem
+/// anywhere in its chain.
+pub fn is_input(e: &anyhow::Error) -> bool {
+    e.chain()
+        .any(|c| c.is::<InputError>() || c.is::<medirl_core::problem::ProblemError>())
+}

@@ -14,6 +14,9 @@ mod map_cmd;
 mod npy;
 mod output;
 mod plan;
+mod reproduce;
+mod reproduce_plan;
+mod reproduce_report;
 mod select;
 mod sim;
 mod solve;
@@ -61,6 +64,9 @@ enum Command {
     /// Simulator tools.
     #[command(subcommand)]
     Sim(sim::SimCommand),
+    /// The paper's Tables I–IV in one command: simulate, build, train the three
+    /// architectures, evaluate them on calibrated and miscalibrated data, write report.md.
+    Reproduce(reproduce::ReproduceArgs),
 }
 
 /// Lets every value of every flag be a negative number (`--at -1`, `--cell-size -0.25`),
@@ -94,23 +100,31 @@ fn one_line(error: &clap::Error) -> String {
     }
 }
 
-fn main() -> ExitCode {
-    let parsed = accept_negative_numbers(Cli::command())
-        .try_get_matches()
-        .and_then(|mut matches| Cli::from_arg_matches_mut(&mut matches));
-    let cli = match parsed {
-        Ok(cli) => cli,
-        Err(e) if e.use_stderr() => {
-            eprintln!("{}", one_line(&e));
-            return ExitCode::from(2);
-        }
-        Err(e) => {
-            // --help and --version.
-            let _ = e.print();
-            return ExitCode::SUCCESS;
-        }
-    };
-    let result = match cli.command {
+/// Parses a command line, the program name first.
+fn parse<I, T>(args: I) -> Result<Cli, clap::Error>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    accept_negative_numbers(Cli::command())
+        .try_get_matches_from(args)
+        .and_then(|mut matches| Cli::from_arg_matches_mut(&mut matches))
+}
+
+/// Parses `medirl ARGS…` (without the program name) as the command line would be.
+fn parse_args(args: &[std::ffi::OsString]) -> Result<Cli, clap::Error> {
+    parse(std::iter::once(std::ffi::OsString::from("medirl")).chain(args.iter().cloned()))
+}
+
+/// Runs `medirl ARGS…` in this process, as if typed: `reproduce` runs its stages so.
+fn run_args(args: &[std::ffi::OsString]) -> anyhow::Result<()> {
+    let cli =
+        parse_args(args).map_err(|e| anyhow::Error::new(input_error::InputError(one_line(&e))))?;
+    dispatch(cli.command)
+}
+
+fn dispatch(command: Command) -> anyhow::Result<()> {
+    match command {
         Command::Solve(args) => solve::run(args),
         Command::Infer(args) => infer::run(args),
         Command::Train(args) => train::run(args),
@@ -122,14 +136,27 @@ fn main() -> ExitCode {
         Command::Bench(command) => bench::run(command),
         Command::Simulate(args) => sim::run_simulate(args),
         Command::Sim(command) => sim::run_sim(command),
+        Command::Reproduce(args) => reproduce::run(args),
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = match parse(std::env::args_os()) {
+        Ok(cli) => cli,
+        Err(e) if e.use_stderr() => {
+            eprintln!("{}", one_line(&e));
+            return ExitCode::from(2);
+        }
+        Err(e) => {
+            // --help and --version.
+            let _ = e.print();
+            return ExitCode::SUCCESS;
+        }
     };
-    match result {
+    match dispatch(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            let is_input = e.chain().any(|c| c.is::<input_error::InputError>())
-                || e.chain()
-                    .any(|c| c.is::<medirl_core::problem::ProblemError>());
-            if is_input {
+            if input_error::is_input(&e) {
                 eprintln!("error: {e}");
                 ExitCode::from(2)
             } else {

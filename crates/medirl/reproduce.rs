@@ -1,0 +1,322 @@
+//! `medirl reproduce`: the paper's Tables I–IV in one command. It runs the stages of a
+//! reproduction file (`reproduce_plan`) one `medirl` command at a time — simulate both
+//! worlds, build their datasets, inspect the calibrated one, train the three
+//! architectures, evaluate each on both test splits — recording each finished stage in
+//! `DIR/stages.json`, then renders `report.md` and `summary.json` from what the stages
+//! wrote (`reproduce_report`). `--resume` keeps the finished stages that still stand.
+
+use crate::input_bail;
+use crate::input_error::{is_input, InputError};
+use crate::reproduce_plan::{backend_flags, mcap_files, Plan, StageKind};
+use crate::select::NetworkBackendArgs;
+use anyhow::{Context, Result};
+use clap::Args;
+use medirl_core::evaluation::reproduction::duration;
+use serde::{Deserialize, Serialize};
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Args, Debug)]
+pub struct ReproduceArgs {
+    /// The reproduction (e.g. datasets/reproduce-small.toml): the simulator config and its
+    /// miscalibration, dataset build settings, the training config and per-architecture
+    /// overrides.
+    #[arg(long, value_name = "R.toml")]
+    config: PathBuf,
+    /// Output directory: report.md, summary.json, data/, data-miscalibrated/, models/,
+    /// eval/, inspect/, sim/, sim-miscalibrated/, configs/, stages.json.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Continue the reproduction in DIR: keep the stages it finished (unless their command,
+    /// their config or a stage they need changed) and run the rest.
+    #[arg(long, conflicts_with = "force")]
+    resume: bool,
+    /// Start over, replacing the reproduction in DIR.
+    #[arg(long)]
+    force: bool,
+    #[command(flatten)]
+    backend: NetworkBackendArgs,
+}
+
+/// The record of finished stages.
+const LEDGER: &str = "stages.json";
+
+/// `DIR/stages.json`: the stages finished so far, written whole after each.
+#[derive(Debug, Default, Serialize, Deserialize)]
+pub struct Ledger {
+    pub finished: Vec<Finished>,
+}
+
+/// One finished stage.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Finished {
+    pub stage: String,
+    /// As the report shows it.
+    pub command: String,
+    /// Of its command and configs (`Stage::fingerprint`): a change reruns it.
+    pub fingerprint: String,
+    pub wall_s: f64,
+}
+
+impl Ledger {
+    fn read(path: &Path) -> Result<Ledger> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        serde_json::from_str(&text).map_err(|e| {
+            anyhow::Error::new(InputError(format!(
+                "{}: {e}; pass --force to start over",
+                path.display()
+            )))
+        })
+    }
+
+    fn write(&self, path: &Path) -> Result<()> {
+        let mut text = serde_json::to_string_pretty(self)?;
+        text.push('\n');
+        write_atomically(path, text.as_bytes())
+    }
+
+    pub fn get(&self, stage: &str) -> Option<&Finished> {
+        self.finished.iter().find(|f| f.stage == stage)
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary sibling renamed into place, so a reader
+/// sees the old file or the new one, never half of one.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let temporary = path.with_file_name(format!(".{name}.partial-{}", std::process::id()));
+    std::fs::write(&temporary, bytes)
+        .with_context(|| format!("writing {}", temporary.display()))?;
+    std::fs::rename(&temporary, path).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Makes `out` ready: created when new, refused when it holds something else.
+fn prepare(out: &Path, resume: bool, force: bool) -> Result<()> {
+    if out.exists() {
+        if !out.is_dir() {
+            input_bail!("{}: exists and is not a directory", out.display());
+        }
+        let empty = std::fs::read_dir(out)
+            .with_context(|| format!("reading {}", out.display()))?
+            .next()
+            .is_none();
+        let is_reproduction = out.join(LEDGER).is_file();
+        if !empty && !is_reproduction && (resume || force) {
+            input_bail!(
+                "{}: not a reproduction (no {LEDGER}); --resume and --force work on the \
+                 directory of an earlier `medirl reproduce`",
+                out.display()
+            );
+        }
+        if !empty && !resume && !force {
+            input_bail!(
+                "{}: exists; pass --resume to continue the reproduction in it, or --force to \
+                 start over",
+                out.display()
+            );
+        }
+        if force && !empty {
+            std::fs::remove_dir_all(out).with_context(|| format!("removing {}", out.display()))?;
+        }
+    }
+    std::fs::create_dir_all(out.join("configs")).map_err(|e| {
+        anyhow::Error::new(InputError(format!(
+            "{}: cannot create output directory: {e}",
+            out.display()
+        )))
+    })
+}
+
+/// Why a stage runs.
+#[derive(Clone, Debug, PartialEq)]
+enum Why {
+    NotFinished,
+    Changed,
+    /// A stage it needs runs again.
+    Upstream(String),
+    /// Its logs were removed (`keep_logs = false`) and a stage that reads them runs.
+    LogsRemoved(String),
+}
+
+impl Why {
+    fn note(&self) -> String {
+        match self {
+            Why::NotFinished => String::new(),
+            Why::Changed => " (its command or config changed since it ran)".into(),
+            Why::Upstream(s) => format!(" (again: {s} runs again)"),
+            Why::LogsRemoved(s) => format!(" (again: {s} needs the logs, removed after it ran)"),
+        }
+    }
+}
+
+/// Which stages run, and why: those not finished (or whose fingerprint changed or whose
+/// output is gone), every stage after one that runs, and a simulation whose logs are
+/// gone when its dataset is built again.
+fn select(plan: &Plan, ledger: &Ledger) -> Vec<Option<Why>> {
+    let stages = &plan.stages;
+    let mut why: Vec<Option<Why>> = stages
+        .iter()
+        .map(|s| match ledger.get(&s.name) {
+            None => Some(Why::NotFinished),
+            Some(_) if !s.output.is_dir() => Some(Why::NotFinished),
+            Some(f) if f.fingerprint != s.fingerprint() => Some(Why::Changed),
+            Some(_) => None,
+        })
+        .collect();
+    loop {
+        let mut changed = false;
+        for i in 0..stages.len() {
+            if why[i].is_none() {
+                if let Some(&d) = stages[i].needs.iter().find(|&&d| why[d].is_some()) {
+                    why[i] = Some(Why::Upstream(stages[d].name.clone()));
+                    changed = true;
+                }
+            }
+        }
+        for i in 0..stages.len() {
+            if why[i].is_none() {
+                continue;
+            }
+            for &d in &stages[i].needs {
+                let logs_gone = matches!(stages[d].kind, StageKind::Simulate(_))
+                    && mcap_files(&stages[d].output).map_or(true, |l| l.is_empty());
+                if why[d].is_none() && logs_gone {
+                    why[d] = Some(Why::LogsRemoved(stages[i].name.clone()));
+                    changed = true;
+                }
+            }
+        }
+        if !changed {
+            return why;
+        }
+    }
+}
+
+/// Removes what an interrupted command left while staging `output` (its
+/// `.NAME.partial-PID` siblings).
+fn remove_staging_leftovers(output: &Path) -> Result<()> {
+    let (Some(parent), Some(name)) = (output.parent(), output.file_name()) else {
+        return Ok(());
+    };
+    let prefix = format!(".{}.partial-", name.to_string_lossy());
+    let Ok(entries) = std::fs::read_dir(parent) else {
+        return Ok(());
+    };
+    for entry in entries {
+        let entry = entry?;
+        if entry.file_name().to_string_lossy().starts_with(&prefix) {
+            let path = entry.path();
+            eprintln!(
+                "note: removing {}, left by an interrupted run",
+                path.display()
+            );
+            std::fs::remove_dir_all(&path)
+                .with_context(|| format!("removing {}", path.display()))?;
+        }
+    }
+    Ok(())
+}
+
+/// A stage's failure, naming the stage; the user's fault (exit 2) when the command's was.
+fn stage_error(stage: &str, e: anyhow::Error) -> anyhow::Error {
+    if is_input(&e) {
+        anyhow::Error::new(InputError(format!("stage {stage}: {e}")))
+    } else {
+        e.context(format!("stage {stage}"))
+    }
+}
+
+pub fn run(args: ReproduceArgs) -> Result<()> {
+    let backend = backend_flags(&args.backend);
+    let plan = Plan::read(&args.config, &args.out, backend.clone())?;
+    let out = &args.out;
+    prepare(out, args.resume, args.force)?;
+    let ledger_path = out.join(LEDGER);
+    let mut ledger = if ledger_path.is_file() {
+        Ledger::read(&ledger_path)?
+    } else {
+        Ledger::default()
+    };
+    for c in &plan.configs {
+        write_atomically(&c.path, c.text.as_bytes())?;
+    }
+    let why = select(&plan, &ledger);
+    // A stage about to run again is no longer finished, whatever happens next.
+    ledger.finished.retain(|f| {
+        plan.stages
+            .iter()
+            .zip(&why)
+            .any(|(s, w)| s.name == f.stage && w.is_none())
+    });
+    ledger.write(&ledger_path)?;
+
+    let n = plan.stages.len();
+    for (i, (stage, why)) in plan.stages.iter().zip(&why).enumerate() {
+        let label = format!("[{}/{n}] {}", i + 1, stage.name);
+        let Some(why) = why else {
+            let wall = ledger.get(&stage.name).map_or(0.0, |f| f.wall_s);
+            println!("{label}: finished earlier in {}, kept", duration(wall));
+            continue;
+        };
+        println!("{label}{}: {}", why.note(), stage.shown());
+        remove_staging_leftovers(&stage.output)?;
+        let mut argv = stage.argv()?;
+        if stage.output.exists() {
+            argv.push(OsString::from("--force"));
+        }
+        let started = Instant::now();
+        crate::run_args(&argv).map_err(|e| stage_error(&stage.name, e))?;
+        let wall_s = started.elapsed().as_secs_f64();
+        if !stage.output.is_dir() {
+            anyhow::bail!("stage {}: wrote no {}", stage.name, stage.output.display());
+        }
+        ledger.finished.push(Finished {
+            stage: stage.name.clone(),
+            command: stage.shown(),
+            fingerprint: stage.fingerprint(),
+            wall_s,
+        });
+        ledger.write(&ledger_path)?;
+        println!("{label}: done in {}", duration(wall_s));
+        if let (StageKind::Dataset(_), false, Some(logs)) =
+            (stage.kind, plan.keep_logs, &stage.logs_from)
+        {
+            let files = mcap_files(logs)?;
+            for f in &files {
+                std::fs::remove_file(f).with_context(|| format!("removing {}", f.display()))?;
+            }
+            println!(
+                "{label}: removed the {} logs of {} (keep_logs = false)",
+                files.len(),
+                logs.display()
+            );
+        }
+    }
+
+    let mut command = format!(
+        "medirl reproduce --config {} --out {}",
+        args.config.display(),
+        out.display()
+    );
+    for flag in &backend {
+        command.push(' ');
+        command.push_str(&flag.to_string_lossy());
+    }
+    let reproduction = crate::reproduce_report::collect(&plan, &ledger, out, command)?;
+    let report = out.join("report.md");
+    write_atomically(&report, reproduction.markdown().as_bytes())?;
+    let mut summary = serde_json::to_string_pretty(&reproduction.summary())?;
+    summary.push('\n');
+    write_atomically(&out.join("summary.json"), summary.as_bytes())?;
+    println!(
+        "report: {} (summary.json beside it), {} of stages",
+        report.display(),
+        duration(reproduction.wall_s())
+    );
+    Ok(())
+}
