@@ -320,3 +320,229 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
     );
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The tiny reproduction's plan writing under `out`, every stage's output made and
+    /// recorded as finished (the simulations with one log each).
+    fn finished(out: &Path) -> (Plan, Ledger) {
+        let config =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/reproduce-tiny/reproduce.toml");
+        let plan = Plan::read(&config, out, Vec::new()).unwrap();
+        let mut ledger = Ledger::default();
+        for s in &plan.stages {
+            std::fs::create_dir_all(&s.output).unwrap();
+            if matches!(s.kind, StageKind::Simulate(_)) {
+                std::fs::write(s.output.join("log_000.mcap"), b"").unwrap();
+            }
+            ledger.finished.push(Finished {
+                stage: s.name.clone(),
+                command: s.shown(),
+                fingerprint: s.fingerprint(),
+                wall_s: 1.0,
+            });
+        }
+        (plan, ledger)
+    }
+
+    /// The stages that run, with why.
+    fn running(plan: &Plan, ledger: &Ledger) -> Vec<(String, Why)> {
+        plan.stages
+            .iter()
+            .zip(select(plan, ledger))
+            .filter_map(|(s, w)| w.map(|w| (s.name.clone(), w)))
+            .collect()
+    }
+
+    fn upstream(stage: &str, of: &str) -> (String, Why) {
+        (stage.into(), Why::Upstream(of.into()))
+    }
+
+    #[test]
+    fn a_finished_reproduction_runs_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let (plan, ledger) = finished(dir.path());
+        assert_eq!(running(&plan, &ledger), []);
+    }
+
+    #[test]
+    fn a_stage_whose_output_is_gone_runs_with_the_stages_that_read_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let (plan, ledger) = finished(dir.path());
+        std::fs::remove_dir_all(dir.path().join("models/pool-fcn")).unwrap();
+        assert_eq!(
+            running(&plan, &ledger),
+            [
+                ("train-pool-fcn".into(), Why::NotFinished),
+                upstream("evaluate-pool-fcn", "train-pool-fcn"),
+                upstream("evaluate-miscalibrated-pool-fcn", "train-pool-fcn"),
+            ]
+        );
+    }
+
+    #[test]
+    fn a_stage_missing_from_the_record_runs_alone_when_nothing_reads_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let (plan, mut ledger) = finished(dir.path());
+        ledger.finished.retain(|f| f.stage != "inspect");
+        assert_eq!(
+            running(&plan, &ledger),
+            [("inspect".into(), Why::NotFinished)]
+        );
+    }
+
+    #[test]
+    fn a_changed_config_reruns_its_stage_and_everything_downstream() {
+        let dir = tempfile::tempdir().unwrap();
+        let (plan, mut ledger) = finished(dir.path());
+        ledger.finished[2].fingerprint = "0000000000000000".into();
+        let ran = running(&plan, &ledger);
+        assert_eq!(ran[0], ("dataset".into(), Why::Changed));
+        let names: Vec<&str> = ran.iter().map(|(s, _)| s.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "dataset",
+                "inspect",
+                "train-fcn",
+                "train-pool-fcn",
+                "train-ms-fcn",
+                "evaluate-fcn",
+                "evaluate-pool-fcn",
+                "evaluate-ms-fcn",
+                "evaluate-miscalibrated-fcn",
+                "evaluate-miscalibrated-pool-fcn",
+                "evaluate-miscalibrated-ms-fcn",
+            ]
+        );
+    }
+
+    #[test]
+    fn removed_logs_rerun_a_simulation_only_when_its_dataset_is_built_again() {
+        let dir = tempfile::tempdir().unwrap();
+        let (plan, mut ledger) = finished(dir.path());
+        std::fs::remove_file(dir.path().join("sim-miscalibrated/log_000.mcap")).unwrap();
+        assert_eq!(running(&plan, &ledger), [], "the dataset stands");
+        ledger
+            .finished
+            .retain(|f| f.stage != "dataset-miscalibrated");
+        let ran = running(&plan, &ledger);
+        assert_eq!(
+            &ran[..2],
+            [
+                (
+                    "simulate-miscalibrated".into(),
+                    Why::LogsRemoved("dataset-miscalibrated".into())
+                ),
+                ("dataset-miscalibrated".into(), Why::NotFinished),
+            ]
+        );
+        assert_eq!(
+            ran[2..].iter().map(|(s, _)| s.as_str()).collect::<Vec<_>>(),
+            [
+                "evaluate-miscalibrated-fcn",
+                "evaluate-miscalibrated-pool-fcn",
+                "evaluate-miscalibrated-ms-fcn"
+            ]
+        );
+    }
+
+    fn refusal(out: &Path, resume: bool, force: bool) -> String {
+        let e = prepare(out, resume, force).unwrap_err();
+        assert!(is_input(&e), "{e:#}");
+        e.to_string()
+    }
+
+    #[test]
+    fn an_existing_directory_needs_resume_or_force_and_must_be_a_reproduction() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("out");
+        // New or empty: made, with configs/.
+        prepare(&out, false, false).unwrap();
+        assert!(out.join("configs").is_dir());
+        std::fs::remove_dir(out.join("configs")).unwrap();
+        prepare(&out, true, false).unwrap();
+
+        // Something else: left alone whatever the flags.
+        std::fs::write(out.join("notes.txt"), "mine").unwrap();
+        let shown = out.display().to_string();
+        let plain = refusal(&out, false, false);
+        assert!(
+            plain.contains(&shown) && plain.contains("--resume"),
+            "{plain}"
+        );
+        for (resume, force) in [(true, false), (false, true)] {
+            let e = refusal(&out, resume, force);
+            assert!(e.contains("not a reproduction"), "{e}");
+        }
+        assert!(out.join("notes.txt").is_file());
+
+        // A reproduction: refused without a flag, kept by --resume, cleared by --force.
+        std::fs::write(out.join(LEDGER), "{\"finished\": []}").unwrap();
+        refusal(&out, false, false);
+        prepare(&out, true, false).unwrap();
+        assert!(out.join("notes.txt").is_file());
+        prepare(&out, false, true).unwrap();
+        assert!(!out.join("notes.txt").exists() && !out.join(LEDGER).exists());
+        assert!(out.join("configs").is_dir());
+
+        let file = dir.path().join("file");
+        std::fs::write(&file, "").unwrap();
+        assert!(refusal(&file, true, false).contains("not a directory"));
+    }
+
+    #[test]
+    fn the_record_is_written_whole_and_a_damaged_one_names_itself() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(LEDGER);
+        let ledger = Ledger {
+            finished: vec![Finished {
+                stage: "simulate".into(),
+                command: "medirl simulate".into(),
+                fingerprint: "0123456789abcdef".into(),
+                wall_s: 2.5,
+            }],
+        };
+        ledger.write(&path).unwrap();
+        let back = Ledger::read(&path).unwrap();
+        assert_eq!(back.get("simulate").unwrap().wall_s, 2.5);
+        assert!(back.get("dataset").is_none());
+        let leftovers: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(leftovers, [LEDGER]);
+
+        std::fs::write(&path, "{\"finished\": [").unwrap();
+        let e = Ledger::read(&path).unwrap_err();
+        assert!(is_input(&e));
+        assert!(
+            e.to_string().contains(&path.display().to_string())
+                && e.to_string().contains("--force"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn staging_leftovers_of_an_output_are_removed_and_nothing_else() {
+        let dir = tempfile::tempdir().unwrap();
+        let output = dir.path().join("data");
+        for name in [
+            ".data.partial-12",
+            ".data.partial-99",
+            ".database.partial-1",
+            "data",
+        ] {
+            std::fs::create_dir(dir.path().join(name)).unwrap();
+        }
+        remove_staging_leftovers(&output).unwrap();
+        let mut left: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        left.sort();
+        assert_eq!(left, [".database.partial-1", "data"]);
+    }
+}
