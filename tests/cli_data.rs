@@ -94,6 +94,20 @@ fn log_to_dataset_to_npz() {
         "{inspected}"
     );
     assert!(data.join("inspect.png").is_file());
+    // --out: the --json object and the sample grid in one directory, written whole.
+    let inspect = dir.path().join("inspect");
+    let shown = ok(&["dataset", "inspect", s(&data), "--out", s(&inspect)]);
+    assert!(shown.contains("inspect.json, inspect.png"), "{shown}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(inspect.join("inspect.json")).unwrap())
+            .unwrap();
+    for key in ["train", "test", "learnability", "mechanisms"] {
+        assert!(json.get(key).is_some(), "{key}: {json}");
+    }
+    assert!(inspect.join("inspect.png").is_file());
+    let again = medirl(&["dataset", "inspect", s(&data), "--out", s(&inspect)]);
+    assert_eq!(again.status.code(), Some(2), "an --out that exists needs --force");
+    ok(&["dataset", "inspect", s(&data), "--out", s(&inspect), "--force"]);
     ok(&["dataset", "export", s(&data), "--npz"]);
     let npz = std::fs::read(data.join("train.npz")).unwrap();
     assert_eq!(&npz[..2], b"PK");

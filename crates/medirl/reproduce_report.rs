@@ -11,6 +11,7 @@ use medirl_core::evaluation::reproduction::{
     StageRecord, TrainingRun,
 };
 use medirl_core::evaluation::EvaluationReport;
+use medirl_core::picture::Image;
 use serde::Deserialize;
 use std::path::Path;
 
@@ -97,6 +98,37 @@ fn pictures(out: &Path) -> Vec<PictureRow> {
     rows
 }
 
+/// The colour bar of every cost picture, written to `out/colour_bar.png`: viridis from a
+/// map's lowest finite cost (left) to its highest (right), then the grey of unseen or
+/// unreachable cells. Each picture is stretched over its own range, so one bar serves all.
+fn colour_bar(out: &Path) -> Result<PictureRow> {
+    const RAMP: usize = 256;
+    const GAP: usize = 8;
+    const MISSING: usize = 24;
+    const HEIGHT: usize = 16;
+    let width = RAMP + GAP + MISSING;
+    let mut row: Vec<f32> = (0..RAMP).map(|i| i as f32).collect();
+    row.resize(width, f32::NAN);
+    let field: Vec<f32> = (0..HEIGHT).flat_map(|_| row.iter().copied()).collect();
+    let mut picture = Image::from_field(&field, HEIGHT, width);
+    for r in 0..HEIGHT {
+        for c in RAMP..RAMP + GAP {
+            picture.set(r, c, [255, 255, 255]);
+        }
+    }
+    let name = "colour_bar.png";
+    picture
+        .write_png(&out.join(name))
+        .with_context(|| format!("writing {}", out.join(name).display()))?;
+    Ok(PictureRow {
+        caption: "The colour bar of every cost picture below: each map's lowest finite cost \
+                  at the left, its highest at the right (each picture over its own range), \
+                  grey where a cell is unseen or unreachable."
+            .into(),
+        pictures: vec![("low → high, unseen".into(), name.into())],
+    })
+}
+
 /// The reproduction in `out` as the report shows it.
 pub fn collect(plan: &Plan, ledger: &Ledger, out: &Path, command: String) -> Result<Reproduction> {
     let training = PaperArchitecture::ALL
@@ -144,6 +176,8 @@ pub fn collect(plan: &Plan, ledger: &Ledger, out: &Path, command: String) -> Res
             .join(inspect_picture)
             .is_file()
             .then(|| inspect_picture.to_string()),
-        pictures: pictures(out),
+        pictures: std::iter::once(colour_bar(out)?)
+            .chain(pictures(out))
+            .collect(),
     })
 }
