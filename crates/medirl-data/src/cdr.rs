@@ -213,6 +213,10 @@ impl CdrWriter {
         self.u32(v as u32);
     }
 
+    pub fn f32(&mut self, v: f32) {
+        self.u32(v.to_bits());
+    }
+
     pub fn f64(&mut self, v: f64) {
         self.align(8);
         let b = if self.little_endian {

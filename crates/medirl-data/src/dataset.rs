@@ -151,13 +151,15 @@ pub fn apply_extrinsic_overrides(
     Ok(unconfirmed)
 }
 
-/// Refuses a log no sample can come from before it is read a second time: one without
-/// poses of the vehicle (naming what was looked for), or whose clouds do not reach the
-/// vehicle frame.
-fn check_samples_possible(
+/// Refuses a log whose scans cannot be placed along the vehicle's trajectory, before it
+/// is read a second time: one without poses of the vehicle (naming what was looked for,
+/// and saying `without_poses`: what is lost), or whose clouds do not reach the vehicle
+/// frame.
+pub fn check_scans_placeable(
     found: &Survey,
     selection: &TopicSelection,
     file: &Path,
+    without_poses: &str,
 ) -> Result<(), LogError> {
     let invalid = |problem: String| LogError::Invalid {
         file: file.to_path_buf(),
@@ -179,7 +181,7 @@ fn check_samples_possible(
             .map(|c| format!("{} ({})", c.topic, c.schema))
             .collect();
         return Err(invalid(format!(
-            "no pose source, so no demonstrations: looked for {looked_for}; channels: [{}]",
+            "no pose source, so {without_poses}: looked for {looked_for}; channels: [{}]",
             channels.join(", ")
         )));
     }
@@ -251,7 +253,7 @@ pub fn build_dataset(
             &config.extrinsic_overrides,
             path,
         )?;
-        check_samples_possible(&found, &config.selection, path)?;
+        check_scans_placeable(&found, &config.selection, path, "no demonstrations")?;
         let mut warnings = found.warnings.clone();
         let source_log = path
             .file_name()

@@ -1,7 +1,7 @@
 //! From logs to training data: MCAP and rosbag2 ingestion, static maps, demonstrations
 //! and dataset shards. The modules follow the data flow:
 //! [`log`] → [`pointcloud`] / [`pose`] → [`static_map`] + [`demonstration`] → [`shard`]
-//! → [`training`].
+//! → [`training`]; and for `medirl infer --log`, [`online_map`] → [`cost_log`].
 
 pub mod cdr;
 pub mod error;
@@ -11,12 +11,16 @@ pub mod pose;
 pub mod protobuf;
 
 pub use error::{DecodeError, LogError};
+pub mod cost_log;
 pub mod dataset;
 pub mod demonstration;
 pub mod export;
+pub mod foxglove_grid;
 pub mod ground_truth;
 pub mod ingest;
 pub mod learnability;
+pub mod online_map;
+pub mod ros2_msgs;
 pub mod sample;
 pub mod scan;
 pub mod shard;

@@ -54,6 +54,9 @@ pub struct Survey {
     pub trajectory: Option<Trajectory>,
     /// Topic the trajectory came from.
     pub pose_topic: Option<String>,
+    /// The frame the trajectory's poses are in (odometry's `header.frame_id`, or the
+    /// parent of the vehicle in `/tf`), when the messages name one.
+    pub world_frame: Option<String>,
     pub extrinsics: Extrinsics,
     /// Log-time span of the selected cloud channels.
     pub cloud_span_ns: Option<(u64, u64)>,
@@ -78,6 +81,7 @@ pub fn survey(log: &Log, selection: &TopicSelection) -> Result<Survey, LogError>
     let mut extrinsics = Extrinsics::new(&selection.base_frame);
     let mut pose_topic = selection.pose_topic.clone();
     let mut trajectory = Trajectory::default();
+    let mut world_frame: Option<String> = None;
     // `/tf` poses of the vehicle, used only when no odometry or pose channel exists.
     let mut tf_trajectory = Trajectory::default();
     let mut tf_parent: Option<String> = None;
@@ -113,6 +117,9 @@ pub fn survey(log: &Log, selection: &TopicSelection) -> Result<Survey, LogError>
             }
             if pose_topic.as_deref() == Some(m.topic) {
                 for t in m.transforms()? {
+                    if world_frame.is_none() && !t.parent_frame.is_empty() {
+                        world_frame = Some(t.parent_frame.clone());
+                    }
                     trajectory.push(t.stamp_ns, t.transform);
                 }
             }
@@ -145,6 +152,7 @@ pub fn survey(log: &Log, selection: &TopicSelection) -> Result<Survey, LogError>
     if trajectory.is_empty() && !tf_trajectory.is_empty() && selection.pose_topic.is_none() {
         trajectory = tf_trajectory;
         pose_topic = Some("/tf".into());
+        world_frame = tf_parent;
     }
     warnings.backwards_poses = trajectory.backwards;
     if let Some(topic) = &selection.pose_topic {
@@ -173,10 +181,14 @@ pub fn survey(log: &Log, selection: &TopicSelection) -> Result<Survey, LogError>
             ),
         });
     }
+    if trajectory.is_empty() {
+        world_frame = None;
+    }
     Ok(Survey {
         channels: channels.into_values().collect(),
         trajectory: (!trajectory.is_empty()).then_some(trajectory),
         pose_topic,
+        world_frame,
         extrinsics,
         cloud_span_ns,
         cloud_times_ns,
