@@ -23,14 +23,16 @@ if ! have_vulkan_icd; then
   fi
 fi
 
-# The simulator's end-to-end test decodes its logs with the official MCAP tooling.
-if ! python3 -c "import mcap, mcap_ros2" 2>/dev/null; then
-  echo "test.sh: installing the Python MCAP tooling (mcap, mcap-ros2-support)" >&2
+# The simulator's and `infer --log`'s end-to-end tests decode their logs with the official
+# MCAP tooling (protobuf support for the foxglove.Grid cost maps).
+if ! python3 -c "import mcap, mcap_ros2, mcap_protobuf" 2>/dev/null; then
+  echo "test.sh: installing the Python MCAP tooling (mcap, mcap-ros2-support, mcap-protobuf-support)" >&2
   if ! python3 -m pip --version >/dev/null 2>&1 && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
     apt-get update -qq
     DEBIAN_FRONTEND=noninteractive apt-get install -y -qq python3-pip >/dev/null
   fi
-  python3 -m pip install -q mcap mcap-ros2-support || python3 -m pip install -q --break-system-packages mcap mcap-ros2-support
+  python3 -m pip install -q mcap mcap-ros2-support mcap-protobuf-support ||
+    python3 -m pip install -q --break-system-packages mcap mcap-ros2-support mcap-protobuf-support
 fi
 
 cargo test --workspace --all-targets "$@"

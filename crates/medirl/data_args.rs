@@ -1,4 +1,4 @@
-//! Command-line flags shared by the data commands (`log`, `map`, `dataset`): which
+//! Command-line flags shared by the data commands (`log`, `map`, `dataset`, `infer --log`): which
 //! topics to read, extrinsic overrides, and the static-map geometry.
 
 use crate::input_error::InputError;
@@ -105,9 +105,9 @@ fn parse_ego_box(s: &str) -> Result<EgoBoxArg, String> {
     })))
 }
 
-/// Static-map geometry and the scan window.
+/// Static-map geometry and statistics.
 #[derive(Args, Debug, Clone)]
-pub struct MapArgs {
+pub struct GridArgs {
     /// Grid rows (north = the vehicle's heading at the sample start).
     #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u32).range(2..=4096))]
     rows: u32,
@@ -128,6 +128,13 @@ pub struct MapArgs {
     /// Keep returns of moving things (skip the ray-traversal removal).
     #[arg(long)]
     no_dynamic_removal: bool,
+}
+
+/// Static-map geometry and the scan window around a sample start.
+#[derive(Args, Debug, Clone)]
+pub struct MapArgs {
+    #[command(flatten)]
+    grid: GridArgs,
     /// Scans from this long before the sample start go into its map (s): at walking to
     /// cycling speeds the poses of the last 2–4 m fill the ring the lidars cannot see from
     /// the start.
@@ -138,8 +145,8 @@ pub struct MapArgs {
     window_after: f64,
 }
 
-impl MapArgs {
-    pub fn sample_config(&self) -> anyhow::Result<SampleConfig> {
+impl GridArgs {
+    pub fn map_config(&self) -> anyhow::Result<MapConfig> {
         let (rows, cols) = (self.rows as usize, self.cols as usize);
         let ego_row = self.ego_row.unwrap_or(rows * 3 / 4);
         if ego_row >= rows {
@@ -151,6 +158,22 @@ impl MapArgs {
                 self.cell_size
             );
         }
+        Ok(MapConfig {
+            rows,
+            cols,
+            cell_size_m: self.cell_size,
+            ego_row,
+            min_points_for_stats: self.min_points,
+            ego_box: self.ego_box.0,
+            dynamic_removal: !self.no_dynamic_removal,
+            ..MapConfig::default()
+        })
+    }
+}
+
+impl MapArgs {
+    pub fn sample_config(&self) -> anyhow::Result<SampleConfig> {
+        let map = self.grid.map_config()?;
         for (flag, v) in [
             ("--window-before", self.window_before),
             ("--window-after", self.window_after),
@@ -160,16 +183,7 @@ impl MapArgs {
             }
         }
         Ok(SampleConfig {
-            map: MapConfig {
-                rows,
-                cols,
-                cell_size_m: self.cell_size,
-                ego_row,
-                min_points_for_stats: self.min_points,
-                ego_box: self.ego_box.0,
-                dynamic_removal: !self.no_dynamic_removal,
-                ..MapConfig::default()
-            },
+            map,
             window_before_s: self.window_before,
             window_after_s: self.window_after,
             ..SampleConfig::default()

@@ -1,7 +1,9 @@
 //! `medirl infer`: run trained weights on feature maps and write the reward and cost maps
-//! (`.npy`) and a colour picture of each cost map.
+//! (`.npy`) and a colour picture of each cost map; or, with `--log`, along a recording
+//! (`infer_log`).
 
 use crate::data_args::user_error;
+use crate::infer_log::{infer_log, LogInferArgs, LogInferPaths};
 use crate::input_error::input;
 use crate::npy::read_float_array;
 use crate::output::StagedDir;
@@ -25,21 +27,27 @@ pub struct InferArgs {
     #[arg(
         long,
         value_name = "F.npy",
-        required_unless_present = "shard",
-        conflicts_with = "shard"
+        required_unless_present_any = ["shard", "log"],
+        conflicts_with_all = ["shard", "log"]
     )]
     features: Option<PathBuf>,
     /// Or every sample of a dataset shard (`medirl dataset build`), e.g. DIR/test.shard.
-    #[arg(long, value_name = "S.shard")]
+    #[arg(long, value_name = "S.shard", conflicts_with = "log")]
     shard: Option<PathBuf>,
-    /// Output directory.
+    /// Or a recording (.mcap or rosbag2 directory): cost maps along it, each from the
+    /// scans before its time, written to --out as one MCAP file.
+    #[arg(long, value_name = "REC.mcap")]
+    log: Option<PathBuf>,
+    /// Output directory (with --log: the MCAP file, COSTS.mcap).
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
     #[command(flatten)]
     backend: NetworkBackendArgs,
-    /// Replace a non-empty output directory.
+    /// Replace a non-empty output directory (or an existing file, with --log).
     #[arg(long)]
     force: bool,
+    #[command(flatten)]
+    along_log: LogInferArgs,
 }
 
 /// Reads a network and the input standardisation it was trained with (if any) from a
@@ -101,7 +109,7 @@ fn read_features(path: &Path) -> Result<(Shape4, Vec<f32>, bool)> {
 /// The smallest rows and columns a map may have for `graph`: every k×k conv needs at least
 /// k/2 cells along each axis at its scale (`ceil(n / 2^level)` after `level` poolings),
 /// or its zero padding would reach past a whole side of the map.
-fn min_map_size(graph: &Graph) -> usize {
+pub fn min_map_size(graph: &Graph) -> usize {
     let mut level = vec![0u32];
     let mut min = 1;
     for node in &graph.nodes {
@@ -126,7 +134,7 @@ fn min_map_size(graph: &Graph) -> usize {
 /// Warns about each input channel whose mean lies more than 3 training standard deviations
 /// from the mean the network was trained on: features from another frame or scale (a map
 /// in the sensor frame puts the ground near −1.7 m, training data near 0).
-fn warn_on_unfamiliar_channels(features: &[f32], shape: Shape4, s: &Standardisation) {
+pub fn warn_on_unfamiliar_channels(features: &[f32], shape: Shape4, s: &Standardisation) {
     let plane = shape.plane();
     for c in 0..shape.channels {
         let (sum, n) = features.chunks(plane).skip(c).step_by(shape.channels).fold(
@@ -236,6 +244,21 @@ pub fn run(args: InferArgs) -> Result<()> {
 
 fn infer_on<B: LayerBackend<Scalar = f32> + Backend>(backend: &B, args: &InferArgs) -> Result<()> {
     let (mut network, standardisation) = read_network(backend, &args.weights)?;
+    if let Some(log) = &args.log {
+        let paths = LogInferPaths {
+            log,
+            weights: &args.weights,
+            out: &args.out,
+            force: args.force,
+        };
+        return infer_log(
+            backend,
+            &mut network,
+            standardisation.as_ref(),
+            &paths,
+            &args.along_log,
+        );
+    }
     let (source, (shape, mut features, batched), demos) = match (&args.features, &args.shard) {
         (Some(f), _) => (f, read_features(f)?, Vec::new()),
         (None, Some(shard)) => {

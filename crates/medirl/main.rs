@@ -7,6 +7,7 @@ mod data_args;
 mod dataset_cmd;
 mod evaluate;
 mod infer;
+mod infer_log;
 mod ingest_bench;
 mod input_error;
 mod log_cmd;
@@ -37,7 +38,8 @@ struct Cli {
 enum Command {
     /// Solve the MaxEnt MDP on one reward or cost map: values, policy, visitation, gradient.
     Solve(solve::SolveArgs),
-    /// Run trained weights on feature maps: reward.npy, cost.npy and a cost picture per map.
+    /// Run trained weights on feature maps: reward.npy, cost.npy and a cost picture per map;
+    /// or along a recording (--log), as an MCAP of cost maps for Foxglove and RViz.
     Infer(infer::InferArgs),
     /// Train a network by MaxEnt deep IRL from a TOML file.
     Train(train::TrainArgs),

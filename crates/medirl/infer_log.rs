@@ -1,0 +1,225 @@
+//! `medirl infer --log REC --weights W --out COSTS.mcap`: cost maps along a recording,
+//! each from the scans before its time only (what the vehicle had then), written as an
+//! MCAP to open beside the recording (`medirl_data::online_map` → the network →
+//! `medirl_data::cost_log`).
+
+use crate::data_args::{user_error, GridArgs, InputArgs};
+use crate::infer::{min_map_size, warn_on_unfamiliar_channels};
+use crate::input_bail;
+use anyhow::{Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use medirl_core::nn::weights::Standardisation;
+use medirl_core::nn::{LayerBackend, Network, Shape4};
+use medirl_core::Backend;
+use medirl_data::cost_log::{CostLogError, CostLogWriter, CostMap, Frames};
+use medirl_data::dataset::check_scans_placeable;
+use medirl_data::log::Log;
+use medirl_data::online_map::{for_each_online_map, OnlineMapConfig, OnlineMapError};
+use medirl_data::static_map::CHANNEL_NAMES;
+use medirl_data::survey::survey;
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Instant;
+
+/// The flags of `infer --log`.
+#[derive(Args, Debug)]
+pub struct LogInferArgs {
+    /// With --log: cost maps per second of scan time.
+    #[arg(long, default_value_t = 1.0)]
+    rate_hz: f64,
+    /// With --log: each map holds the scans of this many seconds before its time, and
+    /// none after (s).
+    #[arg(long, default_value_t = 1.0)]
+    window_s: f64,
+    /// With --log: the cost that reads 100 in the OccupancyGrid (costs above it too);
+    /// default: the highest cost of the first map.
+    #[arg(long, value_name = "COST")]
+    occupancy_max_cost: Option<f32>,
+    #[command(flatten)]
+    input: InputArgs,
+    #[command(flatten)]
+    grid: GridArgs,
+}
+
+/// Where `infer --log` reads and writes.
+pub struct LogInferPaths<'a> {
+    pub log: &'a Path,
+    pub weights: &'a Path,
+    pub out: &'a Path,
+    pub force: bool,
+}
+
+/// Refuses weights that cannot take the maps a log gives: other channels than a static
+/// map's, or a grid smaller than the network's convolutions.
+fn check_network_fits<B: LayerBackend>(
+    network: &Network<B>,
+    standardisation: Option<&Standardisation>,
+    weights: &Path,
+    rows: usize,
+    cols: usize,
+) -> Result<()> {
+    let name = weights.display();
+    let arch = network.architecture();
+    if arch.input_channels != CHANNEL_NAMES.len() {
+        input_bail!(
+            "{name}: the network (architecture {:?}) takes {} input channels; maps from a log \
+             have the {} of {CHANNEL_NAMES:?}",
+            arch.name,
+            arch.input_channels,
+            CHANNEL_NAMES.len()
+        );
+    }
+    if let Some(s) = standardisation.filter(|s| !s.channels.is_empty()) {
+        if s.channels != CHANNEL_NAMES {
+            input_bail!(
+                "{name}: trained on channels {:?}; maps from a log have {CHANNEL_NAMES:?}",
+                s.channels
+            );
+        }
+    }
+    let min = min_map_size(network.graph());
+    if rows < min || cols < min {
+        input_bail!(
+            "--rows {rows} --cols {cols}: {name} (architecture {:?}) needs maps of at least \
+             {min} × {min} cells",
+            arch.name
+        );
+    }
+    Ok(())
+}
+
+/// Runs `infer --log` with a network already read from `paths.weights`.
+pub fn infer_log<B: LayerBackend<Scalar = f32> + Backend>(
+    backend: &B,
+    network: &mut Network<B>,
+    standardisation: Option<&Standardisation>,
+    paths: &LogInferPaths<'_>,
+    args: &LogInferArgs,
+) -> Result<()> {
+    if !(args.rate_hz > 0.0 && args.rate_hz.is_finite()) {
+        input_bail!(
+            "--rate-hz {}: must be a positive number of maps a second",
+            args.rate_hz
+        );
+    }
+    if !(args.window_s >= 0.0 && args.window_s.is_finite()) {
+        input_bail!(
+            "--window-s {}: must be a non-negative number of seconds",
+            args.window_s
+        );
+    }
+    if let Some(c) = args
+        .occupancy_max_cost
+        .filter(|c| !(*c > 0.0 && c.is_finite()))
+    {
+        input_bail!("--occupancy-max-cost {c}: must be a positive cost");
+    }
+    let map = args.grid.map_config()?;
+    let (rows, cols) = (map.rows, map.cols);
+    check_network_fits(network, standardisation, paths.weights, rows, cols)?;
+    let selection = args.input.selection();
+    let log = Log::open(paths.log).map_err(user_error)?;
+    let mut found = survey(&log, &selection).map_err(user_error)?;
+    args.input.apply_extrinsics(&mut found, paths.log)?;
+    check_scans_placeable(&found, &selection, paths.log, "no cost maps can be placed")
+        .map_err(user_error)?;
+    let world = found.world_frame.clone().unwrap_or_else(|| {
+        eprintln!("note: the poses name no frame; the cost maps are written in `odom`");
+        "odom".into()
+    });
+    let frames = Frames {
+        world: world.clone(),
+        vehicle: selection.base_frame.clone(),
+    };
+    let config = OnlineMapConfig {
+        map: map.clone(),
+        rate_hz: args.rate_hz,
+        window_s: args.window_s,
+    };
+    let mut out = CostLogWriter::create(
+        paths.out,
+        paths.force,
+        &map,
+        frames,
+        args.occupancy_max_cost,
+    )
+    .map_err(|e| match e {
+        CostLogError::Exists(_) => user_error(e),
+        other => anyhow::Error::new(other),
+    })?;
+    let span_s = found
+        .cloud_span_ns
+        .map_or(0.0, |(lo, hi)| (hi - lo) as f64 / 1e9);
+    let bar = ProgressBar::new((span_s * args.rate_hz).floor() as u64 + 1).with_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} cost maps, eta {eta}",
+        )
+        .expect("the template is valid")
+        .progress_chars("=> "),
+    );
+    let started = Instant::now();
+    let mut warnings = found.warnings.clone();
+    let shape = Shape4::new(1, CHANNEL_NAMES.len(), rows, cols);
+    let counts = for_each_online_map(&log, &found, &selection, &config, &mut warnings, |m| {
+        let mut features = m.map.channels;
+        if let Some(s) = standardisation {
+            if out.maps() == 0 {
+                warn_on_unfamiliar_channels(&features, shape, s);
+            }
+            s.apply(&mut features, shape.plane());
+        }
+        let input = backend.tensor(shape, &features)?;
+        let cost = backend.to_host(&network.cost(backend, input)?)?;
+        out.write(&CostMap {
+            stamp_ns: m.stamp_ns,
+            log_time_ns: m.log_time_ns,
+            world_from_vehicle: m.world_from_vehicle,
+            cost: &cost,
+        })?;
+        bar.inc(1);
+        Ok::<(), anyhow::Error>(())
+    })
+    .map_err(|e| match e {
+        OnlineMapError::Log(e) => user_error(e),
+        OnlineMapError::Emit(e) => e,
+    })?;
+    bar.finish_and_clear();
+    let seconds = started.elapsed().as_secs_f64();
+    if counts.maps == 0 {
+        input_bail!(
+            "{}: no cost map: no scan lies within the trajectory ({} scan(s) due for a map had no pose)",
+            paths.log.display(),
+            counts.skipped_without_pose
+        );
+    }
+    let max_cost = out.occupancy_max_cost();
+    let settings = BTreeMap::from([
+        ("log".to_string(), paths.log.display().to_string()),
+        ("weights".to_string(), paths.weights.display().to_string()),
+        ("rate_hz".to_string(), args.rate_hz.to_string()),
+        ("window_s".to_string(), args.window_s.to_string()),
+        ("frame_id".to_string(), world.clone()),
+        ("map".to_string(), serde_json::to_string(&map)?),
+    ]);
+    let written = out.finish(settings).context("writing the cost log")?;
+    let info = backend.info();
+    println!(
+        "{}: {} cost maps of {rows} × {cols} cells in frame `{world}` ({:.1} maps/s; \
+         OccupancyGrid 100 = cost {}; network on {}: {}); warnings {}",
+        written.display(),
+        counts.maps,
+        counts.maps as f64 / seconds,
+        max_cost.unwrap_or(f32::NAN),
+        info.backend,
+        info.adapter,
+        serde_json::to_string(&warnings)?
+    );
+    if counts.skipped_without_pose > 0 {
+        eprintln!(
+            "note: {} scan(s) due for a map lay outside the trajectory and made none",
+            counts.skipped_without_pose
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,355 @@
+//! `medirl infer --log` end to end: the cost log of a small synthetic drive decoded message
+//! by message by the official Python MCAP tooling (`mcap`, `mcap-ros2-support`,
+//! `mcap-protobuf-support`), each map's placement checked against the drive's known poses
+//! and its costs against `medirl map --at` + `infer --features` at the same time; bad
+//! input exits 2 naming the file and writes nothing.
+
+mod cli_common;
+
+use cli_common::{medirl, read_npy};
+use medirl_core::nn::weights::{self, Standardisation};
+use medirl_core::nn::{Architecture, Network};
+use medirl_core::CpuBackend;
+use medirl_data::cost_log::occupancy_value;
+use medirl_data::static_map::CHANNEL_NAMES;
+use medirl_data::testlog::{CloudEncoding, CloudLayout, SyntheticDrive, TestLogWriter};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const T0_NS: i64 = 1_700_000_000_000_000_000;
+const ROWS: usize = 40;
+const COLS: usize = 30;
+const CELL_M: f64 = 0.25;
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn drive() -> SyntheticDrive {
+    SyntheticDrive {
+        duration_s: 6.0,
+        azimuths: 90,
+        ..SyntheticDrive::default()
+    }
+}
+
+fn weights(dir: &Path, input_channels: usize) -> PathBuf {
+    let cpu = CpuBackend::new();
+    let arch = Architecture::preset("fcn", input_channels).unwrap();
+    let net = Network::initialise(&cpu, arch, 11).unwrap();
+    let standardisation = Standardisation {
+        channels: CHANNEL_NAMES[..input_channels]
+            .iter()
+            .map(|c| c.to_string())
+            .collect(),
+        mean: vec![0.1; input_channels],
+        std: vec![2.0; input_channels],
+    };
+    let path = dir.join(format!("w{input_channels}.safetensors"));
+    let bytes = weights::to_safetensors_with(&cpu, &net, Some(&standardisation)).unwrap();
+    std::fs::write(&path, bytes).unwrap();
+    path
+}
+
+fn infer_log(log: &Path, weights: &Path, out: &Path) -> Output {
+    medirl()
+        .args([
+            "infer",
+            "--log",
+            s(log),
+            "--weights",
+            s(weights),
+            "--out",
+            s(out),
+        ])
+        .args(["--rows", "40", "--cols", "30", "--window-s", "0.95"])
+        .args(["--backend", "cpu"])
+        .output()
+        .unwrap()
+}
+
+fn ok(run: &Output) -> String {
+    let stderr = String::from_utf8_lossy(&run.stderr).into_owned();
+    assert!(run.status.success(), "{stderr}");
+    String::from_utf8_lossy(&run.stdout).into_owned()
+}
+
+/// The cost log as the Python tooling decodes it.
+fn decode(costs: &Path) -> Value {
+    // The test fails, never skips, without the tooling: scripts/test.sh installs it.
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/decode_costs.py");
+    let decoded = Command::new("python3")
+        .arg(&script)
+        .arg(costs)
+        .output()
+        .unwrap_or_else(|e| panic!("python3 is needed for this test: {e}"));
+    assert!(
+        decoded.status.success(),
+        "python decode failed (pip install mcap mcap-ros2-support mcap-protobuf-support; \
+         scripts/test.sh does):\n{}",
+        String::from_utf8_lossy(&decoded.stderr)
+    );
+    serde_json::from_slice(&decoded.stdout).unwrap()
+}
+
+fn floats(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+fn close(a: &[f64], b: &[f64], tolerance: f64) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= tolerance)
+}
+
+/// `medirl map --at` with the same window (nothing after), then `infer --features`.
+fn reference_cost(dir: &Path, log: &Path, weights: &Path, at_s: f64) -> Vec<f32> {
+    let map = dir.join(format!("map-{at_s}"));
+    ok(&medirl()
+        .args([
+            "map",
+            "--log",
+            s(log),
+            "--at",
+            &at_s.to_string(),
+            "--out",
+            s(&map),
+        ])
+        .args(["--rows", "40", "--cols", "30"])
+        .args(["--window-before", "0.95", "--window-after", "0"])
+        .output()
+        .unwrap());
+    let cost = dir.join(format!("cost-{at_s}"));
+    ok(&medirl()
+        .args(["infer", "--weights", s(weights), "--features"])
+        .arg(map.join("features.npy"))
+        .args(["--out", s(&cost), "--backend", "cpu"])
+        .output()
+        .unwrap());
+    let (shape, values) = read_npy(&cost.join("cost.npy"));
+    assert_eq!(shape, vec![ROWS as u64, COLS as u64]);
+    values
+}
+
+#[test]
+fn the_cost_log_decodes_with_the_official_tooling_and_matches_infer_on_the_same_map() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("drive.mcap");
+    drive()
+        .write(&log, &CloudEncoding::Ros2(CloudLayout::default()))
+        .unwrap();
+    let w = weights(dir.path(), CHANNEL_NAMES.len());
+    let costs = dir.path().join("costs.mcap");
+    let stdout = ok(&infer_log(&log, &w, &costs));
+    assert!(
+        stdout.contains("7 cost maps of 40 × 30 cells in frame `odom`"),
+        "{stdout}"
+    );
+    let names: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .filter(|n| n.contains("partial"))
+        .collect();
+    assert!(names.is_empty(), "{names:?}");
+
+    let decoded = decode(&costs);
+    // Scans every 0.1 s for 6 s, a map each second from the first scan.
+    for topic in ["/medirl/cost", "/medirl/cost_grid", "/tf"] {
+        assert_eq!(decoded["counts"][topic], 7, "{topic}");
+    }
+    let metadata = &decoded["metadata"]["medirl.infer"];
+    assert_eq!(metadata["rate_hz"], "1");
+    assert_eq!(metadata["window_s"], "0.95");
+    let max_cost: f32 = metadata["occupancy_max_cost"]
+        .as_str()
+        .unwrap()
+        .parse()
+        .unwrap();
+    let maps = decoded["maps"].as_array().unwrap();
+    let turn = [0.0, 0.0, -(0.5f64.sqrt()), 0.5f64.sqrt()];
+    for (k, m) in maps.iter().enumerate() {
+        let stamp = T0_NS + k as i64 * 1_000_000_000;
+        assert_eq!(m["stamp_ns"].as_i64(), Some(stamp));
+        let (grid, occupancy, tf) = (&m["grid"], &m["occupancy"], &m["tf"]);
+        for log_time in [&grid["log_time"], &occupancy["log_time"], &tf["log_time"]] {
+            assert_eq!(log_time.as_i64(), Some(stamp), "played beside the scan");
+        }
+        // The drive runs along +x at 2 m/s: the vehicle at (2t, 0, 0), heading +x.
+        let vehicle_x = 2.0 * k as f64;
+        assert_eq!(
+            (&tf["parent"], &tf["child"]),
+            (&"odom".into(), &"base_link".into())
+        );
+        assert!(close(
+            &floats(&tf["translation"]),
+            &[vehicle_x, 0.0, 0.0],
+            1e-9
+        ));
+        assert!(close(&floats(&tf["rotation"]), &[0.0, 0.0, 0.0, 1.0], 1e-9));
+        // The corner behind the vehicle on its left: the outer corner of map cell
+        // (rows − 1, 0), with the vehicle at the centre of cell (30, 15).
+        let corner = [
+            vehicle_x + (30.0 + 0.5 - ROWS as f64) * CELL_M,
+            (15.0 + 0.5) * CELL_M,
+            0.0,
+        ];
+        assert_eq!(grid["frame_id"], "odom");
+        assert_eq!(
+            (grid["columns"].as_u64(), grid["rows"].as_u64()),
+            (Some(30), Some(40))
+        );
+        assert!(close(&floats(&grid["cell_size"]), &[CELL_M, CELL_M], 0.0));
+        assert!(
+            close(&floats(&grid["position"]), &corner, 1e-9),
+            "{}",
+            grid["position"]
+        );
+        assert!(close(&floats(&grid["orientation"]), &turn, 1e-12));
+        assert_eq!(occupancy["frame_id"], "odom");
+        assert_eq!(
+            (occupancy["width"].as_u64(), occupancy["height"].as_u64()),
+            (Some(30), Some(40))
+        );
+        assert_eq!(occupancy["resolution"].as_f64(), Some(CELL_M));
+        assert!(close(&floats(&occupancy["position"]), &corner, 1e-9));
+        assert!(close(&floats(&occupancy["orientation"]), &turn, 1e-12));
+        let cost: Vec<f32> = floats(&grid["cost"]).iter().map(|&c| c as f32).collect();
+        let expected: Vec<i64> = cost
+            .iter()
+            .map(|&c| i64::from(occupancy_value(c, max_cost)))
+            .collect();
+        let data: Vec<i64> = occupancy["data"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_i64().unwrap())
+            .collect();
+        assert_eq!(data, expected, "map {k}");
+        if k == 0 {
+            let highest = cost.iter().copied().fold(0f32, f32::max);
+            assert_eq!(highest, max_cost, "100 = the first map's highest cost");
+        }
+        if k == 2 || k == 6 {
+            let reference = reference_cost(dir.path(), &log, &w, k as f64);
+            // The grids hold the map's rows last to first.
+            for j in 0..ROWS {
+                let r = ROWS - 1 - j;
+                let row = &cost[j * COLS..(j + 1) * COLS];
+                let want = &reference[r * COLS..(r + 1) * COLS];
+                for (c, (a, b)) in row.iter().zip(want).enumerate() {
+                    assert!(
+                        (a - b).abs() <= 1e-6 * b.abs().max(1.0),
+                        "map {k}, cell ({r}, {c}): {a} vs {b}"
+                    );
+                }
+            }
+        }
+    }
+
+    // A rosbag2 directory of the same file gives the same maps.
+    let bag = dir.path().join("bag");
+    std::fs::create_dir(&bag).unwrap();
+    std::fs::copy(&log, bag.join("drive_0.mcap")).unwrap();
+    std::fs::write(
+        bag.join("metadata.yaml"),
+        "rosbag2_bagfile_information:\n  version: 5\n  storage_identifier: mcap\n  relative_file_paths:\n    - drive_0.mcap\n",
+    )
+    .unwrap();
+    let from_bag = dir.path().join("from_bag.mcap");
+    ok(&infer_log(&bag, &w, &from_bag));
+    assert_eq!(decode(&from_bag)["maps"], decoded["maps"]);
+}
+
+/// `infer --log` on bad input: exit 2, one error line naming `names`, no output file.
+fn refused(log: &Path, weights: &Path, dir: &Path, names: &[&str]) -> String {
+    let out = dir.join("never.mcap");
+    let run = infer_log(log, weights, &out);
+    let stderr = String::from_utf8_lossy(&run.stderr).into_owned();
+    assert_eq!(run.status.code(), Some(2), "{stderr}");
+    // One error line (the backend may add a note on which CPU path it took).
+    let errors: Vec<&str> = stderr.lines().filter(|l| !l.starts_with("note:")).collect();
+    assert_eq!(errors.len(), 1, "{stderr}");
+    assert!(errors[0].starts_with("error: "), "{stderr}");
+    for name in names {
+        assert!(stderr.contains(name), "{name}: {stderr}");
+    }
+    let left: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .filter(|n| n.contains("never"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+    stderr
+}
+
+#[test]
+fn logs_without_clouds_or_poses_and_weights_that_do_not_fit_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let w = weights(dir.path(), CHANNEL_NAMES.len());
+    let d = drive();
+    // Clouds and extrinsics, no poses.
+    let no_poses = dir.path().join("no_poses.mcap");
+    let mut log = TestLogWriter::create(&no_poses).unwrap();
+    log.tf(
+        "/tf_static",
+        T0_NS,
+        "base_link",
+        "lidar",
+        &medirl_data::pose::Transform::from_xyz_rpy([0.0, 0.0, 1.5], 0.0, 0.0, 0.0),
+    )
+    .unwrap();
+    for i in 0..20 {
+        let t_s = i as f64 * 0.1;
+        let stamp = T0_NS + (t_s * 1e9) as i64;
+        log.point_cloud2(
+            "/lidar/points",
+            stamp,
+            "lidar",
+            &d.scan(t_s),
+            &CloudLayout::default(),
+        )
+        .unwrap();
+    }
+    log.finish().unwrap();
+    refused(
+        &no_poses,
+        &w,
+        dir.path(),
+        &[s(&no_poses), "no pose source", "no cost maps"],
+    );
+    // Poses, no clouds.
+    let no_clouds = dir.path().join("no_clouds.mcap");
+    let mut log = TestLogWriter::create(&no_clouds).unwrap();
+    for i in 0..20 {
+        log.odometry(T0_NS + i * 100_000_000, &d.pose(i as f64 * 0.1))
+            .unwrap();
+    }
+    log.finish().unwrap();
+    refused(
+        &no_clouds,
+        &w,
+        dir.path(),
+        &[s(&no_clouds), "no point-cloud channel", "/odom"],
+    );
+    // Weights of three input channels.
+    let good = dir.path().join("drive.mcap");
+    d.write(&good, &CloudEncoding::Ros2(CloudLayout::default()))
+        .unwrap();
+    let three = weights(dir.path(), 3);
+    refused(
+        &good,
+        &three,
+        dir.path(),
+        &[s(&three), "takes 3 input channels"],
+    );
+    // An existing output is kept without --force.
+    let taken = dir.path().join("taken.mcap");
+    std::fs::write(&taken, b"mine").unwrap();
+    let run = infer_log(&good, &w, &taken);
+    assert_eq!(run.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&run.stderr).contains("--force"));
+    assert_eq!(std::fs::read(&taken).unwrap(), b"mine");
+}
