@@ -6,15 +6,12 @@
 
 mod cli_common;
 
-use cli_common::{medirl, read_npy};
-use medirl_core::nn::weights::{self, Standardisation};
-use medirl_core::nn::{Architecture, Network};
-use medirl_core::CpuBackend;
+use cli_common::{medirl, read_npy, untrained_weights};
 use medirl_data::cost_log::occupancy_value;
 use medirl_data::static_map::CHANNEL_NAMES;
 use medirl_data::testlog::{CloudEncoding, CloudLayout, SyntheticDrive, TestLogWriter};
 use serde_json::Value;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
 const T0_NS: i64 = 1_700_000_000_000_000_000;
@@ -32,24 +29,6 @@ fn drive() -> SyntheticDrive {
         azimuths: 90,
         ..SyntheticDrive::default()
     }
-}
-
-fn weights(dir: &Path, input_channels: usize) -> PathBuf {
-    let cpu = CpuBackend::new();
-    let arch = Architecture::preset("fcn", input_channels).unwrap();
-    let net = Network::initialise(&cpu, arch, 11).unwrap();
-    let standardisation = Standardisation {
-        channels: CHANNEL_NAMES[..input_channels]
-            .iter()
-            .map(|c| c.to_string())
-            .collect(),
-        mean: vec![0.1; input_channels],
-        std: vec![2.0; input_channels],
-    };
-    let path = dir.join(format!("w{input_channels}.safetensors"));
-    let bytes = weights::to_safetensors_with(&cpu, &net, Some(&standardisation)).unwrap();
-    std::fs::write(&path, bytes).unwrap();
-    path
 }
 
 fn infer_log(log: &Path, weights: &Path, out: &Path) -> Output {
@@ -141,7 +120,7 @@ fn the_cost_log_decodes_with_the_official_tooling_and_matches_infer_on_the_same_
     drive()
         .write(&log, &CloudEncoding::Ros2(CloudLayout::default()))
         .unwrap();
-    let w = weights(dir.path(), CHANNEL_NAMES.len());
+    let w = untrained_weights(dir.path(), CHANNEL_NAMES.len());
     let costs = dir.path().join("costs.mcap");
     let stdout = ok(&infer_log(&log, &w, &costs));
     assert!(
@@ -288,7 +267,7 @@ fn refused(log: &Path, weights: &Path, dir: &Path, names: &[&str]) -> String {
 #[test]
 fn logs_without_clouds_or_poses_and_weights_that_do_not_fit_exit_2() {
     let dir = tempfile::tempdir().unwrap();
-    let w = weights(dir.path(), CHANNEL_NAMES.len());
+    let w = untrained_weights(dir.path(), CHANNEL_NAMES.len());
     let d = drive();
     // Clouds and extrinsics, no poses.
     let no_poses = dir.path().join("no_poses.mcap");
@@ -338,7 +317,7 @@ fn logs_without_clouds_or_poses_and_weights_that_do_not_fit_exit_2() {
     let good = dir.path().join("drive.mcap");
     d.write(&good, &CloudEncoding::Ros2(CloudLayout::default()))
         .unwrap();
-    let three = weights(dir.path(), 3);
+    let three = untrained_weights(dir.path(), 3);
     refused(
         &good,
         &three,

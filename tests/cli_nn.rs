@@ -147,6 +147,29 @@ fn an_independent_reading_of_the_weights_gives_the_same_cost() {
             .arg(out.join("cost.npy")),
     );
     println!("{report}");
+    pytorch_roundtrip(&weights, &f, &out.join("cost.npy"));
+}
+
+/// `scripts/pytorch_roundtrip.py` (exit 1 on a cell over 1e-4 relative) when python3 can
+/// import torch, numpy and safetensors; a notice otherwise.
+fn pytorch_roundtrip(weights: &Path, features: &Path, cost: &Path) {
+    let has_torch = Command::new("python3")
+        .args(["-c", "import torch, numpy, safetensors"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !has_torch {
+        eprintln!("python3 cannot import torch, numpy and safetensors: skipping scripts/pytorch_roundtrip.py");
+        return;
+    }
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/pytorch_roundtrip.py");
+    let report = run_ok(
+        Command::new("python3")
+            .arg(script)
+            .arg(weights)
+            .arg(features)
+            .arg(cost),
+    );
+    println!("{report}");
 }
 
 #[test]
@@ -567,6 +590,12 @@ fn train_on_shards_records_the_standardisation_infer_applies_and_scores_the_hidd
         );
         println!("{report}");
     }
+    // And PyTorch, applying the standardisation recorded in the weights itself.
+    pytorch_roundtrip(
+        &out.join("weights.safetensors"),
+        &f,
+        &inferred.join("cost.npy"),
+    );
 
     // infer --shard reads the same raw features from the shard, one cost map a sample.
     let from_shard = dir.path().join("from_shard");

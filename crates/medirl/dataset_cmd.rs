@@ -31,7 +31,7 @@ pub enum DatasetCommand {
 
 #[derive(Args, Debug)]
 pub struct BuildArgs {
-    /// .mcap files or rosbag2 directories.
+    /// .mcap files, rosbag2 directories (MCAP or sqlite3 storage) or .db3 files.
     #[arg(long, num_args = 1.., required = true)]
     logs: Vec<PathBuf>,
     #[arg(long)]

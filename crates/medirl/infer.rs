@@ -34,7 +34,7 @@ pub struct InferArgs {
     /// Or every sample of a dataset shard (`medirl dataset build`), e.g. DIR/test.shard.
     #[arg(long, value_name = "S.shard", conflicts_with = "log")]
     shard: Option<PathBuf>,
-    /// Or a recording (.mcap or rosbag2 directory): cost maps along it, each from the
+    /// Or a recording (.mcap, rosbag2 directory or .db3): cost maps along it, each from the
     /// scans before its time, written to --out as one MCAP file.
     #[arg(long, value_name = "REC.mcap")]
     log: Option<PathBuf>,

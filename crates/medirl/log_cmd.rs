@@ -16,7 +16,7 @@ pub enum LogCommand {
 
 #[derive(Args, Debug)]
 pub struct InspectArgs {
-    /// An .mcap file or a rosbag2 directory.
+    /// An .mcap file, a rosbag2 directory (MCAP or sqlite3 storage) or a .db3 file.
     log: PathBuf,
     #[command(flatten)]
     input: InputArgs,

@@ -47,7 +47,7 @@ enum Command {
     Plan(plan::PlanArgs),
     /// Score trained weights on a shard against the handcrafted baseline: NLL, MHD, FNR.
     Evaluate(evaluate::EvaluateArgs),
-    /// Inspect a log (MCAP file or rosbag2 directory).
+    /// Inspect a log (MCAP file, rosbag2 directory or .db3 file).
     #[command(subcommand)]
     Log(log_cmd::LogCommand),
     /// One static map from a log: features.npy (for infer) and .npy + PNG per channel.

@@ -13,7 +13,7 @@ use std::path::PathBuf;
 
 #[derive(Args, Debug)]
 pub struct MapCmdArgs {
-    /// An .mcap file or a rosbag2 directory.
+    /// An .mcap file, a rosbag2 directory (MCAP or sqlite3 storage) or a .db3 file.
     #[arg(long)]
     log: PathBuf,
     /// Map time, in seconds after the first point cloud's stamp.

@@ -1,4 +1,5 @@
-//! Helpers the `medirl` command-line tests share: the binary, and `.npy` in and out.
+//! Helpers the `medirl` command-line tests share: the binary, `.npy` in and out, and
+//! untrained weights.
 
 #![allow(dead_code)]
 
@@ -36,4 +37,27 @@ pub fn read_npy(path: &Path) -> (Vec<u64>, Vec<f32>) {
     let npy = NpyFile::new(&bytes[..]).unwrap();
     let shape = npy.shape().to_vec();
     (shape, npy.into_vec::<f32>().unwrap())
+}
+
+/// Untrained `fcn` weights for the first `input_channels` static-map channels, seeded, with
+/// an input standardisation recorded (mean 0.1, std 2 for every channel): what `infer`
+/// needs to run, not a cost anyone should trust.
+pub fn untrained_weights(dir: &Path, input_channels: usize) -> std::path::PathBuf {
+    use medirl_core::nn::weights::{self, Standardisation};
+    use medirl_core::nn::{Architecture, Network};
+    let cpu = medirl_core::CpuBackend::new();
+    let arch = Architecture::preset("fcn", input_channels).unwrap();
+    let net = Network::initialise(&cpu, arch, 11).unwrap();
+    let standardisation = Standardisation {
+        channels: medirl_data::static_map::CHANNEL_NAMES[..input_channels]
+            .iter()
+            .map(|c| c.to_string())
+            .collect(),
+        mean: vec![0.1; input_channels],
+        std: vec![2.0; input_channels],
+    };
+    let path = dir.join(format!("untrained-{input_channels}.safetensors"));
+    let bytes = weights::to_safetensors_with(&cpu, &net, Some(&standardisation)).unwrap();
+    std::fs::write(&path, bytes).unwrap();
+    path
 }

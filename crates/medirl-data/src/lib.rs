@@ -21,6 +21,7 @@ pub mod ingest;
 pub mod learnability;
 pub mod online_map;
 pub mod ros2_msgs;
+pub mod rosbag2_sqlite;
 pub mod sample;
 pub mod scan;
 pub mod shard;

@@ -1,6 +1,7 @@
-//! Reading logs: one MCAP file, or a rosbag2 directory (`metadata.yaml` + split `*.mcap`),
-//! streamed message by message through mcap's incremental reader, so memory is bounded by
-//! the largest chunk, never the file. Channels are recognised by schema and encoding.
+//! Reading logs: one MCAP file, or a rosbag2 directory (`metadata.yaml` + split `*.mcap`
+//! or sqlite3 `*.db3` files, `rosbag2_sqlite`), streamed message by message — MCAP through
+//! mcap's incremental reader, so memory is bounded by the largest chunk, never the file.
+//! Channels are recognised by schema and encoding.
 
 use crate::error::{DecodeError, LogError, MessageError};
 use crate::pointcloud::{decode_foxglove_point_cloud, decode_point_cloud2, Cloud};
@@ -76,9 +77,12 @@ pub struct LogMessage<'a> {
     pub file: &'a Path,
     pub topic: &'a str,
     pub schema: &'a str,
+    /// The message encoding (`cdr`, `protobuf`, `json`, …).
+    pub encoding: &'a str,
     pub kind: ChannelKind,
     pub log_time_ns: u64,
-    /// Bytes of the file consumed when this message was read: where to look when it is bad.
+    /// Bytes of the file consumed when this message was read (in a rosbag2 `.db3` file,
+    /// the message's row id): where to look when it is bad.
     pub offset: u64,
     pub data: &'a [u8],
 }
@@ -158,7 +162,7 @@ impl<R: Read> Read for CountingReader<R> {
 }
 
 impl Log {
-    /// Opens an `.mcap` file or a rosbag2 directory.
+    /// Opens an `.mcap` file, a rosbag2 `.db3` file or a rosbag2 directory.
     pub fn open(path: &Path) -> Result<Self, LogError> {
         let meta = std::fs::metadata(path).map_err(|source| LogError::Open {
             file: path.to_path_buf(),
@@ -180,60 +184,76 @@ impl Log {
         &self.path
     }
 
-    /// The MCAP files, in reading order.
+    /// The files (MCAP, or rosbag2 sqlite3), in reading order.
     pub fn files(&self) -> &[PathBuf] {
         &self.files
     }
 
-    /// Streams every message of every file to `visit`, in file order. Chunk CRCs are
-    /// checked before a chunk is parsed; the first error (bad file, or one returned by `visit`) stops the stream.
+    /// Streams every message of every file to `visit`, in file order: an MCAP file in its
+    /// own order, a rosbag2 `.db3` file (`rosbag2_sqlite`) by timestamp. MCAP chunk CRCs
+    /// are checked before a chunk is parsed; the first error (bad file, or one returned by
+    /// `visit`) stops the stream.
     pub fn for_each_message(
         &self,
         mut visit: impl FnMut(&LogMessage<'_>) -> Result<(), LogError>,
     ) -> Result<(), LogError> {
         for file in &self.files {
-            let handle = std::fs::File::open(file).map_err(|source| LogError::Open {
-                file: file.clone(),
-                source,
-            })?;
-            let consumed = Rc::new(Cell::new(0u64));
-            let source = CountingReader {
-                inner: BufReader::with_capacity(1 << 20, handle),
-                consumed: consumed.clone(),
-            };
-            // Each chunk's CRC is checked before any record of it is parsed: mcap 0.26's
-            // reader can overflow on a corrupt record length inside an uncompressed chunk
-            // (found by `mutated_logs_never_panic`), so corrupt chunks must not reach it.
-            let options = mcap::sans_io::LinearReaderOptions::default()
-                .with_prevalidate_chunk_crcs(true)
-                // A corrupt length must not become a multi-gigabyte allocation.
-                .with_record_length_limit(1 << 30);
-            for message in mcap::io::MessageReader::new_with_options(source, options) {
-                let message = message.map_err(|source| LogError::Mcap {
-                    file: file.clone(),
-                    offset: consumed.get(),
-                    source: Box::new(source),
-                })?;
-                let (schema, kind) = match &message.channel.schema {
-                    Some(s) => (
-                        s.name.as_str(),
-                        ChannelKind::classify(&s.name, &message.channel.message_encoding),
-                    ),
-                    None => ("(no schema)", ChannelKind::Unrecognised),
-                };
-                visit(&LogMessage {
-                    file,
-                    topic: &message.channel.topic,
-                    schema,
-                    kind,
-                    log_time_ns: message.log_time,
-                    offset: consumed.get(),
-                    data: &message.data,
-                })?;
+            if crate::rosbag2_sqlite::is_sqlite_file(file) {
+                crate::rosbag2_sqlite::for_each_message(file, &mut visit)?;
+            } else {
+                for_each_mcap_message(file, &mut visit)?;
             }
         }
         Ok(())
     }
+}
+
+/// Streams the messages of one MCAP file through mcap's incremental reader.
+fn for_each_mcap_message(
+    file: &Path,
+    visit: &mut dyn FnMut(&LogMessage<'_>) -> Result<(), LogError>,
+) -> Result<(), LogError> {
+    let handle = std::fs::File::open(file).map_err(|source| LogError::Open {
+        file: file.to_path_buf(),
+        source,
+    })?;
+    let consumed = Rc::new(Cell::new(0u64));
+    let source = CountingReader {
+        inner: BufReader::with_capacity(1 << 20, handle),
+        consumed: consumed.clone(),
+    };
+    // Each chunk's CRC is checked before any record of it is parsed: mcap 0.26's
+    // reader can overflow on a corrupt record length inside an uncompressed chunk
+    // (found by `mutated_logs_never_panic`), so corrupt chunks must not reach it.
+    let options = mcap::sans_io::LinearReaderOptions::default()
+        .with_prevalidate_chunk_crcs(true)
+        // A corrupt length must not become a multi-gigabyte allocation.
+        .with_record_length_limit(1 << 30);
+    for message in mcap::io::MessageReader::new_with_options(source, options) {
+        let message = message.map_err(|source| LogError::Mcap {
+            file: file.to_path_buf(),
+            offset: consumed.get(),
+            source: Box::new(source),
+        })?;
+        let (schema, kind) = match &message.channel.schema {
+            Some(s) => (
+                s.name.as_str(),
+                ChannelKind::classify(&s.name, &message.channel.message_encoding),
+            ),
+            None => ("(no schema)", ChannelKind::Unrecognised),
+        };
+        visit(&LogMessage {
+            file,
+            topic: &message.channel.topic,
+            schema,
+            encoding: &message.channel.message_encoding,
+            kind,
+            log_time_ns: message.log_time,
+            offset: consumed.get(),
+            data: &message.data,
+        })?;
+    }
+    Ok(())
 }
 
 impl Log {
@@ -286,8 +306,8 @@ impl Log {
     }
 }
 
-/// The MCAP files of a rosbag2 directory: `relative_file_paths` from `metadata.yaml` when
-/// present (the recorder's split order), else every `*.mcap` in name order.
+/// The files of a rosbag2 directory: `relative_file_paths` from `metadata.yaml` when
+/// present (the recorder's split order), else every `*.mcap` and `*.db3` in name order.
 fn rosbag2_files(dir: &Path) -> Result<Vec<PathBuf>, LogError> {
     let invalid = |problem: String| LogError::Invalid {
         file: dir.to_path_buf(),
@@ -314,13 +334,13 @@ fn rosbag2_files(dir: &Path) -> Result<Vec<PathBuf>, LogError> {
         })?;
         files = entries
             .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+            .filter(|p| p.extension().is_some_and(|x| x == "mcap" || x == "db3"))
             .collect();
         files.sort();
     }
     if files.is_empty() {
         return Err(invalid(
-            "a directory without metadata.yaml files or *.mcap".into(),
+            "a directory without metadata.yaml files, *.mcap or *.db3".into(),
         ));
     }
     Ok(files)
