@@ -106,8 +106,19 @@ fn log_to_dataset_to_npz() {
     }
     assert!(inspect.join("inspect.png").is_file());
     let again = medirl(&["dataset", "inspect", s(&data), "--out", s(&inspect)]);
-    assert_eq!(again.status.code(), Some(2), "an --out that exists needs --force");
-    ok(&["dataset", "inspect", s(&data), "--out", s(&inspect), "--force"]);
+    assert_eq!(
+        again.status.code(),
+        Some(2),
+        "an --out that exists needs --force"
+    );
+    ok(&[
+        "dataset",
+        "inspect",
+        s(&data),
+        "--out",
+        s(&inspect),
+        "--force",
+    ]);
     ok(&["dataset", "export", s(&data), "--npz"]);
     let npz = std::fs::read(data.join("train.npz")).unwrap();
     assert_eq!(&npz[..2], b"PK");

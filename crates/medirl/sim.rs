@@ -129,9 +129,9 @@ fn check_drivers(args: CheckArgs) -> Result<()> {
     if args.iterations == 0 {
         return Err(InputError("--iterations 0: at least one sweep is needed".into()).into());
     }
-    let logs = args
-        .logs
-        .map_or(config.recording.logs, |n| (n as usize).min(config.recording.logs));
+    let logs = args.logs.map_or(config.recording.logs, |n| {
+        (n as usize).min(config.recording.logs)
+    });
     let bar = ProgressBar::new((logs * config.recording.trajectories_per_log) as u64).with_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} segments driven")
             .expect("the template is valid")
@@ -144,8 +144,8 @@ fn check_drivers(args: CheckArgs) -> Result<()> {
         logs: Some(logs),
         search: medirl_data::learnability::search_options(),
     };
-    let report = check::check_drivers(&config, &options, &|| bar.inc(1))
-        .context("scoring the drivers")?;
+    let report =
+        check::check_drivers(&config, &options, &|| bar.inc(1)).context("scoring the drivers")?;
     bar.finish_and_clear();
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);

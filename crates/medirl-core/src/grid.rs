@@ -189,7 +189,15 @@ mod tests {
         let stair = [c(5, 5), c(5, 6), c(4, 6), c(4, 7), c(3, 7)];
         assert_eq!(thin_corners(&stair), [c(5, 5), c(4, 6), c(3, 7)]);
         // A straight run, a diagonal run and a turn without an L step are unchanged.
-        let kept = [c(5, 5), c(4, 5), c(3, 5), c(2, 6), c(1, 7), c(1, 8), c(1, 9)];
+        let kept = [
+            c(5, 5),
+            c(4, 5),
+            c(3, 5),
+            c(2, 6),
+            c(1, 7),
+            c(1, 8),
+            c(1, 9),
+        ];
         assert_eq!(thin_corners(&kept), kept);
         // A back-and-forth is not a corner.
         let back = [c(5, 5), c(5, 6), c(5, 5)];

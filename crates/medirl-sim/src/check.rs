@@ -177,13 +177,7 @@ fn score_window(
     options: &CheckOptions,
 ) -> Option<Scored> {
     let w = options.window;
-    let cells = || {
-        driven
-            .plan
-            .cells
-            .iter()
-            .chain(&driven.demonstration_cells)
-    };
+    let cells = || driven.plan.cells.iter().chain(&driven.demonstration_cells);
     let (r_lo, r_hi) = (cells().map(|c| c.0).min()?, cells().map(|c| c.0).max()?);
     let (c_lo, c_hi) = (cells().map(|c| c.1).min()?, cells().map(|c| c.1).max()?);
     if r_hi - r_lo >= w || c_hi - c_lo >= w {
@@ -193,11 +187,18 @@ fn score_window(
         return None;
     }
     // Centred on the segment, moved inside the world where it would stick out.
-    let r0 = ((r_lo + r_hi) / 2).saturating_sub(w / 2).min(features.rows - w);
-    let c0 = ((c_lo + c_hi) / 2).saturating_sub(w / 2).min(features.cols - w);
+    let r0 = ((r_lo + r_hi) / 2)
+        .saturating_sub(w / 2)
+        .min(features.rows - w);
+    let c0 = ((c_lo + c_hi) / 2)
+        .saturating_sub(w / 2)
+        .min(features.cols - w);
     let shape = GridShape::new(w, w);
     let local = |cells: &[(usize, usize)]| {
-        let cells: Vec<Cell> = cells.iter().map(|&(r, c)| Cell::new(r - r0, c - c0)).collect();
+        let cells: Vec<Cell> = cells
+            .iter()
+            .map(|&(r, c)| Cell::new(r - r0, c - c0))
+            .collect();
         // The goal is absorbing: a path through its last cell before the end cannot be scored.
         let last = *cells.last()?;
         if cells[..cells.len() - 1].contains(&last) {
@@ -211,7 +212,11 @@ fn score_window(
     let demo = local(&driven.demonstration_cells);
     let (planned, demo) = (planned?, demo?);
     let hidden = (r0..r0 + w)
-        .flat_map(|r| cost[r * features.cols + c0..r * features.cols + c0 + w].iter().copied())
+        .flat_map(|r| {
+            cost[r * features.cols + c0..r * features.cols + c0 + w]
+                .iter()
+                .copied()
+        })
         .collect();
     Some(Scored {
         hidden,
@@ -233,7 +238,8 @@ mod tests {
     /// and the oracle never explains them worse than the constant (it falls back to it).
     #[test]
     fn the_hidden_cost_explains_the_plans() {
-        let text = SMALL_TEST_CONFIG.replace("trajectories_per_log = 2", "trajectories_per_log = 4");
+        let text =
+            SMALL_TEST_CONFIG.replace("trajectories_per_log = 2", "trajectories_per_log = 4");
         let config = SimConfig::parse(&text, "t.toml").unwrap();
         let options = CheckOptions {
             discount: 0.99,
@@ -250,9 +256,15 @@ mod tests {
         };
         let check = check_drivers(&config, &options, &|| {}).unwrap();
         assert!(check.segments >= 3, "{check:?}");
-        assert!(check.planned.oracle.nll < check.planned.best_constant.nll, "{check:?}");
+        assert!(
+            check.planned.oracle.nll < check.planned.best_constant.nll,
+            "{check:?}"
+        );
         assert!(check.planned.oracle_margin > 0.05, "{check:?}");
-        assert!(check.driven.oracle.nll <= check.driven.best_constant.nll, "{check:?}");
+        assert!(
+            check.driven.oracle.nll <= check.driven.best_constant.nll,
+            "{check:?}"
+        );
         assert!(check.plan_deviation_m < 0.5, "{check:?}");
     }
 }

@@ -146,7 +146,10 @@ impl<'a> Session<'a> {
             .states
             .last()
             .expect("follow returns the start state at least");
-        self.state = State { t_s: t_end_s, ..end };
+        self.state = State {
+            t_s: t_end_s,
+            ..end
+        };
         if t_end_s > end.t_s {
             self.state.v_m_s = 0.0;
         }
@@ -185,7 +188,10 @@ fn dedup_cells(cells: impl Iterator<Item = (usize, usize)>) -> Vec<(usize, usize
             out.push(c);
         }
     }
-    thin_corners(&out).into_iter().map(|c| (c.row, c.col)).collect()
+    thin_corners(&out)
+        .into_iter()
+        .map(|c| (c.row, c.col))
+        .collect()
 }
 
 /// A traversable destination cell to start at, heading along a random direction.
