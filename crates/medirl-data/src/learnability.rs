@@ -49,12 +49,13 @@ pub struct Learnability {
 }
 
 /// The searches' settings: the evaluation's bracket, with tolerances (2 % of a cost, at
-/// most 40 NLL evaluations for the oracle's pair) that keep a look at a dataset to minutes.
+/// most 100 NLL evaluations for the oracle's pair) that keep a look at a dataset to a
+/// minute.
 pub fn search_options() -> SearchOptions {
     SearchOptions {
         log_tolerance: 0.02,
         log_tolerance_2d: 0.02,
-        max_evaluations_2d: 40,
+        max_evaluations_2d: 100,
         ..SearchOptions::default()
     }
 }
