@@ -270,7 +270,7 @@ fn simulate_log(
                     pose: est,
                 }]);
                 log.write(Channel::Tf, ns, ns, &tf).map_err(wrap_err)?;
-                let (speed, yaw_rate) = rates_at(&states, t_odom);
+                let (speed, yaw_rate) = rates_at(states, t_odom);
                 log.write(
                     Channel::Odom,
                     ns,

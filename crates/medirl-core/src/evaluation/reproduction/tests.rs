@@ -292,7 +292,7 @@ fn an_evaluation_report_reads_back_from_evaluates_json() {
 
 #[test]
 fn durations_read_as_seconds_minutes_or_hours() {
-    assert_eq!(duration(3.14), "3.1 s");
+    assert_eq!(duration(3.04), "3.0 s");
     assert_eq!(duration(312.4), "5 min 12 s");
     assert_eq!(duration(7260.0), "2 h 1 min");
 }
