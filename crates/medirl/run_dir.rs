@@ -64,11 +64,14 @@ impl RunDir {
 
     /// `log.jsonl` holding one line for each of `reports` (those of the checkpoint a run
     /// resumes from, so lines written after it are not repeated), open to append the next.
-    pub fn start_log(&self, reports: &[EpochReport]) -> Result<File> {
+    pub fn start_log(
+        &self,
+        reports: &[EpochReport],
+        line: impl Fn(&EpochReport) -> Result<String>,
+    ) -> Result<File> {
         let mut text = String::new();
         for report in reports {
-            text += &serde_json::to_string(report)?;
-            text.push('\n');
+            text += &line(report)?;
         }
         self.write(LOG, text.as_bytes())?;
         OpenOptions::new()

@@ -16,6 +16,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use medirl_core::baseline::Handcrafted;
+use medirl_core::evaluation::reference::{best_constant_of_split, SearchOptions};
 use medirl_core::evaluation::{
     evaluate, EvaluationData, EvaluationOptions, EvaluationReport, Learned, TruthView,
 };
@@ -509,6 +510,27 @@ fn train_on<B: TrainingBackend>(
         .train
         .split_validation(config.validation_percent, config.seed);
     let validation = (!validation.samples.is_empty()).then_some(validation);
+    // The validation NLL means something only beside what a constant cost achieves there.
+    let validation_constant = match &validation {
+        Some(v) => {
+            let search = SearchOptions {
+                log_tolerance: 0.02,
+                ..SearchOptions::default()
+            };
+            let c = best_constant_of_split(backend, v, config.discount, config.iterations, &search)
+                .map_err(|e| {
+                    anyhow::anyhow!("{name}: the validation split's best constant cost: {e}")
+                })?;
+            eprintln!(
+                "validation split: {} demonstrations; best constant cost {:.3}: NLL {:.3}",
+                v.samples.len(),
+                c.cost,
+                c.nll
+            );
+            Some(c)
+        }
+        None => None,
+    };
     let steps_per_epoch = train.samples.len().div_ceil(config.batch_size);
     let bar = ProgressBar::new((steps_per_epoch * config.epochs) as u64);
     bar.set_style(
@@ -516,7 +538,15 @@ fn train_on<B: TrainingBackend>(
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_position(trainer.steps());
-    let mut log = run.start_log(trainer.epoch_reports())?;
+    // One JSON line of RUN/log.jsonl: the epoch's report and the validation reference.
+    let log_line = |epoch: &EpochReport| -> Result<String> {
+        let mut line = serde_json::to_value(epoch)?;
+        if let (Some(c), Some(fields)) = (&validation_constant, line.as_object_mut()) {
+            fields.insert("validation_best_constant_nll".into(), c.nll.into());
+        }
+        Ok(serde_json::to_string(&line)? + "\n")
+    };
+    let mut log = run.start_log(trainer.epoch_reports(), log_line)?;
     let interrupt = Interrupt::arm()?;
     let mut last_validation = trainer
         .epoch_reports()
@@ -561,16 +591,18 @@ fn train_on<B: TrainingBackend>(
         if let Some(epoch) = &advanced.epoch {
             last_validation = epoch.validation_nll;
             bar.println(format!(
-                "epoch {}: loss {:.3}, validation NLL {}, {:.1} samples/s",
+                "epoch {}: loss {:.3}, validation NLL {}{}, {:.1} samples/s",
                 epoch.epoch,
                 epoch.loss,
                 epoch
                     .validation_nll
                     .map_or("–".to_string(), |v| format!("{v:.3}")),
+                validation_constant
+                    .as_ref()
+                    .map_or(String::new(), |c| format!(" (constant {:.3})", c.nll)),
                 epoch.samples_per_s
             ));
-            let line = serde_json::to_string(epoch)? + "\n";
-            log.write_all(line.as_bytes())
+            log.write_all(log_line(epoch)?.as_bytes())
                 .context("writing log.jsonl")?;
         }
         // After the epoch's report, so a checkpoint at an epoch's last step holds it.

@@ -225,6 +225,24 @@ pub fn best_constant_cost<B: Backend>(
     })
 }
 
+/// [`best_constant_cost`] of a split's demonstrations (a validation split, say) under
+/// `discount` and `iterations`, scored in chunks of 16 maps.
+pub fn best_constant_of_split<B: Backend>(
+    backend: &B,
+    split: &crate::train::Dataset,
+    discount: f64,
+    iterations: usize,
+    options: &SearchOptions,
+) -> Result<ConstantReference, ReferenceError> {
+    let demonstrations = split
+        .samples
+        .iter()
+        .map(|s| s.demonstration.clone())
+        .collect();
+    let held_out = HeldOut::new(split.shape, demonstrations, discount, iterations, 16)?;
+    best_constant_cost(backend, &held_out, options)
+}
+
 /// `H − min H` over a sample's finite cells, cells outside the world (non-finite) taking
 /// the highest: what [`oracle`] scales. None when no cell is finite.
 pub fn relative_hidden_cost(hidden: &[f32]) -> Option<Vec<f32>> {
