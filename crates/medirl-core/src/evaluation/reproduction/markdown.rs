@@ -257,8 +257,8 @@ fn collisions_note(out: &mut String, split: &SplitEvaluations) {
     let _ = writeln!(
         out,
         "\n{} demonstrations against {} artificial collision trajectories (each demonstration \
-         shifted by ±2 and ±4 cells along rows and columns, and the straight line to its \
-         goal, where they enter a cell the ground truth calls not traversable); a path is a \
+         shifted by ±2, ±4, ±6 and ±8 cells (0.5 to 2 m) along rows and columns, and the \
+         straight line to its goal, where they enter a cell the ground truth calls not traversable); a path is a \
          collision when its mean cost per cell passes the threshold, set at the highest \
          demonstration's.",
         r.demonstrations, r.collision_trajectories
