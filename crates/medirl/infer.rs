@@ -194,8 +194,8 @@ pub fn write_map_picture(
     width: usize,
     demonstration: Option<&[(usize, usize)]>,
 ) -> Result<()> {
-    // Small maps are hard to see one pixel per cell.
-    let factor = (256 / height.max(width)).clamp(1, 8);
+    // At least 4 pixels a cell (a 100 × 100 map is 400 px across), up to 8 for small maps.
+    let factor = (400 / height.max(width)).clamp(4, 8);
     let mut image = Image::from_field(map, height, width);
     if let Some(cells) = demonstration {
         image.draw_demonstration(cells);
