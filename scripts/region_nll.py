@@ -2,7 +2,7 @@
 """Where a cost map's NLL comes from: the held-out NLL with the cost around one point of
 every demonstration (its start, the middle of its path, its goal) made uninformative.
 
-usage: region_nll.py COST.npy TEST.npz [--radius 2,4,8]
+usage: region_nll.py COST.npy TEST.npz [--radius 2,4,8] [--constant C]
 
 COST.npy is `medirl infer --shard D/test.shard`'s cost.npy ([N][H][W]); TEST.npz is
 `medirl dataset export D --npz`'s test.npz (starts, goals, cells, cell_offsets). The MDP is
@@ -10,7 +10,10 @@ docs/mdp.md's (γ 0.99, K 150) in float64 PyTorch, the NLL the undiscounted
 −Σ log π(a_i|s_i) averaged over the demonstrations, so the first line printed is the
 NLL `medirl evaluate` reports for the same map. Each further line replaces the cost in the
 (2r+1)² box around the point with the sample's median cost more than 16 cells from the
-start, and prints the NLL that leaves. Needs torch and numpy.
+start, and prints the NLL that leaves. With `--constant C` (the split's best constant cost,
+from `medirl evaluate`'s summary.json), it also prints the NLL of the map that is C
+everywhere but keeps the learned cost in the box around the start: what the start's
+neighbourhood alone explains. Needs torch and numpy.
 """
 import argparse
 import os
@@ -56,6 +59,8 @@ def main():
     p.add_argument("cost")
     p.add_argument("test")
     p.add_argument("--radius", default="2,4,8")
+    p.add_argument("--constant", type=float)
+    p.add_argument("--only-constant", action="store_true", help="print only the --constant lines")
     args = p.parse_args()
     torch.set_num_threads(2)
     try:
@@ -75,7 +80,7 @@ def main():
         return np.maximum(abs(rows - point[0]), abs(cols - point[1])) <= r
 
     print(f"learned cost: NLL {mean_nll(cost, goals, paths):.3f} over {n} demonstrations")
-    points = {
+    points = {} if args.only_constant else {
         "start": lambda i: starts[i],
         "middle of the path": lambda i: paths[i][len(paths[i]) // 2],
         "goal": lambda i: goals[i],
@@ -87,6 +92,15 @@ def main():
                 far = ~box(starts[i], 16)
                 flat[i][box(point(i), r)] = np.median(cost[i][far])
             print(f"cost within {r} cells of the {name} flattened: NLL {mean_nll(flat, goals, paths):.3f}")
+    if args.constant is not None:
+        flat = np.full_like(cost, args.constant)
+        print(f"constant {args.constant}: NLL {mean_nll(flat, goals, paths):.3f}")
+        for r in radii:
+            kept = np.full_like(cost, args.constant)
+            for i in range(n):
+                m = box(starts[i], r)
+                kept[i][m] = cost[i][m]
+            print(f"constant {args.constant} but the learned cost within {r} cells of the start: NLL {mean_nll(kept, goals, paths):.3f}")
 
 
 if __name__ == "__main__":
