@@ -6,10 +6,8 @@
 
 use crate::config::SimConfig;
 use crate::drivers;
-use crate::driving::{self, Driven, Session};
-use crate::rng::mix;
+use crate::driving::{self, Driven, LogWorld};
 use crate::world::features::Features;
-use crate::world::generate::generate;
 use medirl_core::evaluation::reference::{
     best_constant_cost, oracle, ConstantReference, HeldOut, OracleReference, ReferenceError,
     SearchOptions,
@@ -82,24 +80,14 @@ pub fn check_drivers(
         .into_par_iter()
         .map(|k| {
             let style = &styles[k % styles.len()];
-            let log_seed = mix(config.seed ^ (k as u64).wrapping_mul(0x9e37_79b9));
-            let world = generate(&config.world, log_seed);
-            let features = Features::of(&world, config.world.cell_m);
-            let cost = drivers::cost_map(&features, style);
-            let mut session = Session::new(
-                &world,
-                &features,
-                &cost,
-                style,
-                config.recording.trajectory_length_m,
-                log_seed,
-            );
+            let log = LogWorld::new(config, style, k);
+            let mut session = log.session(config, style);
             let mut scored = Vec::new();
             let mut skipped = 0;
             for _ in 0..config.recording.trajectories_per_log {
                 let driven = session.next_segment();
                 let t_end = driven.states.last().map_or(0.0, |s| s.t_s);
-                match score_window(&features, &cost, &driven, options) {
+                match score_window(&log.features, &log.cost, &driven, options) {
                     Some(s) => scored.push(s),
                     None => skipped += 1,
                 }

@@ -3,10 +3,12 @@
 //! controller ([`vehicle::follow`]). The simulator records each segment; the drivers'
 //! check ([`crate::check`]) scores plans and drives without casting a ray.
 
+use crate::config::SimConfig;
 use crate::drivers::{self, DriverStyle, Plan};
-use crate::rng::{stream, uniform};
+use crate::rng::{mix, stream, uniform};
 use crate::vehicle::{self, State};
 use crate::world::features::Features;
+use crate::world::generate::generate;
 use crate::world::World;
 use medirl_core::grid::thin_corners;
 use medirl_core::Cell;
@@ -15,6 +17,44 @@ use rand_chacha::ChaCha8Rng;
 
 /// How far before a plan's goal the driver hands over to the next plan (m).
 pub const HANDOVER_M: f64 = 2.0;
+
+/// One log's world as `simulate` and `check-drivers` both build it: the log's seed, the
+/// generated world, its cell features and the driver's hidden cost. One place, so the
+/// check scores exactly the worlds the simulation drives.
+pub struct LogWorld {
+    pub seed: u64,
+    pub world: World,
+    pub features: Features,
+    pub cost: Vec<f32>,
+}
+
+impl LogWorld {
+    /// Log `index` of `config`, driven by `style`.
+    pub fn new(config: &SimConfig, style: &DriverStyle, index: usize) -> Self {
+        let seed = mix(config.seed ^ (index as u64).wrapping_mul(0x9e37_79b9));
+        let world = generate(&config.world, seed);
+        let features = Features::of(&world, config.world.cell_m);
+        let cost = drivers::cost_map(&features, style);
+        Self {
+            seed,
+            world,
+            features,
+            cost,
+        }
+    }
+
+    /// The log's driving session: `style` drives the config's demonstrations in turn.
+    pub fn session<'a>(&'a self, config: &SimConfig, style: &'a DriverStyle) -> Session<'a> {
+        Session::new(
+            &self.world,
+            &self.features,
+            &self.cost,
+            style,
+            config.recording.trajectory_length_m,
+            self.seed,
+        )
+    }
+}
 
 /// The length of `waypoints` that ends `before_m` short of its end (at least 2 points).
 fn handover_index(waypoints: &[[f64; 2]], before_m: f64) -> usize {

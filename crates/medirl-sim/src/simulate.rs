@@ -5,7 +5,7 @@
 
 use crate::config::SimConfig;
 use crate::drivers::{self, DriverStyle};
-use crate::driving::{self, Session};
+use crate::driving::{self, LogWorld};
 use crate::ground_truth::{Layout, MountTruth, SegmentTruth, WorldTruth};
 use crate::lidar::Lidar;
 use crate::log::{Channel, LogWriter};
@@ -17,7 +17,6 @@ use crate::ros::msgs::{self, Transform};
 use crate::scene::Scene;
 use crate::vehicle::{self, State, Track};
 use crate::world::features::Features;
-use crate::world::generate::generate;
 use medirl_core::picture::Image;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -133,11 +132,14 @@ fn simulate_log(
     out_dir: &Path,
     progress: &(dyn Fn() + Sync),
 ) -> Result<LogSummary, SimError> {
-    let log_seed = mix(config.seed ^ (log_index as u64).wrapping_mul(0x9e37_79b9));
-    let world = generate(&config.world, log_seed);
-    let features = Features::of(&world, config.world.cell_m);
-    let cost = drivers::cost_map(&features, style);
-    let scene = Scene::new(&world);
+    let log_world = LogWorld::new(config, style, log_index);
+    let (log_seed, world, features, cost) = (
+        log_world.seed,
+        &log_world.world,
+        &log_world.features,
+        &log_world.cost,
+    );
+    let scene = Scene::new(world);
     let file = format!("log-{log_index:04}.mcap");
     let path = out_dir.join(&file);
     let wrap_err = |source| SimError::Write {
@@ -165,8 +167,8 @@ fn simulate_log(
     let mut truth = WorldTruth::new(
         log_index,
         style,
-        &features,
-        &cost,
+        features,
+        cost,
         [world.width_m, world.height_m],
         Layout {
             paths: &world.paths,
@@ -190,15 +192,8 @@ fn simulate_log(
     .map_err(wrap_err)?;
     drop(truth);
 
-    let mut session = Session::new(
-        &world,
-        &features,
-        &cost,
-        style,
-        config.recording.trajectory_length_m,
-        log_seed,
-    );
-    let start_pose = vehicle::pose_on_ground(&world, &session.state());
+    let mut session = log_world.session(config, style);
+    let start_pose = vehicle::pose_on_ground(world, &session.state());
     let mut vo = VisualOdometry::new(log_seed, start_pose);
     let mut next_odom_s = 0.0;
     let mut driven_cells: Vec<(usize, usize)> = Vec::new();
@@ -224,7 +219,7 @@ fn simulate_log(
             t0_s: states[0].t_s,
             poses: states
                 .iter()
-                .map(|s| vehicle::pose_on_ground(&world, s))
+                .map(|s| vehicle::pose_on_ground(world, s))
                 .collect(),
         };
         let t_start = states[0].t_s;
@@ -315,10 +310,10 @@ fn simulate_log(
         flush(&mut log, &mut pending, u64::MAX).map_err(wrap_err)?;
         next_odom_s = t_odom;
 
-        deviation_sum_m += driving::deviation_sum_m(&features, &driven);
+        deviation_sum_m += driving::deviation_sum_m(features, &driven);
         driven_cells.extend_from_slice(&driven.demonstration_cells);
         let segment_mechanisms = mechanisms::count(
-            &features,
+            features,
             &driven.demonstration_cells,
             [states[0].x, states[0].y],
             &pedestrians_seen,
@@ -366,7 +361,7 @@ fn simulate_log(
     summary.plan_deviation_m =
         deviation_sum_m / summary.mechanisms.demonstration_cells.max(1) as f64;
     let picture = out_dir.join(format!("log-{log_index:04}.png"));
-    cost_picture(&features, &cost, &driven_cells)
+    cost_picture(features, cost, &driven_cells)
         .write_png(&picture)
         .map_err(|source| SimError::Picture {
             path: picture.clone(),
