@@ -8,6 +8,7 @@
 use crate::input_bail;
 use crate::input_error::{is_input, InputError};
 use crate::reproduce_plan::{backend_flags, mcap_files, Plan, StageKind};
+use crate::run_dir::write_whole;
 use crate::select::NetworkBackendArgs;
 use anyhow::{Context, Result};
 use clap::Args;
@@ -74,25 +75,12 @@ impl Ledger {
     fn write(&self, path: &Path) -> Result<()> {
         let mut text = serde_json::to_string_pretty(self)?;
         text.push('\n');
-        write_atomically(path, text.as_bytes())
+        write_whole(path, text.as_bytes())
     }
 
     pub fn get(&self, stage: &str) -> Option<&Finished> {
         self.finished.iter().find(|f| f.stage == stage)
     }
-}
-
-/// Writes `bytes` to `path` through a temporary sibling renamed into place, so a reader
-/// sees the old file or the new one, never half of one.
-pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let temporary = path.with_file_name(format!(".{name}.partial-{}", std::process::id()));
-    std::fs::write(&temporary, bytes)
-        .with_context(|| format!("writing {}", temporary.display()))?;
-    std::fs::rename(&temporary, path).with_context(|| format!("writing {}", path.display()))
 }
 
 /// Makes `out` ready: created when new, refused when it holds something else.
@@ -243,7 +231,7 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
         Ledger::default()
     };
     for c in &plan.configs {
-        write_atomically(&c.path, c.text.as_bytes())?;
+        write_whole(&c.path, c.text.as_bytes())?;
     }
     let why = select(&plan, &ledger);
     // A stage about to run again is no longer finished, whatever happens next.
@@ -309,10 +297,10 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
     }
     let reproduction = crate::reproduce_report::collect(&plan, &ledger, out, command)?;
     let report = out.join("report.md");
-    write_atomically(&report, reproduction.markdown().as_bytes())?;
+    write_whole(&report, reproduction.markdown().as_bytes())?;
     let mut summary = serde_json::to_string_pretty(&reproduction.summary())?;
     summary.push('\n');
-    write_atomically(&out.join("summary.json"), summary.as_bytes())?;
+    write_whole(&out.join("summary.json"), summary.as_bytes())?;
     println!(
         "report: {} (summary.json beside it), {} of stages",
         report.display(),
