@@ -7,6 +7,7 @@ use super::{
     PAPER_MISCALIBRATED_HANDCRAFTED, PAPER_MISCALIBRATED_MS_FCN,
 };
 use crate::evaluation::report::CostMapScores;
+use crate::metrics::COLLISION_SHIFTS;
 use std::fmt::Write;
 
 const NONE: &str = "—";
@@ -254,14 +255,21 @@ fn references_note(out: &mut String, split: &SplitEvaluations) {
 
 fn collisions_note(out: &mut String, split: &SplitEvaluations) {
     let r = split.references();
+    // The shifts the evaluation generates, named from the one list it uses.
+    let shifts: Vec<String> = COLLISION_SHIFTS
+        .iter()
+        .filter(|&&s| s > 0)
+        .map(|s| format!("±{s}"))
+        .collect();
     let _ = writeln!(
         out,
         "\n{} demonstrations against {} artificial collision trajectories (each demonstration \
-         shifted by ±2, ±4, ±6 and ±8 cells (0.5 to 2 m) along rows and columns, and the \
-         straight line to its goal, where they enter a cell the ground truth calls not traversable); a path is a \
-         collision when its mean cost per cell passes the threshold, set at the highest \
-         demonstration's.",
-        r.demonstrations, r.collision_trajectories
+         shifted by {} cells along rows and columns, and the straight line to its goal, where \
+         they enter a cell the ground truth calls not traversable); a path is a collision when \
+         its mean cost per cell passes the threshold, set at the highest demonstration's.",
+        r.demonstrations,
+        r.collision_trajectories,
+        shifts.join(", ")
     );
 }
 
