@@ -376,9 +376,9 @@ impl<B: TrainingBackend> Trainer<B> {
         dataset: &Dataset,
         batch: &[usize],
     ) -> Result<StepReport, TrainError> {
-        let symmetries = Dihedral::preserving(dataset.shape);
         let augment_rng = &mut self.progress.augment_rng;
         let transforms: Option<Vec<Dihedral>> = self.config.augment.then(|| {
+            let symmetries = Dihedral::preserving(dataset.shape);
             batch
                 .iter()
                 .map(|_| symmetries[augment_rng.random_range(0..symmetries.len())])
