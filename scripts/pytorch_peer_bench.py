@@ -49,23 +49,31 @@ def exists(h, w, dtype):
 
 
 @torch.no_grad()
+def soft_q(reward, goal, gamma, k):
+    """K sweeps of soft VI (docs/mdp.md): Q [B, 8, H, W], the moves that exist [8, H, W]
+    and the goal mask [B, H, W]; in the reward's dtype."""
+    b, h, w = reward.shape
+    valid = exists(h, w, reward.dtype) > 0
+    goal_mask = torch.zeros(b, h, w, dtype=torch.bool)
+    goal_mask[torch.arange(b), goal[:, 0], goal[:, 1]] = True
+    neg = torch.tensor(NEG, dtype=reward.dtype)
+    v = torch.full((b, h, w), NEG, dtype=reward.dtype)
+    v[goal_mask] = 0.0
+    step_reward = torch.stack([reward * l for l in LENGTHS], dim=1)
+    q = None
+    for _ in range(k):
+        q = torch.stack([shifted(v, dr, dc, NEG) for dr, dc in MOVES], dim=1) * gamma + step_reward
+        q = torch.where(valid[None], q, neg)
+        v = torch.logsumexp(q, dim=1)
+        v = torch.where(goal_mask, torch.zeros_like(v), v)
+    return q, valid, goal_mask
+
+
+@torch.no_grad()
 def soft_vi_and_visitation(reward, goal, start, gamma, k):
     """Policy by K sweeps of soft VI, then E[mu] by K forward steps (docs/mdp.md)."""
     b, h, w = reward.shape
-    valid = exists(h, w, reward.dtype) > 0  # [8, H, W]
-    goal_mask = torch.zeros(b, h, w, dtype=torch.bool)
-    goal_mask[torch.arange(b), goal[:, 0], goal[:, 1]] = True
-    v = torch.full((b, h, w), NEG)
-    v[goal_mask] = 0.0
-    step_reward = torch.stack([reward * l for l in LENGTHS], dim=1)  # [B, 8, H, W]
-    q = None
-    for _ in range(k):
-        q = torch.stack(
-            [shifted(v, dr, dc, NEG) for dr, dc in MOVES], dim=1
-        ) * gamma + step_reward
-        q = torch.where(valid[None], q, torch.tensor(NEG))
-        v = torch.logsumexp(q, dim=1)
-        v = torch.where(goal_mask, torch.zeros_like(v), v)
+    q, valid, goal_mask = soft_q(reward, goal, gamma, k)
     policy = torch.softmax(q, dim=1) * valid[None]
     policy = torch.where(goal_mask[:, None], torch.zeros_like(policy), policy)
     d = torch.zeros(b, h, w)

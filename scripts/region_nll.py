@@ -23,24 +23,11 @@ import numpy as np
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from pytorch_peer_bench import LENGTHS, MOVES, NEG, exists, shifted  # noqa: E402
+from pytorch_peer_bench import MOVES, soft_q  # noqa: E402
 
 
 def log_policy(reward, goal, k, gamma):
-    b, h, w = reward.shape
-    valid = exists(h, w, reward.dtype) > 0
-    goal_mask = torch.zeros(b, h, w, dtype=torch.bool)
-    goal_mask[torch.arange(b), goal[:, 0], goal[:, 1]] = True
-    v = torch.full((b, h, w), NEG, dtype=reward.dtype)
-    v[goal_mask] = 0.0
-    step_reward = torch.stack([reward * l for l in LENGTHS], dim=1)
-    q = None
-    for _ in range(k):
-        q = torch.stack([shifted(v, dr, dc, NEG) for dr, dc in MOVES], dim=1) * gamma + step_reward
-        q = torch.where(valid[None], q, torch.tensor(NEG, dtype=reward.dtype))
-        v = torch.logsumexp(q, dim=1)
-        v = torch.where(goal_mask, torch.zeros_like(v), v)
-    return torch.log_softmax(q, dim=1)
+    return torch.log_softmax(soft_q(reward, goal, gamma, k)[0], dim=1)
 
 
 def mean_nll(cost, goals, paths, k=150, gamma=0.99, chunk=16):
