@@ -84,9 +84,16 @@ fn close(a: &[f64], b: &[f64], tolerance: f64) -> bool {
     a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= tolerance)
 }
 
-/// `medirl map --at` with the same window (nothing after), then `infer --features`.
-fn reference_cost(dir: &Path, log: &Path, weights: &Path, at_s: f64) -> Vec<f32> {
-    let map = dir.join(format!("map-{at_s}"));
+/// `medirl map --at` with the same window (nothing after) and `map_flags`, then
+/// `infer --features`.
+fn reference_cost(
+    dir: &Path,
+    log: &Path,
+    weights: &Path,
+    at_s: f64,
+    map_flags: &[&str],
+) -> Vec<f32> {
+    let map = dir.join(format!("map-{at_s}-{}", map_flags.len()));
     ok(&medirl()
         .args([
             "map",
@@ -99,9 +106,10 @@ fn reference_cost(dir: &Path, log: &Path, weights: &Path, at_s: f64) -> Vec<f32>
         ])
         .args(["--rows", "40", "--cols", "30"])
         .args(["--window-before", "0.95", "--window-after", "0"])
+        .args(map_flags)
         .output()
         .unwrap());
-    let cost = dir.join(format!("cost-{at_s}"));
+    let cost = dir.join(format!("cost-{at_s}-{}", map_flags.len()));
     ok(&medirl()
         .args(["infer", "--weights", s(weights), "--features"])
         .arg(map.join("features.npy"))
@@ -212,7 +220,7 @@ fn the_cost_log_decodes_with_the_official_tooling_and_matches_infer_on_the_same_
             assert_eq!(highest, max_cost, "100 = the first map's highest cost");
         }
         if k == 2 || k == 6 {
-            let reference = reference_cost(dir.path(), &log, &w, k as f64);
+            let reference = reference_cost(dir.path(), &log, &w, k as f64, &[]);
             // The grids hold the map's rows last to first.
             for j in 0..ROWS {
                 let r = ROWS - 1 - j;
@@ -240,6 +248,65 @@ fn the_cost_log_decodes_with_the_official_tooling_and_matches_infer_on_the_same_
     let from_bag = dir.path().join("from_bag.mcap");
     ok(&infer_log(&bag, &w, &from_bag));
     assert_eq!(decode(&from_bag)["maps"], decoded["maps"]);
+}
+
+/// The rows of a decoded `foxglove.Grid`'s costs in the map's row order (the grid holds
+/// them last to first).
+fn map_rows(grid: &Value) -> Vec<f32> {
+    let cost: Vec<f32> = floats(&grid["cost"]).iter().map(|&c| c as f32).collect();
+    (0..ROWS)
+        .rev()
+        .flat_map(|j| cost[j * COLS..(j + 1) * COLS].to_vec())
+        .collect()
+}
+
+/// Weights trained with the mean-intensity channel get maps that hold it: the costs of
+/// `infer --log` match `map --intensity` + `infer --features`, and differ from the costs
+/// the same network gives when the channel is left at 0 (so the channel reaches it).
+#[test]
+fn weights_trained_with_intensity_get_maps_with_intensity() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("drive.mcap");
+    drive()
+        .write(&log, &CloudEncoding::Ros2(CloudLayout::default()))
+        .unwrap();
+    let w = untrained_weights(dir.path(), CHANNEL_NAMES.len() + 1);
+    let costs = dir.path().join("costs.mcap");
+    ok(&infer_log(&log, &w, &costs));
+    let decoded = decode(&costs);
+    let cost = map_rows(&decoded["maps"][2]["grid"]);
+    let reference = reference_cost(dir.path(), &log, &w, 2.0, &["--intensity"]);
+    for (i, (a, b)) in cost.iter().zip(&reference).enumerate() {
+        assert!(
+            (a - b).abs() <= 1e-6 * b.abs().max(1.0),
+            "cell {i}: {a} vs {b}"
+        );
+    }
+    // The same map with the intensity channel zeroed gives other costs.
+    let map = dir.path().join("map-2-1");
+    let (shape, mut features) = read_npy(&map.join("features.npy"));
+    assert_eq!(shape, vec![5, ROWS as u64, COLS as u64]);
+    let plane = ROWS * COLS;
+    assert!(
+        features[4 * plane..].contains(&100.0),
+        "the drive's intensity"
+    );
+    features[4 * plane..].fill(0.0);
+    let zeroed = dir.path().join("zeroed.npy");
+    cli_common::write_npy(&zeroed, &shape, &features);
+    let out = dir.path().join("zeroed-cost");
+    ok(&medirl()
+        .args(["infer", "--weights", s(&w), "--features", s(&zeroed)])
+        .args(["--out", s(&out), "--backend", "cpu"])
+        .output()
+        .unwrap());
+    let (_, without) = read_npy(&out.join("cost.npy"));
+    let differ = without
+        .iter()
+        .zip(&reference)
+        .filter(|(a, b)| a != b)
+        .count();
+    assert!(differ > plane / 10, "{differ} of {plane} cells differ");
 }
 
 /// `infer --log` on bad input: exit 2, one error line naming `names`, no output file.

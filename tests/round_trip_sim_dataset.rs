@@ -178,4 +178,58 @@ fn round_trip_simulator_to_logs_to_dataset() {
             "{name}"
         );
     }
+
+    // `--intensity` adds the simulator's intensities as a fifth channel and leaves the
+    // four geometric ones exactly as they were.
+    let with_intensity = dir.path().join("data-intensity");
+    let mut args = args.clone();
+    args[6] = with_intensity.as_ref();
+    args.push("--intensity".as_ref());
+    medirl(&args);
+    let (mut seen, mut seen_with_intensity) = (0usize, 0usize);
+    for shard in [TRAIN_SHARD, TEST_SHARD] {
+        let mut plain = ShardReader::open(&data.join(shard)).unwrap();
+        let mut extended = ShardReader::open(&with_intensity.join(shard)).unwrap();
+        let h = extended.header.clone();
+        assert_eq!(
+            h.channel_names,
+            [
+                "mean_height",
+                "height_variance",
+                "visibility",
+                "point_count",
+                "mean_intensity"
+            ]
+        );
+        assert_eq!(extended.len(), plain.len());
+        let n = h.rows * h.cols;
+        for i in 0..plain.len() {
+            let (a, b) = (plain.get(i).unwrap(), extended.get(i).unwrap());
+            assert_eq!(a.features[..], b.features[..4 * n], "sample {i}");
+            for (cell, &v) in b.features[4 * n..].iter().enumerate() {
+                assert!((0.0..=255.0).contains(&v), "sample {i} cell {cell}: {v}");
+                if b.features[2 * n + cell] > 0.0 {
+                    seen += 1;
+                    seen_with_intensity += usize::from(v > 0.0);
+                } else {
+                    assert_eq!(v, 0.0, "unseen cell {cell} of sample {i}");
+                }
+            }
+        }
+    }
+    // Every simulated return carries an intensity of at least 255 · 0.12 · 0.35 ≈ 11
+    // (dark asphalt at grazing incidence) less a few counts of noise.
+    assert!(
+        seen_with_intensity as f64 >= 0.99 * seen as f64,
+        "{seen_with_intensity} of {seen} seen cells have an intensity"
+    );
+    let inspected = medirl(&[
+        "dataset".as_ref(),
+        "inspect".as_ref(),
+        with_intensity.as_ref(),
+        "--json".as_ref(),
+    ]);
+    let report: serde_json::Value = serde_json::from_str(&inspected).unwrap();
+    let auc = &report["learnability"]["channel_auc"];
+    assert!(auc.to_string().contains("mean_intensity"), "{auc}");
 }

@@ -143,9 +143,19 @@ pub struct MapArgs {
     /// ... and from this long after (s).
     #[arg(long, default_value_t = 1.0)]
     window_after: f64,
+    /// Add a fifth channel, `mean_intensity`: the mean intensity of each cell's returns, as
+    /// the clouds' `intensity` field gives it (off by default: the paper's maps are geometry
+    /// only; clouds without the field leave it 0).
+    #[arg(long)]
+    intensity: bool,
 }
 
 impl GridArgs {
+    /// `--cell-size` (m).
+    pub fn cell_size_m(&self) -> f64 {
+        self.cell_size
+    }
+
     pub fn map_config(&self) -> anyhow::Result<MapConfig> {
         let (rows, cols) = (self.rows as usize, self.cols as usize);
         let ego_row = self.ego_row.unwrap_or(rows * 3 / 4);
@@ -173,7 +183,8 @@ impl GridArgs {
 
 impl MapArgs {
     pub fn sample_config(&self) -> anyhow::Result<SampleConfig> {
-        let map = self.grid.map_config()?;
+        let mut map = self.grid.map_config()?;
+        map.intensity = self.intensity;
         for (flag, v) in [
             ("--window-before", self.window_before),
             ("--window-after", self.window_after),

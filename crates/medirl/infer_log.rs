@@ -16,7 +16,7 @@ use medirl_data::cost_log::{CostLogError, CostLogWriter, CostMap, Frames};
 use medirl_data::dataset::check_scans_placeable;
 use medirl_data::log::Log;
 use medirl_data::online_map::{for_each_online_map, OnlineMapConfig, OnlineMapError};
-use medirl_data::static_map::CHANNEL_NAMES;
+use medirl_data::static_map::{CHANNEL_NAMES, INTENSITY_CHANNEL};
 use medirl_data::survey::survey;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -42,6 +42,13 @@ pub struct LogInferArgs {
     grid: GridArgs,
 }
 
+impl LogInferArgs {
+    /// The static-map geometry flags (`--rows`, `--cols`, `--cell-size`, …).
+    pub fn grid(&self) -> &GridArgs {
+        &self.grid
+    }
+}
+
 /// Where `infer --log` reads and writes.
 pub struct LogInferPaths<'a> {
     pub log: &'a Path,
@@ -50,30 +57,42 @@ pub struct LogInferPaths<'a> {
     pub force: bool,
 }
 
+/// Whether the weights were trained with the mean-intensity channel: their standardisation
+/// names it, or (without one) the network takes one channel more than the geometric four.
+fn trained_with_intensity<B: LayerBackend>(
+    network: &Network<B>,
+    standardisation: Option<&Standardisation>,
+) -> bool {
+    match standardisation.filter(|s| !s.channels.is_empty()) {
+        Some(s) => s.channels.iter().any(|c| c == INTENSITY_CHANNEL),
+        None => network.architecture().input_channels == CHANNEL_NAMES.len() + 1,
+    }
+}
+
 /// Refuses weights that cannot take the maps a log gives: other channels than a static
-/// map's, or a grid smaller than the network's convolutions.
+/// map's (`channels`), or a grid smaller than the network's convolutions.
 fn check_network_fits<B: LayerBackend>(
     network: &Network<B>,
     standardisation: Option<&Standardisation>,
     weights: &Path,
-    rows: usize,
-    cols: usize,
+    channels: &[&str],
+    (rows, cols): (usize, usize),
 ) -> Result<()> {
     let name = weights.display();
     let arch = network.architecture();
-    if arch.input_channels != CHANNEL_NAMES.len() {
+    if arch.input_channels != channels.len() {
         input_bail!(
             "{name}: the network (architecture {:?}) takes {} input channels; maps from a log \
-             have the {} of {CHANNEL_NAMES:?}",
+             have the {} of {channels:?}",
             arch.name,
             arch.input_channels,
-            CHANNEL_NAMES.len()
+            channels.len()
         );
     }
     if let Some(s) = standardisation.filter(|s| !s.channels.is_empty()) {
-        if s.channels != CHANNEL_NAMES {
+        if s.channels != channels {
             input_bail!(
-                "{name}: trained on channels {:?}; maps from a log have {CHANNEL_NAMES:?}",
+                "{name}: trained on channels {:?}; maps from a log have {channels:?}",
                 s.channels
             );
         }
@@ -115,9 +134,18 @@ pub fn infer_log<B: LayerBackend<Scalar = f32> + Backend>(
     {
         input_bail!("--occupancy-max-cost {c}: must be a positive cost");
     }
-    let map = args.grid.map_config()?;
+    let mut map = args.grid.map_config()?;
+    // The maps hold the channels the weights were trained on.
+    map.intensity = trained_with_intensity(network, standardisation);
     let (rows, cols) = (map.rows, map.cols);
-    check_network_fits(network, standardisation, paths.weights, rows, cols)?;
+    let channels = map.channel_names();
+    check_network_fits(
+        network,
+        standardisation,
+        paths.weights,
+        &channels,
+        (rows, cols),
+    )?;
     let selection = args.input.selection();
     let log = Log::open(paths.log).map_err(user_error)?;
     let mut found = survey(&log, &selection).map_err(user_error)?;
@@ -160,7 +188,7 @@ pub fn infer_log<B: LayerBackend<Scalar = f32> + Backend>(
     );
     let started = Instant::now();
     let mut warnings = found.warnings.clone();
-    let shape = Shape4::new(1, CHANNEL_NAMES.len(), rows, cols);
+    let shape = Shape4::new(1, channels.len(), rows, cols);
     let counts = for_each_online_map(&log, &found, &selection, &config, &mut warnings, |m| {
         let mut features = m.map.channels;
         if let Some(s) = standardisation {

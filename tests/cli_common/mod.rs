@@ -48,8 +48,14 @@ pub fn untrained_weights(dir: &Path, input_channels: usize) -> std::path::PathBu
     let cpu = medirl_core::CpuBackend::new();
     let arch = Architecture::preset("fcn", input_channels).unwrap();
     let net = Network::initialise(&cpu, arch, 11).unwrap();
+    // The static map's channels, the optional mean intensity fifth.
+    let names = medirl_data::static_map::MapConfig {
+        intensity: true,
+        ..Default::default()
+    }
+    .channel_names();
     let standardisation = Standardisation {
-        channels: medirl_data::static_map::CHANNEL_NAMES[..input_channels]
+        channels: names[..input_channels]
             .iter()
             .map(|c| c.to_string())
             .collect(),

@@ -9,7 +9,6 @@ use crate::sample::{build_samples, SampleConfig, SampleCounts};
 use crate::scan::Warnings;
 use crate::shard::{ShardError, ShardHeader, ShardReader, ShardSample, ShardWriter};
 use crate::split::is_test_sample;
-use crate::static_map::CHANNEL_NAMES;
 use crate::survey::{survey, Survey, TopicSelection};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -238,7 +237,7 @@ pub fn build_dataset(
         rows: map.rows,
         cols: map.cols,
         cell_size_m: map.cell_size_m as f32,
-        channel_names: CHANNEL_NAMES.iter().map(|s| s.to_string()).collect(),
+        channel_names: map.channel_names().iter().map(|s| s.to_string()).collect(),
     };
     let mut train = ShardWriter::create(&out_dir.join(TRAIN_SHARD), header.clone())?;
     let mut test = ShardWriter::create(&out_dir.join(TEST_SHARD), header)?;
@@ -349,7 +348,7 @@ pub fn build_dataset(
         rows: map.rows,
         cols: map.cols,
         cell_size_m: map.cell_size_m,
-        channels: CHANNEL_NAMES.iter().map(|s| s.to_string()).collect(),
+        channels: map.channel_names().iter().map(|s| s.to_string()).collect(),
         sample_config: config.sample.clone(),
         logs: reports,
     };

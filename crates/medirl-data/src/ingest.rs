@@ -5,7 +5,7 @@
 use crate::error::LogError;
 use crate::log::Log;
 use crate::pose::Transform;
-use crate::scan::{Extrinsics, Placer, Warnings};
+use crate::scan::{Extrinsics, Placer, Returns, Warnings};
 use crate::static_map::{MapConfig, StaticMapBuilder};
 use crate::testlog::{CloudLayout, SyntheticDrive, TestLogWriter};
 use serde::Serialize;
@@ -97,7 +97,7 @@ pub fn measure(
     };
     let mut warnings = Warnings::default();
     let mut builder = StaticMapBuilder::new(config.clone());
-    let mut placed = Vec::new();
+    let mut placed = Returns::default();
     let mut maps = 0u64;
     let start = Instant::now();
     log.for_each_cloud(
@@ -106,7 +106,7 @@ pub fn measure(
             let placed_ok =
                 placer.place(&m.cloud, &Transform::IDENTITY, &mut placed, &mut warnings);
             if let Ok(Some(origin)) = placed_ok {
-                builder.add_scan(origin, &placed);
+                builder.add_returns(origin, &placed);
             }
             if builder.scans() >= scans_per_map.max(1) {
                 std::hint::black_box(builder.finish());

@@ -12,7 +12,7 @@
 use crate::error::LogError;
 use crate::log::{CloudMessage, Log};
 use crate::pose::Transform;
-use crate::scan::{PlaceError, Placer, Warnings};
+use crate::scan::{PlaceError, Placer, Returns, Warnings};
 use crate::static_map::{MapConfig, StaticMap, StaticMapBuilder};
 use crate::survey::{Survey, TopicSelection};
 use std::collections::{HashMap, VecDeque};
@@ -84,7 +84,7 @@ pub fn for_each_online_map<E>(
     let mut first_tick: Option<i64> = None;
     let mut next_tick = i64::MIN;
     let mut newest = i64::MIN;
-    let mut points = Vec::new();
+    let mut points = Returns::default();
     let mut failed: Option<E> = None;
     let read = log.for_each_cloud(
         |topic, _| selection.reads_cloud(topic),
@@ -123,7 +123,7 @@ pub fn for_each_online_map<E>(
                     continue;
                 }
                 match placer.place(&c.cloud, &map_from_world, &mut points, warnings) {
-                    Ok(Some(origin)) => builder.add_scan(origin, &points),
+                    Ok(Some(origin)) => builder.add_returns(origin, &points),
                     Ok(None) => {}
                     Err(PlaceError::MissingExtrinsics(frame)) => {
                         return Err(LogError::MissingExtrinsics {

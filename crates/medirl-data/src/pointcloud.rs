@@ -96,19 +96,23 @@ pub struct PointField {
     pub datatype: NumericType,
 }
 
-/// Where x, y, z and the optional per-point time sit inside each point.
+/// Where x, y, z and the optional per-point time and intensity sit inside each point.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PointLayout {
     x: PointField,
     y: PointField,
     z: PointField,
     time: Option<PointField>,
+    intensity: Option<PointField>,
     point_step: usize,
     big_endian: bool,
 }
 
 /// Names a per-point time field may have (Velodyne/ROS `time`, Ouster `t`, Hesai `timestamp`).
 const TIME_FIELDS: [&str; 4] = ["time", "t", "timestamp", "time_stamp"];
+
+/// Names the return strength may have (Velodyne, Hesai, PCL `intensity`; Livox `reflectivity`).
+const INTENSITY_FIELDS: [&str; 2] = ["intensity", "reflectivity"];
 
 impl PointLayout {
     /// Builds the layout from a message's fields; x, y and z are required.
@@ -142,11 +146,17 @@ impl PointLayout {
                 fields_end,
             });
         }
+        // Intensity is optional: one that does not fit inside the point is not read.
+        let intensity = INTENSITY_FIELDS
+            .iter()
+            .find_map(|&n| fields.iter().find(|f| f.name == n).cloned())
+            .filter(|f| f.offset + f.datatype.size() <= point_step);
         Ok(Self {
             x,
             y,
             z,
             time,
+            intensity,
             point_step,
             big_endian,
         })
@@ -163,6 +173,9 @@ pub struct Cloud {
     pub points: Vec<[f32; 4]>,
     /// Points skipped because a coordinate was NaN or infinite (organised clouds pad with NaN).
     pub non_finite: u64,
+    /// Each point's return strength (the message's `intensity` field, in its own units;
+    /// a non-finite value reads as 0), or empty when the cloud has no such field.
+    pub intensity: Vec<f32>,
 }
 
 /// Reads every point of `data` laid out by `layout` into `cloud`, skipping non-finite ones.
@@ -181,6 +194,9 @@ fn decode_points(
     check_point_data(data.len(), rows, columns, row_step, layout.point_step)?;
     let stamp_s = cloud.stamp_ns as f64 * 1e-9;
     cloud.points.reserve(rows * columns);
+    if layout.intensity.is_some() {
+        cloud.intensity.reserve(rows * columns);
+    }
     let be = layout.big_endian;
     let f32_le = |f: &PointField| (f.datatype == NumericType::F32 && !be).then_some(f.offset);
     // The common case (little-endian f32 coordinates) reads them without the type switch.
@@ -214,6 +230,10 @@ fn decode_points(
             cloud
                 .points
                 .push([x as f32, y as f32, z as f32, offset_s as f32]);
+            if let Some(f) = &layout.intensity {
+                let v = f.datatype.read(&point[f.offset..], be) as f32;
+                cloud.intensity.push(if v.is_finite() { v } else { 0.0 });
+            }
         }
     }
     Ok(())
@@ -515,6 +535,10 @@ mod tests {
                 None => assert!(r[0].is_nan(), "organised padding is NaN"),
             }
         }
+        // The decoder keeps each finite point's intensity beside it (organised padding skipped).
+        let decoded = decode_point_cloud2(&message).unwrap();
+        assert_eq!(decoded.points.len(), 45);
+        assert_eq!(decoded.intensity, vec![100.0; 45]);
         let mut no_step = cloud.clone();
         no_step.point_step = 0;
         assert!(matches!(
@@ -568,6 +592,38 @@ mod tests {
         let mut cloud = Cloud::default();
         decode_points(&layout, &[], 5, 0, 1000, &mut cloud).unwrap();
         assert!(cloud.points.is_empty());
+    }
+
+    #[test]
+    fn intensity_is_read_when_declared_and_fits_and_left_empty_otherwise() {
+        let mut fields = vec![
+            field("x", 0, NumericType::F32),
+            field("y", 4, NumericType::F32),
+            field("z", 8, NumericType::F32),
+            field("intensity", 12, NumericType::U8),
+        ];
+        let mut data = Vec::new();
+        for (i, v) in [(1.0f32, 7u8), (f32::NAN, 9), (2.0, 200)] {
+            for c in [i, 0.0, 0.0] {
+                data.extend_from_slice(&c.to_le_bytes());
+            }
+            data.push(v);
+        }
+        let decode = |fields: &[PointField], step: usize| {
+            let layout = PointLayout::new(fields, step, false).unwrap();
+            let mut cloud = Cloud::default();
+            decode_points(&layout, &data, 1, 3, 13 * 3, &mut cloud).unwrap();
+            cloud
+        };
+        let cloud = decode(&fields, 13);
+        assert_eq!(cloud.points.len(), 2, "the NaN point is skipped");
+        assert_eq!(cloud.intensity, vec![7.0, 200.0]);
+        // Beyond the point step (a malformed field table): not read, the points still are.
+        fields[3].offset = 13;
+        let cloud = decode(&fields, 13);
+        assert_eq!((cloud.points.len(), cloud.intensity.len()), (2, 0));
+        fields.pop();
+        assert!(decode(&fields, 13).intensity.is_empty());
     }
 
     #[test]

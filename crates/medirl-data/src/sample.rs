@@ -6,7 +6,7 @@ use crate::demonstration::{demonstration_at, DemoConfig, DemoSkip};
 use crate::error::LogError;
 use crate::log::Log;
 use crate::pose::Transform;
-use crate::scan::{PlaceError, Placer, Warnings};
+use crate::scan::{PlaceError, Placer, Returns, Warnings};
 use crate::static_map::{MapConfig, StaticMap, StaticMapBuilder};
 use crate::survey::{Survey, TopicSelection};
 use medirl_core::Demonstration;
@@ -194,7 +194,7 @@ fn stream_windows(
         ego_box: config.map.ego_box,
     };
     let mut last_stamp: HashMap<String, i64> = HashMap::new();
-    let mut points = Vec::new();
+    let mut points = Returns::default();
     let wanted = |topic: &str, log_time_ns: u64| {
         let t = log_time_ns as i64;
         let first_not_ended = spans.partition_point(|&(_, hi)| hi < t);
@@ -232,7 +232,7 @@ fn stream_windows(
             match placer.place(&cloud, &window.map_from_world, &mut points, warnings) {
                 Ok(Some(origin)) => {
                     if let Some(builder) = &mut window.builder {
-                        builder.add_scan(origin, &points);
+                        builder.add_returns(origin, &points);
                     }
                 }
                 Ok(None) => {}

@@ -110,6 +110,14 @@ pub struct Placer<'a> {
     pub ego_box: Option<EgoBox>,
 }
 
+/// One cloud's returns in a map frame, with their intensities when the cloud has them
+/// (`intensity` is then as long as `points`, else empty). Reused from cloud to cloud.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Returns {
+    pub points: Vec<[f64; 3]>,
+    pub intensity: Vec<f32>,
+}
+
 /// Sub-intervals a scan's sweep is split into for deskewing: at 10 Hz, 1/32 of a sweep
 /// is 3 ms, a few centimetres at walking-path speeds.
 const DESKEW_STEPS: usize = 16;
@@ -123,16 +131,18 @@ impl Placer<'_> {
         }
     }
 
-    /// Writes the cloud's returns in the map frame into `out` and returns the sensor origin
-    /// (at the middle of the sweep); `Ok(None)` when the cloud has no pose.
+    /// Writes the cloud's returns in the map frame (and their intensities) into `out` and
+    /// returns the sensor origin (at the middle of the sweep); `Ok(None)` when the cloud has
+    /// no pose.
     pub fn place(
         &self,
         cloud: &Cloud,
         map_from_world: &Transform,
-        out: &mut Vec<[f64; 3]>,
+        out: &mut Returns,
         warnings: &mut Warnings,
     ) -> Result<Option<[f64; 3]>, PlaceError> {
-        out.clear();
+        out.points.clear();
+        out.intensity.clear();
         let vehicle_from_sensor = match self.extrinsics.lookup(&cloud.frame_id) {
             Some(t) => t,
             None if self.trajectory.is_some() => {
@@ -169,8 +179,9 @@ impl Placer<'_> {
             ));
         }
         let vehicle_from_sensor = Affine::from(&vehicle_from_sensor);
-        out.reserve(cloud.points.len());
-        for p in &cloud.points {
+        out.points.reserve(cloud.points.len());
+        let intensity = (cloud.intensity.len() == cloud.points.len()).then_some(&cloud.intensity);
+        for (i, p) in cloud.points.iter().enumerate() {
             let sensor = [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])];
             if let Some(ego) = &self.ego_box {
                 let v = vehicle_from_sensor.apply(sensor);
@@ -185,7 +196,10 @@ impl Placer<'_> {
                 let f = f64::from(p[3] - min_offset) / span_s;
                 ((f * steps as f64) as usize).min(steps - 1)
             };
-            out.push(map_from_sensor[step].apply(sensor));
+            out.points.push(map_from_sensor[step].apply(sensor));
+            if let Some(intensity) = intensity {
+                out.intensity.push(intensity[i]);
+            }
         }
         Ok(Some(map_from_sensor[steps / 2].translation))
     }
@@ -236,14 +250,44 @@ mod tests {
             stamp_ns: 0,
             frame_id: "lidar".into(),
             points: vec![[0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]],
-            non_finite: 0,
+            ..Cloud::default()
         };
-        let mut out = Vec::new();
+        let mut out = Returns::default();
         let mut w = Warnings::default();
         placer
             .place(&cloud, &Transform::IDENTITY, &mut out, &mut w)
             .unwrap();
         // Within one deskew step (1/16 s at 10 m/s).
-        assert!(out[0][0] < 0.7 && out[1][0] > 9.3, "{out:?}");
+        let p = &out.points;
+        assert!(p[0][0] < 0.7 && p[1][0] > 9.3, "{p:?}");
+        assert!(out.intensity.is_empty(), "the cloud has no intensity");
+    }
+
+    #[test]
+    fn intensities_stay_with_their_points_when_ego_returns_are_dropped() {
+        let extrinsics = Extrinsics::new("base_link");
+        let placer = Placer {
+            trajectory: None,
+            extrinsics: &extrinsics,
+            ego_box: Some(EgoBox::CART),
+        };
+        let cloud = Cloud {
+            frame_id: "base_link".into(),
+            points: vec![
+                [5.0, 0.0, 0.0, 0.0],
+                [0.5, 0.0, 0.0, 0.0],
+                [0.0, 4.0, 1.0, 0.0],
+            ],
+            intensity: vec![10.0, 20.0, 30.0],
+            ..Cloud::default()
+        };
+        let mut out = Returns::default();
+        let mut w = Warnings::default();
+        placer
+            .place(&cloud, &Transform::IDENTITY, &mut out, &mut w)
+            .unwrap();
+        assert_eq!(out.points, vec![[5.0, 0.0, 0.0], [0.0, 4.0, 1.0]]);
+        assert_eq!(out.intensity, vec![10.0, 30.0]);
+        assert_eq!(w.ego_points, 1);
     }
 }

@@ -1,5 +1,6 @@
 //! Static maps: returns in the ego-aligned map frame accumulated into an H×W ground grid
-//! (default 100 × 100 at 0.25 m): mean height, height variance, visibility, point count.
+//! (default 100 × 100 at 0.25 m): mean height, height variance, visibility, point count,
+//! and optionally mean intensity ([`MapConfig::intensity`]).
 //!
 //! Statistics are kept per voxel (cell × height slice) so that dynamic obstacles can be
 //! removed afterwards: a voxel that a *later* scan's ray passed through, and that no scan
@@ -7,15 +8,20 @@
 //! within `ground_clearance_m` of the cell's lowest return, where grazing rays would
 //! otherwise erase the ground.
 
+use crate::scan::Returns;
 use serde::{Deserialize, Serialize};
 
-/// The feature channels of a static map, in storage order.
+/// The feature channels every static map has, in storage order.
 pub const CHANNEL_NAMES: [&str; 4] = [
     "mean_height",
     "height_variance",
     "visibility",
     "point_count",
 ];
+
+/// The optional fifth channel: the mean intensity of a cell's returns, in the clouds' own
+/// units (0–255 for Velodyne and the simulator), 0 where no return carried an intensity.
+pub const INTENSITY_CHANNEL: &str = "mean_intensity";
 
 /// A box in the vehicle (base) frame whose returns are the vehicle itself and are dropped.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -64,6 +70,10 @@ pub struct MapConfig {
     /// never removed as dynamic: rays graze the ground, so passing over it says nothing, and a
     /// lidar's rings move with the vehicle, so later scans rarely hit the same ground.
     pub ground_clearance_m: f64,
+    /// Add the [`INTENSITY_CHANNEL`] after the four geometric ones (off by default, as in
+    /// the paper, whose maps hold geometry only).
+    #[serde(default)]
+    pub intensity: bool,
 }
 
 impl Default for MapConfig {
@@ -80,11 +90,21 @@ impl Default for MapConfig {
             z_max_m: 4.0,
             voxel_height_m: 0.25,
             ground_clearance_m: 0.3,
+            intensity: false,
         }
     }
 }
 
 impl MapConfig {
+    /// The channels this configuration's maps hold, in storage order.
+    pub fn channel_names(&self) -> Vec<&'static str> {
+        let mut names = CHANNEL_NAMES.to_vec();
+        if self.intensity {
+            names.push(INTENSITY_CHANNEL);
+        }
+        names
+    }
+
     /// The cell `(row, col)` holding map-frame point `(x, y)` (x forward, y left), if any.
     pub fn cell_of(&self, x: f64, y: f64) -> Option<(usize, usize)> {
         let row = (self.ego_row as f64 + 0.5 - x / self.cell_size_m).floor();
@@ -108,7 +128,8 @@ impl MapConfig {
     }
 }
 
-/// A finished static map: `channels` holds `[CHANNEL_NAMES.len()][rows][cols]` row-major.
+/// A finished static map: `channels` holds `[channel][rows][cols]` row-major, the channels
+/// of [`MapConfig::channel_names`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct StaticMap {
     pub rows: usize,
@@ -133,6 +154,13 @@ struct VoxelStats {
     count: u32,
     sum_z: f64,
     sum_z2: f64,
+}
+
+/// Intensity sums per voxel, kept apart so that maps without the channel do not carry them.
+#[derive(Clone, Copy, Default)]
+struct IntensityStats {
+    count: u32,
+    sum: f64,
 }
 
 /// The cell and slice arithmetic of [`MapConfig`] with its divisions done once, for the
@@ -183,6 +211,8 @@ pub struct StaticMapBuilder {
     indexer: VoxelIndexer,
     slices: usize,
     voxels: Vec<VoxelStats>,
+    /// Per voxel when [`MapConfig::intensity`] is on, else empty.
+    intensity: Vec<IntensityStats>,
     /// 1-based index of the last scan that hit / saw through each voxel (0 = never).
     last_hit: Vec<u32>,
     last_free: Vec<u32>,
@@ -197,11 +227,13 @@ impl StaticMapBuilder {
         let slices = config.slices();
         let n = config.rows * config.cols * slices;
         let with_rays = if config.dynamic_removal { n } else { 0 };
+        let with_intensity = if config.intensity { n } else { 0 };
         Self {
             indexer: VoxelIndexer::new(&config),
             config,
             slices,
             voxels: vec![VoxelStats::default(); n],
+            intensity: vec![IntensityStats::default(); with_intensity],
             last_hit: vec![0; with_rays],
             last_free: vec![0; with_rays],
             lowest_z: vec![f32::INFINITY; with_rays / slices],
@@ -227,9 +259,28 @@ impl StaticMapBuilder {
     /// Adds one scan: returns in the map frame and the sensor origin they were seen from.
     /// Scans must come in time order, since "later" decides what is dynamic.
     pub fn add_scan(&mut self, origin: [f64; 3], points: &[[f64; 3]]) {
+        self.add_scan_with_intensity(origin, points, &[]);
+    }
+
+    /// [`StaticMapBuilder::add_scan`] for placed returns, with their intensities if any.
+    pub fn add_returns(&mut self, origin: [f64; 3], returns: &Returns) {
+        self.add_scan_with_intensity(origin, &returns.points, &returns.intensity);
+    }
+
+    /// [`StaticMapBuilder::add_scan`] with each return's intensity (`intensity` as long as
+    /// `points`; empty when the scan has none, and then it adds nothing to the intensity
+    /// channel).
+    pub fn add_scan_with_intensity(
+        &mut self,
+        origin: [f64; 3],
+        points: &[[f64; 3]],
+        intensity: &[f32],
+    ) {
         self.scans += 1;
         let scan = self.scans;
-        for p in points {
+        let intensity =
+            (self.config.intensity && intensity.len() == points.len()).then_some(intensity);
+        for (i, p) in points.iter().enumerate() {
             let voxel = self.voxel(p[0], p[1], p[2]);
             if self.config.dynamic_removal {
                 // Returns beyond the grid still see through it on their way out.
@@ -242,6 +293,11 @@ impl StaticMapBuilder {
             stats.count += 1;
             stats.sum_z += p[2];
             stats.sum_z2 += p[2] * p[2];
+            if let Some(intensity) = intensity {
+                let slot = &mut self.intensity[v];
+                slot.count += 1;
+                slot.sum += f64::from(intensity[i]);
+            }
             self.returns += 1;
             if self.config.dynamic_removal {
                 self.last_hit[v] = scan;
@@ -303,13 +359,14 @@ impl StaticMapBuilder {
     pub fn finish(&self) -> StaticMap {
         let (rows, cols) = (self.config.rows, self.config.cols);
         let n = rows * cols;
-        let mut channels = vec![0f32; CHANNEL_NAMES.len() * n];
+        let mut channels = vec![0f32; self.config.channel_names().len() * n];
         let mut dynamic_removed = 0u64;
         let min_mean = self.config.min_points_for_stats.max(1);
         let min_variance = self.config.min_points_for_stats.max(2);
         let c = &self.config;
         for cell in 0..n {
             let mut total = VoxelStats::default();
+            let mut total_intensity = IntensityStats::default();
             let protected_below = self
                 .lowest_z
                 .get(cell)
@@ -326,6 +383,10 @@ impl StaticMapBuilder {
                 total.count += stats.count;
                 total.sum_z += stats.sum_z;
                 total.sum_z2 += stats.sum_z2;
+                if let Some(i) = self.intensity.get(v) {
+                    total_intensity.count += i.count;
+                    total_intensity.sum += i.sum;
+                }
             }
             let count = total.count;
             if count >= min_mean {
@@ -339,6 +400,10 @@ impl StaticMapBuilder {
             }
             channels[2 * n + cell] = if count >= 1 { 1.0 } else { 0.0 };
             channels[3 * n + cell] = count as f32;
+            if c.intensity && total_intensity.count > 0 {
+                channels[4 * n + cell] =
+                    (total_intensity.sum / f64::from(total_intensity.count)) as f32;
+            }
         }
         StaticMap {
             rows,
@@ -437,5 +502,57 @@ mod tests {
         // The wall cell (3, 2) kept both returns; the obstacle's cell (2, 2) is empty.
         assert_eq!(count[3 * 4 + 2], 2.0);
         assert_eq!(count[2 * 4 + 2], 0.0);
+    }
+
+    #[test]
+    fn the_intensity_channel_is_the_mean_over_returns_that_carry_one() {
+        let mut c = config(false);
+        c.intensity = true;
+        assert_eq!(c.channel_names().last(), Some(&INTENSITY_CHANNEL));
+        let mut b = StaticMapBuilder::new(c);
+        b.add_scan_with_intensity(
+            [0.0; 3],
+            &[[0.2, 0.2, 1.0], [0.2, 0.2, 3.0], [1.2, -1.2, -2.0]],
+            &[10.0, 30.0, 5.0],
+        );
+        // A scan without intensities adds geometry only.
+        b.add_scan([0.0; 3], &[[0.2, 0.2, 2.0], [-0.8, 0.8, 0.0]]);
+        let m = b.finish();
+        assert_eq!(m.channels.len(), 5 * 16);
+        let at = |ch: usize, row: usize, col: usize| m.channel(ch)[row * 4 + col];
+        assert_eq!((at(4, 2, 2), at(3, 2, 2)), (20.0, 3.0));
+        assert_eq!(at(4, 1, 3), 5.0);
+        // Seen, but by a scan without intensity: 0, as for unseen cells.
+        assert_eq!((at(2, 3, 1), at(4, 3, 1)), (1.0, 0.0));
+        assert_eq!(at(4, 0, 0), 0.0);
+        // The geometric channels do not change when the intensity channel is added.
+        let mut plain = StaticMapBuilder::new(config(false));
+        plain.add_scan(
+            [0.0; 3],
+            &[[0.2, 0.2, 1.0], [0.2, 0.2, 3.0], [1.2, -1.2, -2.0]],
+        );
+        plain.add_scan([0.0; 3], &[[0.2, 0.2, 2.0], [-0.8, 0.8, 0.0]]);
+        assert_eq!(plain.finish().channels[..], m.channels[..4 * 16]);
+    }
+
+    #[test]
+    fn returns_removed_as_dynamic_take_their_intensity_with_them() {
+        let mut c = config(true);
+        c.intensity = true;
+        let mut b = StaticMapBuilder::new(c);
+        b.add_scan_with_intensity(
+            [0.0, 0.0, 0.1],
+            &[[0.2, 0.2, 0.1], [-1.2, 0.2, 0.1]],
+            &[200.0, 40.0],
+        );
+        b.add_scan_with_intensity(
+            [-1.0, 0.2, 0.1],
+            &[[1.9, 0.2, 0.1], [-1.2, 0.2, 0.1]],
+            &[90.0, 60.0],
+        );
+        let m = b.finish();
+        assert_eq!(m.dynamic_removed, 1);
+        let intensity = m.channel(4);
+        assert_eq!((intensity[3 * 4 + 2], intensity[2 * 4 + 2]), (50.0, 0.0));
     }
 }
