@@ -290,8 +290,9 @@ fn inspect(args: InspectArgs) -> Result<()> {
 }
 
 /// The grid of `inspect.png`, written to `png` (named `shown`): one row per sample of
-/// `shard`, one image per channel with the demonstration in red, and the hidden cost when
-/// there is ground truth.
+/// `shard`, one image per channel (each over its own range) with the demonstration drawn
+/// as everywhere (white, start cyan, goal red), and the hidden cost when there is ground
+/// truth; a header row names the columns. 4 px a cell.
 fn draw_samples(shard: &Path, samples: u64, png: &Path, shown: &Path) -> Result<()> {
     let mut reader = ShardReader::open(shard).map_err(user_error)?;
     let h = reader.header.clone();
@@ -313,11 +314,11 @@ fn draw_samples(shard: &Path, samples: u64, png: &Path, shown: &Path) -> Result<
             returns: 0,
             dynamic_removed: 0,
         };
+        let cells: Vec<(usize, usize)> = s.cells.iter().map(|c| (c.row, c.col)).collect();
         for c in 0..h.channel_names.len().min(s.features.len() / n) {
             let mut image = crate::map_cmd::channel_image(&map, c);
-            image.draw_cells(s.cells.iter().map(|c| (c.row, c.col)), [230, 30, 30]);
-            image.set(s.cells[0].row, s.cells[0].col, [255, 255, 255]);
-            images.push(image.upscale(2));
+            image.draw_demonstration(&cells);
+            images.push(image.upscale(4));
         }
         if truth_column {
             let cost: Vec<f32> = match &s.ground_truth {
@@ -330,19 +331,23 @@ fn draw_samples(shard: &Path, samples: u64, png: &Path, shown: &Path) -> Result<
                 None => vec![f32::NAN; n],
             };
             let mut image = Image::from_field(&cost, h.rows, h.cols);
-            image.draw_cells(s.cells.iter().map(|c| (c.row, c.col)), [230, 30, 30]);
-            images.push(image.upscale(2));
+            image.draw_demonstration(&cells);
+            images.push(image.upscale(4));
         }
     }
     if images.is_empty() {
         println!("no samples to draw");
         return Ok(());
     }
-    Image::tile(&images, columns, 4, [255, 255, 255])
+    let mut labels = h.channel_names.clone();
+    if truth_column {
+        labels.push("hidden cost (truth)".into());
+    }
+    medirl_core::figure::labelled_grid(&images, &labels, 4)
         .write_png(png)
         .with_context(|| format!("writing {}", png.display()))?;
     println!(
-        "{}: {} samples × [{}], demonstrations in red (start white)",
+        "{}: {} samples × [{}], demonstrations in white (start cyan, goal red)",
         shown.display(),
         images.len() / columns.max(1),
         h.channel_names.join(", ")

@@ -3,7 +3,7 @@
 //! truth, the oracle. The evaluation itself is `medirl_core::evaluation::evaluate`; this
 //! command reads the files, runs it, writes the pictures and serialises its report.
 
-use crate::infer::{check_trained_channels, read_network, write_map_picture};
+use crate::infer::{check_trained_channels, read_network, write_cost_picture, CostPicture};
 use crate::input_error::input;
 use crate::output::StagedDir;
 use crate::select::NetworkBackendArgs;
@@ -16,6 +16,7 @@ use medirl_core::evaluation::{
     evaluate, EvaluationData, EvaluationError, EvaluationOptions, EvaluationReport, Learned,
     Progress, TruthView,
 };
+use medirl_core::figure::ColourScale;
 use medirl_core::train::TrainingBackend;
 use medirl_core::BackendError;
 use medirl_data::training::read_training_set;
@@ -52,6 +53,11 @@ pub struct EvaluateArgs {
     /// Pictures of this many samples: learned and handcrafted cost with the demonstration.
     #[arg(long, default_value_t = 4)]
     pictures: usize,
+    /// The costs the pictures' colour bar spans, LO,HI (beyond: the end colours); default
+    /// per sample, the range of its learned and handcrafted maps together. Give one range
+    /// to compare the pictures of several evaluations (`medirl reproduce` does).
+    #[arg(long, value_name = "LO,HI", value_parser = parse_colour_range, allow_hyphen_values = true)]
+    colour_range: Option<ColourScale>,
     #[command(flatten)]
     backend: NetworkBackendArgs,
     /// Replace a non-empty output directory.
@@ -177,8 +183,34 @@ fn evaluate_on<B: TrainingBackend>(
         .map_err(|e| blame_evaluation(e, &shard))?;
     bar.finish_and_clear();
     let (h, w) = (set.dataset.shape.height, set.dataset.shape.width);
+    let arch = network.architecture().name.clone();
     for p in &evaluation.pictures {
-        write_map_picture(&out, &p.name, &p.cost, h, w, Some(&p.demonstration))?;
+        // The maps of one sample share a scale, so learned and handcrafted compare.
+        let scale = args.colour_range.unwrap_or_else(|| {
+            ColourScale::spanning(
+                evaluation
+                    .pictures
+                    .iter()
+                    .filter(|q| q.sample == p.sample)
+                    .map(|q| &q.cost[..]),
+            )
+        });
+        let map = if p.map == "learned" {
+            format!("{arch} cost")
+        } else {
+            p.map.clone()
+        };
+        let picture = CostPicture {
+            title: format!("held-out sample {}: {map}", p.sample),
+            cost: &p.cost,
+            rows: h,
+            cols: w,
+            cell_size_m: Some(cell_m),
+            scale,
+            demonstration: Some(&p.demonstration),
+            planned: None,
+        };
+        write_cost_picture(&out, &p.name, picture)?;
     }
     let summary = Summary {
         weights: args.weights.display().to_string(),
@@ -190,4 +222,19 @@ fn evaluate_on<B: TrainingBackend>(
     println!("{}", serde_json::to_string(&summary)?);
     eprintln!("wrote {}", dir.display());
     Ok(())
+}
+
+/// `LO,HI`: two finite costs, LO below HI.
+fn parse_colour_range(text: &str) -> Result<ColourScale, String> {
+    let values: Vec<f32> = text
+        .split(',')
+        .map(|v| v.trim().parse::<f32>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("`{text}`: {e}; expected LO,HI (two costs)"))?;
+    match values[..] {
+        [lo, hi] if lo.is_finite() && hi.is_finite() && lo < hi => Ok(ColourScale { lo, hi }),
+        _ => Err(format!(
+            "`{text}`: expected LO,HI, two finite costs with LO below HI"
+        )),
+    }
 }

@@ -11,10 +11,10 @@ use crate::select::NetworkBackendArgs;
 use crate::{input_bail, with_backend};
 use anyhow::{Context, Result};
 use clap::Args;
+use medirl_core::figure::{ColourScale, MapFigure};
 use medirl_core::nn::architecture::{Graph, Op};
 use medirl_core::nn::weights::{self, Standardisation};
 use medirl_core::nn::{LayerBackend, Network, Shape4};
-use medirl_core::picture::Image;
 use medirl_core::Backend;
 use std::path::{Path, PathBuf};
 
@@ -184,26 +184,40 @@ pub fn check_trained_channels(
     Ok(())
 }
 
-/// Writes one map as a colour picture, upscaled when small, with a demonstration drawn
-/// when given.
-pub fn write_map_picture(
-    out: &StagedDir,
-    file: &str,
-    map: &[f32],
-    height: usize,
-    width: usize,
-    demonstration: Option<&[(usize, usize)]>,
-) -> Result<()> {
-    // At least 4 pixels a cell (a 100 × 100 map is 400 px across), up to 8 for small maps.
-    let factor = (400 / height.max(width)).clamp(4, 8);
-    let mut image = Image::from_field(map, height, width);
-    if let Some(cells) = demonstration {
-        image.draw_demonstration(cells);
+/// What the colours of every cost picture measure: the MDP charges a move `len(a)·cost(s)`
+/// nats of log-likelihood, `len` in cells (docs/mdp.md).
+pub const COST_UNIT: &str = "cost, nats per cell length";
+
+/// A cost map's picture: title, colour bar over `scale` with the unit, metre scale, the
+/// demonstration or planned path with start and goal marked, at least 4 px a cell.
+pub struct CostPicture<'a> {
+    pub title: String,
+    pub cost: &'a [f32],
+    pub rows: usize,
+    pub cols: usize,
+    pub cell_size_m: Option<f64>,
+    pub scale: ColourScale,
+    pub demonstration: Option<&'a [(usize, usize)]>,
+    pub planned: Option<&'a [(usize, usize)]>,
+}
+
+/// Writes `picture` as `file` in `out`.
+pub fn write_cost_picture(out: &StagedDir, file: &str, picture: CostPicture<'_>) -> Result<()> {
+    MapFigure {
+        title: picture.title,
+        values: picture.cost,
+        rows: picture.rows,
+        cols: picture.cols,
+        cell_size_m: picture.cell_size_m,
+        scale: picture.scale,
+        unit: COST_UNIT,
+        demonstration: picture.demonstration,
+        planned: picture.planned,
+        pixels_per_cell: MapFigure::pixels_per_cell_for(picture.rows, picture.cols),
     }
-    image
-        .upscale(factor)
-        .write_png(&out.path(file))
-        .with_context(|| format!("writing {file}"))
+    .render()
+    .write_png(&out.path(file))
+    .with_context(|| format!("writing {file}"))
 }
 
 /// Features of every sample of a shard, `[N][C][H][W]`, checked against the channel names
@@ -211,7 +225,7 @@ pub fn write_map_picture(
 fn read_shard_features(
     path: &Path,
     standardisation: Option<&Standardisation>,
-) -> Result<(Shape4, Vec<f32>, Vec<Drawn>)> {
+) -> Result<(Shape4, Vec<f32>, Vec<Drawn>, f64)> {
     // The shard's errors name the file and sample already.
     let set = medirl_data::training::read_training_set(path).map_err(user_error)?;
     if let Some(notice) = medirl_data::shard::unchecked_notice(path, set.format_version) {
@@ -234,7 +248,7 @@ fn read_shard_features(
                 .collect()
         })
         .collect();
-    Ok((shape, d.maps.concat(), demos))
+    Ok((shape, d.maps.concat(), demos, f64::from(set.cell_size_m)))
 }
 
 pub fn run(args: InferArgs) -> Result<()> {
@@ -259,14 +273,22 @@ fn infer_on<B: LayerBackend<Scalar = f32> + Backend>(backend: &B, args: &InferAr
             &args.along_log,
         );
     }
-    let (source, (shape, mut features, batched), demos) = match (&args.features, &args.shard) {
-        (Some(f), _) => (f, read_features(f)?, Vec::new()),
-        (None, Some(shard)) => {
-            let (shape, features, demos) = read_shard_features(shard, standardisation.as_ref())?;
-            (shard, (shape, features, true), demos)
-        }
-        (None, None) => input_bail!("give --features F.npy or --shard S.shard"),
-    };
+    let (source, (shape, mut features, batched), demos, cell_m) =
+        match (&args.features, &args.shard) {
+            // A features file has no cell size: the pictures' metre scale takes --cell-size.
+            (Some(f), _) => (
+                f,
+                read_features(f)?,
+                Vec::new(),
+                args.along_log.grid().cell_size_m(),
+            ),
+            (None, Some(shard)) => {
+                let (shape, features, demos, cell_m) =
+                    read_shard_features(shard, standardisation.as_ref())?;
+                (shard, (shape, features, true), demos, cell_m)
+            }
+            (None, None) => input_bail!("give --features F.npy or --shard S.shard"),
+        };
     let expected = network.architecture().input_channels;
     if shape.channels != expected {
         input_bail!(
@@ -314,14 +336,29 @@ fn infer_on<B: LayerBackend<Scalar = f32> + Backend>(backend: &B, args: &InferAr
     };
     out.write_npy("reward.npy", &dims, &reward)?;
     out.write_npy("cost.npy", &dims, &cost)?;
+    // One colour scale for every map of the call, so that they compare colour for colour.
+    let scale = ColourScale::spanning([&cost[..]]);
+    let arch = network.architecture().name.clone();
     for (i, map) in cost.chunks(shape.plane()).enumerate() {
-        let file = if batched {
-            format!("cost_{i:03}.png")
+        let (file, title) = if batched {
+            (
+                format!("cost_{i:03}.png"),
+                format!("sample {i}: {arch} cost"),
+            )
         } else {
-            "cost.png".to_string()
+            ("cost.png".to_string(), format!("{arch} cost"))
         };
-        let demo = demos.get(i).map(Vec::as_slice);
-        write_map_picture(&out, &file, map, shape.height, shape.width, demo)?;
+        let picture = CostPicture {
+            title,
+            cost: map,
+            rows: shape.height,
+            cols: shape.width,
+            cell_size_m: Some(cell_m),
+            scale,
+            demonstration: demos.get(i).map(Vec::as_slice),
+            planned: None,
+        };
+        write_cost_picture(&out, &file, picture)?;
     }
     let dir = out.commit()?;
     let info = backend.info();

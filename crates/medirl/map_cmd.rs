@@ -4,10 +4,11 @@ use crate::data_args::{user_error, InputArgs, MapArgs};
 use crate::output::StagedDir;
 use anyhow::{Context, Result};
 use clap::Args;
+use medirl_core::figure::{ColourScale, MapFigure};
 use medirl_core::picture::Image;
 use medirl_data::log::Log;
 use medirl_data::sample::map_at;
-use medirl_data::static_map::{StaticMap, CHANNEL_NAMES};
+use medirl_data::static_map::StaticMap;
 use medirl_data::survey::survey;
 use std::path::PathBuf;
 
@@ -31,24 +32,60 @@ pub struct MapCmdArgs {
     map: MapArgs,
 }
 
-/// The channel as a picture: unseen cells grey for the statistics, viridis otherwise.
-pub fn channel_image(map: &StaticMap, channel: usize) -> Image {
+/// The channel's values, unseen cells NaN for the statistics (mean height, height
+/// variance, mean intensity); visibility (2) and point count (3) are defined everywhere.
+fn channel_values(map: &StaticMap, channel: usize) -> Vec<f32> {
     // A shard of other channels (fewer than three) has no visibility to grey out by.
     let cells = map.rows * map.cols;
     let visibility = (map.channels.len() >= 3 * cells).then(|| map.channel(2));
-    let values: Vec<f32> = map
-        .channel(channel)
+    map.channel(channel)
         .iter()
         .enumerate()
         .map(|(i, &v)| {
-            if channel >= 2 || visibility.is_none_or(|seen| seen[i] > 0.0) {
+            if channel == 2 || channel == 3 || visibility.is_none_or(|seen| seen[i] > 0.0) {
                 v
             } else {
                 f32::NAN
             }
         })
-        .collect();
-    Image::from_field(&values, map.rows, map.cols)
+        .collect()
+}
+
+/// The channel as a picture, one pixel a cell: unseen cells grey for the statistics,
+/// viridis over the channel's own range otherwise.
+pub fn channel_image(map: &StaticMap, channel: usize) -> Image {
+    Image::from_field(&channel_values(map, channel), map.rows, map.cols)
+}
+
+/// What a channel measures, for its picture's colour bar.
+fn channel_unit(name: &str) -> &'static str {
+    match name {
+        "mean_height" => "mean height, m (vehicle frame)",
+        "height_variance" => "height variance, m^2",
+        "visibility" => "seen by a scan: 1, else 0",
+        "point_count" => "returns in the cell",
+        "mean_intensity" => "mean intensity, the sensor's units",
+        _ => "value",
+    }
+}
+
+/// A channel's picture: its name as the title, its own range on the colour bar with the
+/// unit, unseen cells grey for the statistics, and the metre scale.
+fn channel_figure(map: &StaticMap, channel: usize, name: &str, cell_m: f64) -> Image {
+    let values = channel_values(map, channel);
+    MapFigure {
+        title: name.to_string(),
+        values: &values,
+        rows: map.rows,
+        cols: map.cols,
+        cell_size_m: Some(cell_m),
+        scale: ColourScale::spanning([&values[..]]),
+        unit: channel_unit(name),
+        demonstration: None,
+        planned: None,
+        pixels_per_cell: MapFigure::pixels_per_cell_for(map.rows, map.cols),
+    }
+    .render()
 }
 
 pub fn run(args: MapCmdArgs) -> Result<()> {
@@ -69,23 +106,22 @@ pub fn run(args: MapCmdArgs) -> Result<()> {
     let map =
         map_at(&log, &found, &selection, &config, at_ns, &mut warnings).map_err(user_error)?;
     let out = StagedDir::new(&args.out, args.force)?;
+    let channel_names = config.map.channel_names();
     // All channels in one [C][H][W] array, in the order dataset shards (and so the
     // weights' standardisation) hold them: `infer --features DIR/features.npy` reads it.
     out.write_npy(
         "features.npy",
-        &[CHANNEL_NAMES.len(), map.rows, map.cols],
+        &[channel_names.len(), map.rows, map.cols],
         &map.channels,
     )?;
-    for (i, name) in CHANNEL_NAMES.iter().enumerate() {
+    for (i, name) in channel_names.iter().enumerate() {
         out.write_npy(
             &format!("{name}.npy"),
             &[map.rows, map.cols],
             map.channel(i),
         )?;
-        let factor = (400 / map.rows.max(map.cols)).max(1);
         let path = out.path(&format!("{name}.png"));
-        channel_image(&map, i)
-            .upscale(factor)
+        channel_figure(&map, i, name, config.map.cell_size_m)
             .write_png(&path)
             .with_context(|| format!("writing {}", path.display()))?;
     }
@@ -104,7 +140,7 @@ pub fn run(args: MapCmdArgs) -> Result<()> {
         "rows": map.rows,
         "cols": map.cols,
         "cell_size_m": config.map.cell_size_m,
-        "channels": CHANNEL_NAMES,
+        "channels": channel_names,
         "scans": map.scans,
         "returns": map.returns,
         "dynamic_removed": map.dynamic_removed,

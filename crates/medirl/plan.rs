@@ -1,13 +1,14 @@
 //! `medirl plan`: the cheapest 8-connected path on a cost map (`medirl_core::planner`),
 //! written as `path.json` and a picture.
 
-use crate::infer::write_map_picture;
+use crate::infer::{write_cost_picture, CostPicture};
 use crate::input_bail;
 use crate::input_error::input;
 use crate::npy::read_float_array;
 use crate::output::StagedDir;
 use anyhow::Result;
 use clap::Args;
+use medirl_core::figure::ColourScale;
 use medirl_core::planner::plan;
 use medirl_core::{Cell, GridShape};
 use serde::Serialize;
@@ -31,6 +32,9 @@ pub struct PlanArgs {
     /// Output directory: path.json and path.png.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
+    /// Metres a cell, for the picture's scale bar (the training data's 0.25 by default).
+    #[arg(long, default_value_t = 0.25, allow_hyphen_values = true)]
+    cell_size: f64,
     /// Replace a non-empty output directory.
     #[arg(long)]
     force: bool,
@@ -86,6 +90,12 @@ pub fn run(args: PlanArgs) -> Result<()> {
         }
     };
     let (start, goal) = (cell("--start", args.start)?, cell("--goal", args.goal)?);
+    if !(args.cell_size > 0.0 && args.cell_size.is_finite()) {
+        input_bail!(
+            "--cell-size {}: must be a positive number of metres",
+            args.cell_size
+        );
+    }
     let path = plan(shape, map, start, goal).map_err(input(&name))?;
     let out = StagedDir::new(&args.out, args.force)?;
     out.write_json(
@@ -97,7 +107,17 @@ pub fn run(args: PlanArgs) -> Result<()> {
     )?;
     let drawn: Vec<(usize, usize)> = path.cells.iter().map(|c| (c.row, c.col)).collect();
     let costs: Vec<f32> = map.iter().map(|&v| v as f32).collect();
-    write_map_picture(&out, "path.png", &costs, height, width, Some(&drawn))?;
+    let picture = CostPicture {
+        title: format!("path cost {:.3}", path.cost),
+        cost: &costs,
+        rows: height,
+        cols: width,
+        cell_size_m: Some(args.cell_size),
+        scale: ColourScale::spanning([&costs[..]]),
+        demonstration: None,
+        planned: Some(&drawn),
+    };
+    write_cost_picture(&out, "path.png", picture)?;
     let dir = out.commit()?;
     println!(
         "{}: {} cells from {start} to {goal}, cost {:.6}",

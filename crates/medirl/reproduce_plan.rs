@@ -133,6 +133,9 @@ struct EvaluateSection {
     samples: Option<usize>,
     seed: Option<u64>,
     pictures: Option<usize>,
+    /// The costs every cost picture's colour bar spans (`medirl evaluate --colour-range`),
+    /// so that the models' and the handcrafted map's pictures compare colour for colour.
+    colour_range: Option<[f32; 2]>,
     /// The handcrafted baseline's settings (`medirl evaluate --baseline`), relative to
     /// the reproduction file.
     baseline: Option<PathBuf>,
@@ -627,6 +630,10 @@ impl Plan {
                     ("--samples", e.samples.map(|v| v.to_string())),
                     ("--seed", e.seed.map(|v| v.to_string())),
                     ("--pictures", e.pictures.map(|v| v.to_string())),
+                    (
+                        "--colour-range",
+                        e.colour_range.map(|[lo, hi]| format!("{lo},{hi}")),
+                    ),
                 ] {
                     if let Some(v) = v {
                         args.extend([os(flag), os(&v)]);

@@ -11,7 +11,6 @@ use medirl_core::evaluation::reproduction::{
     StageRecord, TrainingRun,
 };
 use medirl_core::evaluation::EvaluationReport;
-use medirl_core::picture::Image;
 use serde::Deserialize;
 use std::path::Path;
 
@@ -84,8 +83,10 @@ fn pictures(out: &Path) -> Vec<PictureRow> {
             }
             rows.push(PictureRow {
                 caption: format!(
-                    "{} held-out sample {sample}: the cost (viridis, low dark) with the \
-                     demonstration in white; the handcrafted map at its rule's costs.",
+                    "{} held-out sample {sample}: each cost map (viridis, low dark, on the one \
+                     scale of its colour bar, `[evaluate] colour_range`) with the \
+                     demonstration in white, its start cyan and goal red; the handcrafted \
+                     map at the fitted costs it is scored with.",
                     match world {
                         World::Calibrated => "Calibrated",
                         World::Miscalibrated => "Miscalibrated",
@@ -98,34 +99,24 @@ fn pictures(out: &Path) -> Vec<PictureRow> {
     rows
 }
 
-/// The colour bar of every cost picture, written to `out/colour_bar.png`: viridis from a
-/// map's lowest finite cost (left) to its highest (right), then the grey of unseen or
-/// unreachable cells. Each picture is stretched over its own range, so one bar serves all.
-fn colour_bar(out: &Path) -> Result<PictureRow> {
-    const RAMP: usize = 256;
-    const GAP: usize = 8;
-    const MISSING: usize = 24;
-    const HEIGHT: usize = 16;
-    let width = RAMP + GAP + MISSING;
-    let mut row: Vec<f32> = (0..RAMP).map(|i| i as f32).collect();
-    row.resize(width, f32::NAN);
-    let field: Vec<f32> = (0..HEIGHT).flat_map(|_| row.iter().copied()).collect();
-    let mut picture = Image::from_field(&field, HEIGHT, width);
-    for r in 0..HEIGHT {
-        for c in RAMP..RAMP + GAP {
-            picture.set(r, c, [255, 255, 255]);
-        }
-    }
-    let name = "colour_bar.png";
-    picture
-        .write_png(&out.join(name))
-        .with_context(|| format!("writing {}", out.join(name).display()))?;
-    Ok(PictureRow {
-        caption: "The colour bar of every cost picture below: each map's lowest finite cost \
-                  at the left, its highest at the right (each picture over its own range), \
-                  grey where a cell is unseen or unreachable."
+/// The training curve of each model (`models/<architecture>/training_curve.png`).
+fn training_curves(out: &Path) -> Option<PictureRow> {
+    let pictures: Vec<(String, String)> = PaperArchitecture::ALL
+        .iter()
+        .map(|a| {
+            (
+                a.paper_name().to_string(),
+                format!("models/{}/{}", a.preset(), crate::run_dir::TRAINING_CURVE),
+            )
+        })
+        .filter(|(_, p)| out.join(p).is_file())
+        .collect();
+    (!pictures.is_empty()).then(|| PictureRow {
+        caption: "Training curves (`medirl train`): per epoch the mean training NLL and the \
+                  validation NLL beside the validation split's best constant cost, and the \
+                  held-out NLL of the kept weights beside the held-out best constant."
             .into(),
-        pictures: vec![("low → high, unseen".into(), name.into())],
+        pictures,
     })
 }
 
@@ -176,7 +167,8 @@ pub fn collect(plan: &Plan, ledger: &Ledger, out: &Path, command: String) -> Res
             .join(inspect_picture)
             .is_file()
             .then(|| inspect_picture.to_string()),
-        pictures: std::iter::once(colour_bar(out)?)
+        pictures: training_curves(out)
+            .into_iter()
             .chain(pictures(out))
             .collect(),
     })

@@ -18,6 +18,8 @@ pub const RECORD: &str = "run.json";
 pub const CHECKPOINT: &str = "checkpoint.safetensors";
 /// One JSON line per epoch.
 pub const LOG: &str = "log.jsonl";
+/// The training curve's picture, written at the end with the weights.
+pub const TRAINING_CURVE: &str = "training_curve.png";
 /// Written last: a run directory holding it is finished.
 pub const SUMMARY: &str = "summary.json";
 

@@ -9,7 +9,9 @@ use crate::input_error::{input, InputError};
 use crate::interrupt::{Interrupt, Interrupted};
 use crate::output::StagedDir;
 use crate::resume::{self, TrainedOn, BACKEND_KEY, TRAINED_ON_KEY};
-use crate::run_dir::{RunDir, RunRecord, CHECKPOINT, RECORD, SUMMARY, TRAINING_FILE};
+use crate::run_dir::{
+    RunDir, RunRecord, CHECKPOINT, RECORD, SUMMARY, TRAINING_CURVE, TRAINING_FILE,
+};
 use crate::select::NetworkBackendArgs;
 use crate::with_backend;
 use anyhow::{Context, Result};
@@ -23,6 +25,7 @@ use medirl_core::evaluation::{
 use medirl_core::nn::weights::{self, Standardisation};
 use medirl_core::nn::NnError;
 use medirl_core::train::config::describe_toml_error;
+use medirl_core::train::curve::training_curve;
 use medirl_core::train::synthetic::{generate, SyntheticConfig};
 use medirl_core::train::TrainError;
 use medirl_core::train::{
@@ -355,6 +358,20 @@ pub fn run(args: TrainArgs) -> Result<()> {
     run.write_json("history.json", &trained.history)?;
     run.write_json("epochs.json", &trained.epochs)?;
     let report = &trained.report;
+    let curve = training_curve(
+        &trained.architecture,
+        &trained.epochs,
+        trained.validation_constant_nll,
+        report
+            .learned
+            .as_ref()
+            .map(|l| (l.nll, report.best_constant.nll)),
+    );
+    let path = run.file(TRAINING_CURVE);
+    curve
+        .render(720, 440)
+        .write_png(&path)
+        .with_context(|| format!("writing {}", path.display()))?;
     let summary = Summary {
         backend: trained.info.backend,
         adapter: trained.info.adapter,
@@ -433,6 +450,8 @@ struct Trained {
     history: Vec<StepReport>,
     epochs: Vec<EpochReport>,
     validation_demonstrations: usize,
+    /// The validation split's best constant cost's NLL, beside which its NLL is read.
+    validation_constant_nll: Option<f64>,
     report: EvaluationReport,
 }
 
@@ -628,6 +647,7 @@ fn train_on<B: TrainingBackend>(
         history: trainer.step_reports().to_vec(),
         epochs: trainer.epoch_reports().to_vec(),
         validation_demonstrations: validation.map_or(0, |v| v.samples.len()),
+        validation_constant_nll: validation_constant.as_ref().map(|c| c.nll),
         report,
     };
     Ok((run, trained))

@@ -8,6 +8,7 @@ pub mod backend;
 pub mod baseline;
 pub mod cpu;
 pub mod evaluation;
+pub mod figure;
 pub mod grid;
 pub mod mdp;
 pub mod mdp_simd;

@@ -233,6 +233,10 @@ pub struct EvaluationReport {
 pub struct Picture {
     /// File name, e.g. `learned_000.png`.
     pub name: String,
+    /// The held-out sample (its index in the split).
+    pub sample: usize,
+    /// Which map: `learned`, or `handcrafted` at the costs it is scored with.
+    pub map: String,
     pub cost: Vec<f32>,
     pub demonstration: Vec<(usize, usize)>,
 }
@@ -531,6 +535,8 @@ pub fn evaluate<B: TrainingBackend>(
                     if i < options.pictures {
                         pictures.push(Picture {
                             name: format!("learned_{i:03}.png"),
+                            sample: i,
+                            map: "learned".into(),
                             cost: own.to_vec(),
                             demonstration: drawn(i),
                         });
@@ -596,9 +602,15 @@ pub fn evaluate<B: TrainingBackend>(
                     let own = costs(&blocked[i], rule.free_cost, rule.obstacle_cost);
                     tally.add(&own, shape, &maps[i]);
                     if i < options.pictures {
+                        // Drawn at the fitted costs its NLL and MHD are scored with.
                         pictures.push(Picture {
                             name: format!("handcrafted_{i:03}.png"),
-                            cost: own,
+                            sample: i,
+                            map: format!(
+                                "handcrafted (free {:.2}, obstacle {:.2})",
+                                fit.free_cost, fit.obstacle_cost
+                            ),
+                            cost: costs(&blocked[i], free, obstacle),
                             demonstration: drawn(i),
                         });
                     }

@@ -5,6 +5,7 @@
 pub mod augment;
 pub mod checkpoint;
 pub mod config;
+pub mod curve;
 pub mod dataset;
 pub mod optimizer;
 pub mod step;

@@ -446,8 +446,9 @@ fn pictures_section(out: &mut String, r: &Reproduction) {
     if let Some(p) = &r.inspect_picture {
         let _ = writeln!(
             out,
-            "\nTraining samples (`medirl dataset inspect`): each input channel with the \
-             demonstration in red (start white), and the hidden cost on traversable cells.\n\n\
+            "\nTraining samples (`medirl dataset inspect`): each input channel (over its own \
+             range) with the demonstration in white (start cyan, goal red), and the hidden \
+             cost on traversable cells.\n\n\
              ![training samples]({p})"
         );
     }
