@@ -302,3 +302,106 @@ fn bad_input_exits_with_code_2_and_names_what_is_wrong() {
         assert!(!out.exists());
     }
 }
+
+/// An RGB PNG's pixels: (width, height, bytes).
+fn read_png(path: &Path) -> (usize, usize, Vec<u8>) {
+    let file = std::io::BufReader::new(std::fs::File::open(path).unwrap());
+    let mut reader = png::Decoder::new(file).read_info().unwrap();
+    let mut pixels = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut pixels).unwrap();
+    assert_eq!(info.color_type, png::ColorType::Rgb, "{}", path.display());
+    pixels.truncate(info.buffer_size());
+    (info.width as usize, info.height as usize, pixels)
+}
+
+/// The picture layout of `medirl_core::figure::MapFigure` for this test's 12 × 14 maps:
+/// a 32 px title band, an 8 px margin, 8 px a cell (400 / 14 clamped to 4…8), then the
+/// colour bar 8 px right of the map.
+const TOP: usize = 32;
+const LEFT: usize = 8;
+const PX: usize = 8;
+
+/// The handcrafted picture is drawn at the fitted costs it is scored with, on the scale
+/// `--colour-range` gives; without it, a sample's learned and handcrafted pictures share
+/// one colour bar.
+#[test]
+fn pictures_draw_the_handcrafted_map_at_its_fitted_costs_on_one_scale() {
+    use medirl_core::picture::viridis;
+    let dir = tempfile::tempdir().unwrap();
+    let shard = dir.path().join("test.shard");
+    write_shard(
+        &shard,
+        CHANNEL_NAMES.iter().map(|s| s.to_string()).collect(),
+    );
+    let cpu = CpuBackend::new();
+    let net = Network::initialise(&cpu, Architecture::preset("fcn", 4).unwrap(), 5).unwrap();
+    let weights_path = dir.path().join("w.safetensors");
+    std::fs::write(&weights_path, weights::to_safetensors(&cpu, &net).unwrap()).unwrap();
+    let out = dir.path().join("fixed");
+    let flags = [
+        "--iterations",
+        "40",
+        "--pictures",
+        "1",
+        "--colour-range",
+        "0,20",
+    ];
+    let run = evaluate(&weights_path, &shard, &flags, None, &out);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&run.stdout).trim()).unwrap();
+    let hand = &summary["handcrafted"];
+    let fitted = ["free_cost", "obstacle_cost"].map(|k| hand[k].as_f64().unwrap() as f32);
+    let expected = fitted.map(|c| viridis(c / 20.0));
+    let (width, height, pixels) = read_png(&out.join("handcrafted_000.png"));
+    assert!(width >= LEFT + COLS * PX && height >= TOP + ROWS * PX);
+    let at = |r: usize, c: usize| {
+        let i = (r * width + c) * 3;
+        [pixels[i], pixels[i + 1], pixels[i + 2]]
+    };
+    // Every map cell's centre pixel away from the demonstration (row 2) and its start
+    // and goal rings: the wall rows (inflated) at the obstacle cost, the rest free.
+    let mut seen = std::collections::HashSet::new();
+    for r in 5..ROWS {
+        for c in 0..COLS {
+            seen.insert(at(TOP + r * PX + PX / 2, LEFT + c * PX + PX / 2));
+        }
+    }
+    let allowed: std::collections::HashSet<[u8; 3]> = expected.into_iter().collect();
+    assert!(
+        seen.is_subset(&allowed) && seen.contains(&expected[1]),
+        "map colours {seen:?}, the fitted costs {fitted:?} give {expected:?}"
+    );
+
+    // Without a range: one scale per sample, the same colour bar on both pictures.
+    let out = dir.path().join("shared");
+    let run = evaluate(
+        &weights_path,
+        &shard,
+        &["--iterations", "40", "--pictures", "1"],
+        None,
+        &out,
+    );
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let bar = |file: &str| {
+        let (width, _, pixels) = read_png(&out.join(file));
+        let x = LEFT + COLS * PX + 8 + 8;
+        (TOP..TOP + ROWS * PX)
+            .map(|r| {
+                let i = (r * width + x) * 3;
+                [pixels[i], pixels[i + 1], pixels[i + 2]]
+            })
+            .collect::<Vec<_>>()
+    };
+    let learned = bar("learned_000.png");
+    assert_eq!(learned, bar("handcrafted_000.png"));
+    assert_eq!(learned[0], viridis(1.0), "the bar's top is the scale's top");
+}

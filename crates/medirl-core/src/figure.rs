@@ -225,6 +225,11 @@ pub struct MapFigure<'a> {
 }
 
 impl MapFigure<'_> {
+    /// The line under the map that says what the colours measure.
+    fn unit_line(&self) -> String {
+        format!("colour: {}; grey: unseen / unreachable", self.unit)
+    }
+
     /// At least 4 pixels a cell (a 100 × 100 map is 400 px across), up to 8 for small maps.
     pub fn pixels_per_cell_for(rows: usize, cols: usize) -> usize {
         (400 / rows.max(cols).max(1)).clamp(4, 8)
@@ -240,7 +245,7 @@ impl MapFigure<'_> {
         let legend_h = 3 * (GLYPH + 6) + MARGIN;
         let width = (MARGIN + map_w + MARGIN + BAR_W + 4 + tick_w + MARGIN)
             .max(text_width(&self.title, 2) + 2 * MARGIN)
-            .max(text_width(self.unit, 1) + map_w + 2 * MARGIN);
+            .max(text_width(&self.unit_line(), 1) + 2 * MARGIN);
         let height = title_h + map_h + MARGIN + legend_h;
         let mut image = Image::filled(width, height, WHITE);
         draw_text(&mut image, MARGIN, MARGIN, &self.title, INK, 2);
@@ -321,16 +326,8 @@ impl MapFigure<'_> {
                 draw_text(&mut image, y, MARGIN + px + 6, &label, INK, 1);
             }
         }
-        let unit = format!("colour: {}; grey: unseen / unreachable", self.unit);
-        let unit_left = MARGIN + map_w / 3;
-        draw_text(
-            &mut image,
-            y,
-            unit_left.min(width.saturating_sub(text_width(&unit, 1))),
-            &unit,
-            INK,
-            1,
-        );
+        y += GLYPH + 6;
+        draw_text(&mut image, y, MARGIN, &self.unit_line(), INK, 1);
         y += GLYPH + 6;
         let mut left = MARGIN;
         let mut legend = |image: &mut Image, colour: [u8; 3], text: &str| {
@@ -514,7 +511,12 @@ impl LinePlot {
         }
         for (k, s) in self.series.iter().enumerate() {
             let y = 2 * GLYPH + 2 * MARGIN + k * (GLYPH + 4) - GLYPH;
-            fill_rect(&mut image, y + 3, left, 2, 24, s.colour);
+            if s.dashed {
+                fill_rect(&mut image, y + 3, left, 2, 9, s.colour);
+                fill_rect(&mut image, y + 3, left + 15, 2, 9, s.colour);
+            } else {
+                fill_rect(&mut image, y + 3, left, 2, 24, s.colour);
+            }
             draw_text(&mut image, y, left + 30, &s.name, INK, 1);
         }
         image
