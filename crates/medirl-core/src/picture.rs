@@ -13,31 +13,11 @@ use std::path::Path;
 /// The colour non-finite values are drawn in.
 pub const MISSING: [u8; 3] = [96, 96, 96];
 
-/// Anchor points of the viridis colour map (matplotlib's default), evenly spaced in [0, 1].
-const VIRIDIS: [[f32; 3]; 9] = [
-    [0.267, 0.005, 0.329],
-    [0.283, 0.141, 0.458],
-    [0.254, 0.265, 0.530],
-    [0.207, 0.372, 0.553],
-    [0.164, 0.471, 0.558],
-    [0.128, 0.567, 0.551],
-    [0.135, 0.659, 0.518],
-    [0.267, 0.749, 0.441],
-    [0.993, 0.906, 0.144],
-];
-
-/// The viridis colour of `t` in [0, 1] (clamped), linearly interpolated between anchors.
+/// The viridis colour of `t` in [0, 1] (clamped; NaN is 0): matplotlib's default colour
+/// map, its 256-entry table linearly interpolated (the `colorous` crate).
 pub fn viridis(t: f32) -> [u8; 3] {
     let t = if t.is_nan() { 0.0 } else { t.clamp(0.0, 1.0) };
-    let x = t * (VIRIDIS.len() - 1) as f32;
-    let i = (x.floor() as usize).min(VIRIDIS.len() - 2);
-    let f = x - i as f32;
-    let mut out = [0u8; 3];
-    for (k, channel) in out.iter_mut().enumerate() {
-        let v = VIRIDIS[i][k] * (1.0 - f) + VIRIDIS[i + 1][k] * f;
-        *channel = (v * 255.0).round() as u8;
-    }
-    out
+    colorous::VIRIDIS.eval_continuous(f64::from(t)).into_array()
 }
 
 /// An RGB image, row-major, 3 bytes a pixel.
@@ -209,6 +189,42 @@ mod tests {
         assert_eq!(image.get(1, 0), MISSING);
         assert_eq!(image.get(1, 1), viridis(0.25));
         assert_ne!(viridis(0.0), viridis(1.0));
+    }
+
+    /// The 9-anchor table `viridis` interpolated before it used `colorous`, kept as the
+    /// reference. Its anchors are viridis at 0, 0.1, ..., 0.7 and 1 (0.8 and 0.9 were
+    /// missing), although it spread them evenly over [0, 1].
+    const OLD_ANCHORS: [[f32; 3]; 9] = [
+        [0.267, 0.005, 0.329],
+        [0.283, 0.141, 0.458],
+        [0.254, 0.265, 0.530],
+        [0.207, 0.372, 0.553],
+        [0.164, 0.471, 0.558],
+        [0.128, 0.567, 0.551],
+        [0.135, 0.659, 0.518],
+        [0.267, 0.749, 0.441],
+        [0.993, 0.906, 0.144],
+    ];
+
+    #[test]
+    fn viridis_agrees_with_the_old_anchor_table() {
+        // The ends are viridis's own end colours, #440154 and #fde725.
+        assert_eq!(viridis(0.0), [0x44, 0x01, 0x54]);
+        assert_eq!(viridis(1.0), [0xfd, 0xe7, 0x25]);
+        assert_eq!(viridis(f32::NAN), viridis(0.0));
+        assert_eq!(viridis(-3.0), viridis(0.0));
+        assert_eq!(viridis(7.0), viridis(1.0));
+        let positions = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 1.0];
+        let mut worst = 0.0f32;
+        for (anchor, t) in OLD_ANCHORS.iter().zip(positions) {
+            let new = viridis(t);
+            for k in 0..3 {
+                worst = worst.max((f32::from(new[k]) - anchor[k] * 255.0).abs());
+            }
+        }
+        // Measured: at most 2.08 of 255 (red at 0.7; the anchors had 3 decimals, colorous
+        // interpolates its 256-entry table and rounds to bytes).
+        assert!(worst <= 2.5, "{worst} of 255");
     }
 
     #[test]
