@@ -3,7 +3,7 @@
 
 use crate::shard::{ShardError, ShardReader};
 use std::fs::File;
-use std::io::{BufWriter, Seek, SeekFrom, Write};
+use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 /// The arrays of an exported shard, in the `.npz`; [`TRUTH_ARRAYS`] follow when present.
@@ -41,129 +41,59 @@ fn npy_header(descr: &str, shape: &[usize]) -> Vec<u8> {
     out
 }
 
-struct Entry {
-    name: String,
-    crc: u32,
-    size: u32,
-    offset: u32,
-}
-
-/// A stored (uncompressed) zip written member by member; sizes and CRCs are patched into
-/// each local header once its data is written.
-struct ZipWriter {
-    out: BufWriter<File>,
+/// A stored (uncompressed) zip of `.npy` members, written member by member with the `zip`
+/// crate. A member whose size reaches 4 GiB, or that starts past 4 GiB, is written with
+/// zip64 records (numpy reads them), the others as plain zip.
+struct NpzWriter {
+    zip: zip::ZipWriter<BufWriter<File>>,
     path: PathBuf,
-    entries: Vec<Entry>,
-    current: Option<(Entry, crc32fast::Hasher, u64)>,
 }
 
-impl ZipWriter {
-    fn io(&self) -> impl Fn(std::io::Error) -> ShardError + '_ {
-        |source| ShardError::Io {
+impl NpzWriter {
+    fn error(&self, e: zip::result::ZipError) -> ShardError {
+        ShardError::Io {
             file: self.path.clone(),
-            source,
+            source: e.into(),
         }
     }
 
-    fn position(&mut self) -> Result<u64, ShardError> {
-        let p = self.out.stream_position();
-        p.map_err(self.io())
-    }
-
-    fn too_big(&self) -> ShardError {
-        ShardError::Format {
-            file: self.path.clone(),
-            offset: 0,
-            problem:
-                "larger than 4 GiB, which a zip without zip64 cannot hold; export fewer samples"
-                    .into(),
-        }
-    }
-
-    fn start(&mut self, name: &str) -> Result<(), ShardError> {
-        let offset = self.position()?;
-        let offset = u32::try_from(offset).map_err(|_| self.too_big())?;
-        let mut h = Vec::with_capacity(30 + name.len());
-        h.extend_from_slice(&0x0403_4b50u32.to_le_bytes());
-        h.extend_from_slice(&[20, 0, 0, 0, 0, 0, 0, 0, 0x21, 0]); // version, flags, stored, time, date
-        h.extend_from_slice(&[0; 12]); // crc, sizes: patched in `finish_entry`
-        h.extend_from_slice(&(name.len() as u16).to_le_bytes());
-        h.extend_from_slice(&0u16.to_le_bytes());
-        h.extend_from_slice(name.as_bytes());
-        self.out.write_all(&h).map_err(self.io())?;
-        let data_start = self.position()?;
-        self.current = Some((
-            Entry {
-                name: name.to_string(),
-                crc: 0,
-                size: 0,
-                offset,
-            },
-            crc32fast::Hasher::new(),
-            data_start,
-        ));
-        Ok(())
+    /// Starts member `name.npy`: an array of `shape` of `descr` (`item` bytes an element),
+    /// its header written; its data follows through [`NpzWriter::write`].
+    fn start(
+        &mut self,
+        name: &str,
+        descr: &str,
+        shape: &[usize],
+        item: usize,
+    ) -> Result<(), ShardError> {
+        let header = npy_header(descr, shape);
+        let size = header.len() as u64 + shape.iter().product::<usize>() as u64 * item as u64;
+        // Fixed date and system, so a shard exports to the same bytes anywhere.
+        let options = zip::write::SimpleFileOptions::default()
+            .compression_method(zip::CompressionMethod::Stored)
+            .last_modified_time(zip::DateTime::DEFAULT)
+            .system(zip::System::Unix)
+            .large_file(size >= zip::ZIP64_BYTES_THR);
+        let started = self.zip.start_file(format!("{name}.npy"), options);
+        started.map_err(|e| self.error(e))?;
+        self.write(&header)
     }
 
     fn write(&mut self, bytes: &[u8]) -> Result<(), ShardError> {
-        if let Some((_, hasher, _)) = self.current.as_mut() {
-            hasher.update(bytes);
-        }
-        self.out.write_all(bytes).map_err(self.io())
-    }
-
-    fn finish_entry(&mut self) -> Result<(), ShardError> {
-        let Some((mut entry, hasher, data_start)) = self.current.take() else {
-            return Ok(());
-        };
-        let end = self.position()?;
-        entry.size = u32::try_from(end - data_start).map_err(|_| self.too_big())?;
-        entry.crc = hasher.finalize();
-        let mut patch = Vec::with_capacity(12);
-        patch.extend_from_slice(&entry.crc.to_le_bytes());
-        patch.extend_from_slice(&entry.size.to_le_bytes());
-        patch.extend_from_slice(&entry.size.to_le_bytes());
-        let io = |source| ShardError::Io {
+        let written = self.zip.write_all(bytes);
+        written.map_err(|source| ShardError::Io {
             file: self.path.clone(),
             source,
-        };
-        self.out
-            .seek(SeekFrom::Start(u64::from(entry.offset) + 14))
-            .map_err(io)?;
-        self.out.write_all(&patch).map_err(io)?;
-        self.out.seek(SeekFrom::Start(end)).map_err(io)?;
-        self.entries.push(entry);
-        Ok(())
+        })
     }
 
-    fn finish(mut self) -> Result<File, ShardError> {
-        self.finish_entry()?;
-        let directory_start = self.position()?;
-        let mut d = Vec::new();
-        for e in &self.entries {
-            d.extend_from_slice(&0x0201_4b50u32.to_le_bytes());
-            d.extend_from_slice(&[20, 0, 20, 0, 0, 0, 0, 0, 0, 0, 0x21, 0]);
-            d.extend_from_slice(&e.crc.to_le_bytes());
-            d.extend_from_slice(&e.size.to_le_bytes());
-            d.extend_from_slice(&e.size.to_le_bytes());
-            d.extend_from_slice(&(e.name.len() as u16).to_le_bytes());
-            d.extend_from_slice(&[0; 12]); // extra, comment, disk, attributes
-            d.extend_from_slice(&e.offset.to_le_bytes());
-            d.extend_from_slice(e.name.as_bytes());
-        }
-        let directory_start = u32::try_from(directory_start).map_err(|_| self.too_big())?;
-        let directory_len = d.len() as u32;
-        let n = self.entries.len() as u16;
-        d.extend_from_slice(&0x0605_4b50u32.to_le_bytes());
-        d.extend_from_slice(&[0, 0, 0, 0]);
-        d.extend_from_slice(&n.to_le_bytes());
-        d.extend_from_slice(&n.to_le_bytes());
-        d.extend_from_slice(&directory_len.to_le_bytes());
-        d.extend_from_slice(&directory_start.to_le_bytes());
-        d.extend_from_slice(&0u16.to_le_bytes());
-        self.out.write_all(&d).map_err(self.io())?;
-        let path = self.path.clone();
-        self.out.into_inner().map_err(|e| ShardError::Io {
+    fn finish(self) -> Result<File, ShardError> {
+        let path = self.path;
+        let out = self.zip.finish().map_err(|e| ShardError::Io {
+            file: path.clone(),
+            source: e.into(),
+        })?;
+        out.into_inner().map_err(|e| ShardError::Io {
             file: path,
             source: e.into_error(),
         })
@@ -183,18 +113,13 @@ pub fn export_npz(shard: &Path, out: &Path) -> Result<(), ShardError> {
         file: partial.clone(),
         source,
     })?;
-    let mut zip = ZipWriter {
-        out: BufWriter::new(file),
+    let mut zip = NpzWriter {
+        zip: zip::ZipWriter::new(BufWriter::new(file)),
         path: partial.clone(),
-        entries: Vec::new(),
-        current: None,
     };
     let result = (|| {
-        zip.start("features.npy")?;
-        zip.write(&npy_header(
-            "<f4",
-            &[n, h.channel_names.len(), h.rows, h.cols],
-        ))?;
+        let features = [n, h.channel_names.len(), h.rows, h.cols];
+        zip.start("features", "<f4", &features, 4)?;
         let (mut starts, mut goals, mut stamps, mut cuts) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let (mut offsets, mut cells) = (vec![0i64], Vec::new());
@@ -215,29 +140,25 @@ pub fn export_npz(shard: &Path, out: &Path) -> Result<(), ShardError> {
         let m = cells.len() / 2;
         let i4 = |v: &[i32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
         let i8 = |v: &[i64]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
-        let arrays: [(&str, &str, Vec<usize>, Vec<u8>); 6] = [
-            ("starts", "<i4", vec![n, 2], i4(&starts)),
-            ("goals", "<i4", vec![n, 2], i4(&goals)),
-            ("start_ns", "<i8", vec![n], i8(&stamps)),
-            ("cut", "|u1", vec![n], cuts),
-            ("cell_offsets", "<i8", vec![n + 1], i8(&offsets)),
-            ("cells", "<i4", vec![m, 2], i4(&cells)),
+        let arrays = [
+            ("starts", "<i4", vec![n, 2], 4, i4(&starts)),
+            ("goals", "<i4", vec![n, 2], 4, i4(&goals)),
+            ("start_ns", "<i8", vec![n], 8, i8(&stamps)),
+            ("cut", "|u1", vec![n], 1, cuts),
+            ("cell_offsets", "<i8", vec![n + 1], 8, i8(&offsets)),
+            ("cells", "<i4", vec![m, 2], 4, i4(&cells)),
         ];
-        for (name, descr, shape, data) in arrays {
-            zip.finish_entry()?;
-            zip.start(&format!("{name}.npy"))?;
-            zip.write(&npy_header(descr, &shape))?;
+        for (name, descr, shape, item, data) in arrays {
+            zip.start(name, descr, &shape, item)?;
             zip.write(&data)?;
         }
         if any_truth {
             let grid = h.rows * h.cols;
-            for (k, (name, descr)) in [("hidden_cost", "<f4"), ("traversable", "|u1")]
+            for (k, (name, descr, item)) in [("hidden_cost", "<f4", 4), ("traversable", "|u1", 1)]
                 .into_iter()
                 .enumerate()
             {
-                zip.finish_entry()?;
-                zip.start(&format!("{name}.npy"))?;
-                zip.write(&npy_header(descr, &[n, h.rows, h.cols]))?;
+                zip.start(name, descr, &[n, h.rows, h.cols], item)?;
                 for sample in reader.samples() {
                     let t = sample?.ground_truth;
                     let bytes: Vec<u8> = match (k, t) {
@@ -271,6 +192,140 @@ pub fn export_npz(shard: &Path, out: &Path) -> Result<(), ShardError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ground_truth::SampleTruth;
+    use crate::shard::{ShardHeader, ShardSample, ShardWriter};
+    use medirl_core::Cell;
+    use std::io::Read;
+
+    /// A shard of 3 samples of 2 × 3 × 4 features, ground truth on sample 1 only.
+    fn shard(path: &Path) {
+        let header = ShardHeader {
+            rows: 3,
+            cols: 4,
+            cell_size_m: 0.25,
+            channel_names: vec!["a".into(), "b".into()],
+        };
+        let mut w = ShardWriter::create(path, header).unwrap();
+        for i in 0..3 {
+            w.push(&ShardSample {
+                start_ns: 1_000_000_007 * i,
+                features: (0..24).map(|v| v as f32 * 0.25 - i as f32).collect(),
+                cells: vec![
+                    Cell::new(2, 0),
+                    Cell::new(1, 1),
+                    Cell::new(0, 2 + i as usize % 2),
+                ],
+                source_log: "log.mcap".into(),
+                driver_id: String::new(),
+                cut: i == 2,
+                ground_truth: (i == 1).then(|| SampleTruth {
+                    hidden_cost: (0..12).map(|v| v as f32 + 0.5).collect(),
+                    traversable: (0..12).map(|v| (v % 2) as u8).collect(),
+                }),
+            })
+            .unwrap();
+        }
+        w.finish().unwrap();
+    }
+
+    /// Every member is stored uncompressed, in the documented order, and its bytes are the
+    /// `.npy` header and the little-endian data built here directly from the samples: what
+    /// the hand-written zip writer before the `zip` crate stored.
+    #[test]
+    fn members_are_the_npy_bytes_stored() {
+        let dir = tempfile::tempdir().unwrap();
+        let (shard_path, out) = (dir.path().join("train.shard"), dir.path().join("train.npz"));
+        shard(&shard_path);
+        export_npz(&shard_path, &out).unwrap();
+        assert!(!out.with_extension("npz.partial").exists());
+
+        let f4 = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+        let i4 = |v: &[i32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+        let i8 = |v: &[i64]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+        let npy = |descr: &str, shape: &[usize], data: Vec<u8>| {
+            let mut b = npy_header(descr, shape);
+            b.extend(data);
+            b
+        };
+        let features: Vec<f32> = (0..3)
+            .flat_map(|i| (0..24).map(move |v| v as f32 * 0.25 - i as f32))
+            .collect();
+        let cells: Vec<i32> = (0..3).flat_map(|i| [2, 0, 1, 1, 0, 2 + i % 2]).collect();
+        let mut cost = vec![f32::NAN; 12];
+        cost.extend((0..12).map(|v| v as f32 + 0.5));
+        cost.extend([f32::NAN; 12]);
+        let mut traversable = vec![255u8; 12];
+        traversable.extend((0..12).map(|v| (v % 2) as u8));
+        traversable.extend([255; 12]);
+        let expected: Vec<(&str, Vec<u8>)> = vec![
+            ("features", npy("<f4", &[3, 2, 3, 4], f4(&features))),
+            ("starts", npy("<i4", &[3, 2], i4(&[2, 0, 2, 0, 2, 0]))),
+            ("goals", npy("<i4", &[3, 2], i4(&[0, 2, 0, 3, 0, 2]))),
+            (
+                "start_ns",
+                npy("<i8", &[3], i8(&[0, 1_000_000_007, 2_000_000_014])),
+            ),
+            ("cut", npy("|u1", &[3], vec![0, 0, 1])),
+            ("cell_offsets", npy("<i8", &[4], i8(&[0, 3, 6, 9]))),
+            ("cells", npy("<i4", &[9, 2], i4(&cells))),
+            ("hidden_cost", npy("<f4", &[3, 3, 4], f4(&cost))),
+            ("traversable", npy("|u1", &[3, 3, 4], traversable)),
+        ];
+        let names: Vec<&str> = NPZ_ARRAYS.iter().chain(&TRUTH_ARRAYS).copied().collect();
+        assert_eq!(names, expected.iter().map(|e| e.0).collect::<Vec<_>>());
+
+        let mut archive = zip::ZipArchive::new(File::open(&out).unwrap()).unwrap();
+        assert_eq!(archive.len(), expected.len());
+        for (i, (name, bytes)) in expected.iter().enumerate() {
+            let mut member = archive.by_index(i).unwrap();
+            assert_eq!(member.name().unwrap(), format!("{name}.npy"));
+            assert_eq!(
+                member.compression(),
+                zip::CompressionMethod::Stored,
+                "{name}"
+            );
+            assert_eq!(member.size(), bytes.len() as u64, "{name}");
+            let mut read = Vec::new();
+            member.read_to_end(&mut read).unwrap();
+            assert!(
+                read == *bytes,
+                "{name}: the member differs from its .npy bytes"
+            );
+        }
+    }
+
+    #[test]
+    fn without_ground_truth_there_are_no_truth_members() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("train.shard");
+        let header = ShardHeader {
+            rows: 1,
+            cols: 2,
+            cell_size_m: 1.0,
+            channel_names: vec!["a".into()],
+        };
+        let mut w = ShardWriter::create(&path, header).unwrap();
+        w.push(&ShardSample {
+            start_ns: 5,
+            features: vec![1.0, 2.0],
+            cells: vec![Cell::new(0, 0), Cell::new(0, 1)],
+            source_log: "log.mcap".into(),
+            driver_id: String::new(),
+            cut: false,
+            ground_truth: None,
+        })
+        .unwrap();
+        w.finish().unwrap();
+        let out = dir.path().join("train.npz");
+        export_npz(&path, &out).unwrap();
+        let archive = zip::ZipArchive::new(File::open(&out).unwrap()).unwrap();
+        let names: Vec<String> = archive
+            .file_names()
+            .map(|n| n.unwrap().into_owned())
+            .collect();
+        let expected: Vec<String> = NPZ_ARRAYS.iter().map(|n| format!("{n}.npy")).collect();
+        assert_eq!(names, expected);
+    }
 
     #[test]
     fn npy_headers_are_64_byte_aligned() {
