@@ -187,7 +187,7 @@ impl Placer<'_> {
             };
             out.push(map_from_sensor[step].apply(sensor));
         }
-        Ok(Some(map_from_sensor[steps / 2].translation))
+        Ok(Some(map_from_sensor[steps / 2].translation()))
     }
 }
 

@@ -5,10 +5,11 @@
 //! time (not deskewed), each with its time since the sweep's start, as the driver emits.
 
 use crate::config::LidarConfig;
-use crate::pose::{mat_vec, Pose3};
+use crate::pose::Pose3;
 use crate::rng::{mix, unit, unit_normal};
 use crate::scene::{Movers, Scene, Solid};
 use crate::world::Shape;
+use glam::DVec3;
 use rayon::prelude::*;
 
 /// Lasers of the HDL-32E.
@@ -76,14 +77,14 @@ impl Lidar {
     pub fn new(config: &LidarConfig, mount: &Pose3) -> Self {
         let firings = firings_per_revolution(config.rotation_hz);
         let elevations = std::array::from_fn(|r| elevation_deg(r).to_radians().sin_cos());
-        let mount_rotation = mount.rotation();
+        let mount_rotation = mount.matrix();
         let body = cart_body().map(Solid::from);
         let self_masked = (0..firings)
             .map(|j| {
                 let (sa, ca) = azimuth(j, firings).sin_cos();
                 let mut bits = 0u32;
                 for (ring, &(se, ce)) in elevations.iter().enumerate() {
-                    let d_body = mat_vec(&mount_rotation, [ce * ca, ce * sa, se]);
+                    let d_body = (mount_rotation * DVec3::new(ce * ca, ce * sa, se)).to_array();
                     if body
                         .iter()
                         .any(|b| b.intersect(mount.xyz, d_body, 0).is_some())
@@ -128,7 +129,7 @@ impl Lidar {
                 let t_mid = (first + last) as f64 / 2.0 * FIRING_CYCLE_S;
                 let sensor = base_pose(t_mid).compose(&self.mount);
                 let origin = sensor.xyz;
-                let sensor_rotation = sensor.rotation();
+                let sensor_rotation = sensor.matrix();
                 let mut out = Vec::with_capacity((last - first) * LASERS);
                 for j in (first..last).filter(|j| j % stride == 0) {
                     let t_fire = j as f64 * FIRING_CYCLE_S;
@@ -140,8 +141,8 @@ impl Lidar {
                             continue;
                         }
                         let k = mix(key ^ ((j as u64) << 8) ^ ring as u64);
-                        let d_sensor = [ce * ca, ce * sa, se];
-                        let dir = mat_vec(&sensor_rotation, d_sensor);
+                        let d_sensor = DVec3::new(ce * ca, ce * sa, se);
+                        let dir = (sensor_rotation * d_sensor).to_array();
                         let Some(hit) = scene.cast(origin, dir, MAX_RANGE_M, movers, k) else {
                             continue;
                         };

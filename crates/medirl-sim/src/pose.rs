@@ -1,5 +1,7 @@
 //! Rigid transforms in 3-D (translation + roll/pitch/yaw, ROS conventions: x forward,
-//! y left, z up; R = Rz(yaw)·Ry(pitch)·Rx(roll)).
+//! y left, z up; R = Rz(yaw)·Ry(pitch)·Rx(roll)), the arithmetic glam's.
+
+use glam::{DMat3, DQuat, DVec3, EulerRot};
 
 /// A rigid transform: where a child frame sits in its parent.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
@@ -21,39 +23,27 @@ impl Pose3 {
         }
     }
 
-    /// The rotation matrix, row-major.
-    pub fn rotation(&self) -> [[f64; 3]; 3] {
-        let (sr, cr) = self.roll.sin_cos();
-        let (sp, cp) = self.pitch.sin_cos();
-        let (sy, cy) = self.yaw.sin_cos();
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
+    /// The rotation matrix (glam's, column-major).
+    pub fn matrix(&self) -> DMat3 {
+        DMat3::from_euler(EulerRot::ZYX, self.yaw, self.pitch, self.roll)
     }
 
     /// Maps a direction of the child frame into the parent frame.
     pub fn rotate(&self, v: [f64; 3]) -> [f64; 3] {
-        mat_vec(&self.rotation(), v)
+        (self.matrix() * DVec3::from_array(v)).to_array()
     }
 
     /// Maps a point of the child frame into the parent frame.
     pub fn apply(&self, p: [f64; 3]) -> [f64; 3] {
-        let r = self.rotate(p);
-        [r[0] + self.xyz[0], r[1] + self.xyz[1], r[2] + self.xyz[2]]
+        (self.matrix() * DVec3::from_array(p) + DVec3::from_array(self.xyz)).to_array()
     }
 
     /// `self ∘ child`: the child's pose in this transform's parent frame.
     pub fn compose(&self, child: &Pose3) -> Pose3 {
-        let r = mat_mul(&self.rotation(), &child.rotation());
-        let xyz = self.apply(child.xyz);
-        // ZYX Euler angles back out of the matrix.
-        let pitch = (-r[2][0]).clamp(-1.0, 1.0).asin();
-        let roll = r[2][1].atan2(r[2][2]);
-        let yaw = r[1][0].atan2(r[0][0]);
+        // ZYX Euler angles back out of the product.
+        let (yaw, pitch, roll) = (self.matrix() * child.matrix()).to_euler(EulerRot::ZYX);
         Pose3 {
-            xyz,
+            xyz: self.apply(child.xyz),
             roll,
             pitch,
             yaw,
@@ -62,15 +52,7 @@ impl Pose3 {
 
     /// The unit quaternion (x, y, z, w) of the rotation.
     pub fn quaternion(&self) -> [f64; 4] {
-        let (sr, cr) = (self.roll / 2.0).sin_cos();
-        let (sp, cp) = (self.pitch / 2.0).sin_cos();
-        let (sy, cy) = (self.yaw / 2.0).sin_cos();
-        [
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-            cr * cp * cy + sr * sp * sy,
-        ]
+        DQuat::from_euler(EulerRot::ZYX, self.yaw, self.pitch, self.roll).to_array()
     }
 
     /// Linear interpolation of two poses (angles along the short way round).
@@ -100,29 +82,122 @@ pub fn wrap(a: f64) -> f64 {
     }
 }
 
-/// `m · v` for a row-major 3×3 matrix.
-#[inline]
-pub fn mat_vec(m: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
-    [
-        m[0][0] * v[0] + m[0][1] * v[1] + m[0][2] * v[2],
-        m[1][0] * v[0] + m[1][1] * v[1] + m[1][2] * v[2],
-        m[2][0] * v[0] + m[2][1] * v[1] + m[2][2] * v[2],
-    ]
-}
-
-fn mat_mul(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
-    let mut out = [[0.0; 3]; 3];
-    for i in 0..3 {
-        for j in 0..3 {
-            out[i][j] = (0..3).map(|k| a[i][k] * b[k][j]).sum();
-        }
-    }
-    out
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The hand-written formulas `Pose3` used before glam, the reference the glam versions
+    /// are compared with.
+    mod old {
+        use super::Pose3;
+
+        pub fn rotation(p: &Pose3) -> [[f64; 3]; 3] {
+            let (sr, cr) = p.roll.sin_cos();
+            let (sp, cp) = p.pitch.sin_cos();
+            let (sy, cy) = p.yaw.sin_cos();
+            [
+                [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                [-sp, cp * sr, cp * cr],
+            ]
+        }
+
+        pub fn mat_vec(m: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
+            [
+                m[0][0] * v[0] + m[0][1] * v[1] + m[0][2] * v[2],
+                m[1][0] * v[0] + m[1][1] * v[1] + m[1][2] * v[2],
+                m[2][0] * v[0] + m[2][1] * v[1] + m[2][2] * v[2],
+            ]
+        }
+
+        pub fn apply(p: &Pose3, v: [f64; 3]) -> [f64; 3] {
+            let r = mat_vec(&rotation(p), v);
+            [r[0] + p.xyz[0], r[1] + p.xyz[1], r[2] + p.xyz[2]]
+        }
+
+        pub fn compose(a: &Pose3, b: &Pose3) -> Pose3 {
+            let (ra, rb) = (rotation(a), rotation(b));
+            let mut r = [[0.0; 3]; 3];
+            for i in 0..3 {
+                for j in 0..3 {
+                    r[i][j] = (0..3).map(|k| ra[i][k] * rb[k][j]).sum();
+                }
+            }
+            Pose3 {
+                xyz: apply(a, b.xyz),
+                roll: r[2][1].atan2(r[2][2]),
+                pitch: (-r[2][0]).clamp(-1.0, 1.0).asin(),
+                yaw: r[1][0].atan2(r[0][0]),
+            }
+        }
+
+        pub fn quaternion(p: &Pose3) -> [f64; 4] {
+            let (sr, cr) = (p.roll / 2.0).sin_cos();
+            let (sp, cp) = (p.pitch / 2.0).sin_cos();
+            let (sy, cy) = (p.yaw / 2.0).sin_cos();
+            [
+                sr * cp * cy - cr * sp * sy,
+                cr * sp * cy + sr * cp * sy,
+                cr * cp * sy - sr * sp * cy,
+                cr * cp * cy + sr * sp * sy,
+            ]
+        }
+    }
+
+    fn gap(a: &[f64], b: &[f64]) -> f64 {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max)
+    }
+
+    /// On 10,000 random pose pairs (translations and points within ±100 m, roll and yaw in
+    /// (−π, π), pitch within ±80°, away from the Euler angles' singularity at ±90°), the glam
+    /// versions agree with the old formulas to 1e-12 in matrix entries, quaternion
+    /// components and radians, and to 1e-12 relative to the 100 m scale (1e-10 m) in points.
+    /// Measured: at most 1.2e-14 rad (angles of `compose`, where glam's atan2 for the pitch
+    /// replaces asin), 2.2e-16 (matrices, quaternions) and 5.7e-14 m (points).
+    #[test]
+    fn glam_agrees_with_the_old_formulas() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let pi = std::f64::consts::PI;
+        let pose = |rng: &mut rand_chacha::ChaCha8Rng| {
+            Pose3::new(
+                [0; 3].map(|_| rng.random_range(-100.0..100.0)),
+                rng.random_range(-pi..pi),
+                rng.random_range(-80f64.to_radians()..80f64.to_radians()),
+                rng.random_range(-pi..pi),
+            )
+        };
+        let (mut angle_gap, mut unit_gap, mut point_gap) = (0.0f64, 0.0f64, 0.0f64);
+        for _ in 0..10_000 {
+            let (a, b) = (pose(&mut rng), pose(&mut rng));
+            let v = [0; 3].map(|_| rng.random_range(-100.0..100.0));
+            let m = a.matrix().transpose().to_cols_array();
+            unit_gap = unit_gap.max(gap(&m, old::rotation(&a).as_flattened()));
+            unit_gap = unit_gap.max(gap(&a.quaternion(), &old::quaternion(&a)));
+            point_gap = point_gap.max(gap(&a.rotate(v), &old::mat_vec(&old::rotation(&a), v)));
+            point_gap = point_gap.max(gap(&a.apply(v), &old::apply(&a, v)));
+            let (c, old_c) = (a.compose(&b), old::compose(&a, &b));
+            point_gap = point_gap.max(gap(&c.xyz, &old_c.xyz));
+            let angles = |p: &Pose3| [p.roll, p.pitch, p.yaw];
+            angle_gap = angle_gap.max(gap(&angles(&c), &angles(&old_c)));
+        }
+        eprintln!("largest gaps: {angle_gap:e} rad, {unit_gap:e}, {point_gap:e} m");
+        assert!(
+            angle_gap < 1e-12 && unit_gap < 1e-12,
+            "{angle_gap:e} {unit_gap:e}"
+        );
+        assert!(point_gap < 1e-10, "{point_gap:e}");
+    }
+
+    #[test]
+    fn compose_recovers_the_euler_angles() {
+        let a = Pose3::new([0.0; 3], 0.3, -0.2, 2.5);
+        let c = Pose3::new([0.0; 3], 0.0, 0.0, 0.0).compose(&a);
+        assert!(gap(&[c.roll, c.pitch, c.yaw], &[0.3, -0.2, 2.5]) < 1e-12);
+    }
 
     #[test]
     fn composition_matches_applying_twice() {
