@@ -201,7 +201,7 @@ impl Placer<'_> {
                 out.intensity.push(intensity[i]);
             }
         }
-        Ok(Some(map_from_sensor[steps / 2].translation))
+        Ok(Some(map_from_sensor[steps / 2].translation()))
     }
 }
 
