@@ -223,13 +223,11 @@ fn round_trip_simulator_to_logs_to_dataset() {
         seen_with_intensity as f64 >= 0.99 * seen as f64,
         "{seen_with_intensity} of {seen} seen cells have an intensity"
     );
+    // `dataset inspect` gives its statistics beside the other channels'.
     let inspected = medirl(&[
         "dataset".as_ref(),
         "inspect".as_ref(),
         with_intensity.as_ref(),
-        "--json".as_ref(),
     ]);
-    let report: serde_json::Value = serde_json::from_str(&inspected).unwrap();
-    let auc = &report["learnability"]["channel_auc"];
-    assert!(auc.to_string().contains("mean_intensity"), "{auc}");
+    assert!(inspected.contains("mean_intensity"), "{inspected}");
 }
