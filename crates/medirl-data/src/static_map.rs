@@ -9,7 +9,12 @@
 //! otherwise erase the ground.
 
 use crate::scan::Returns;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicU32, Ordering};
+
+/// Rays a parallel task traces: a scan of 10⁴–10⁵ returns becomes tens of tasks.
+const RAYS_PER_TASK: usize = 1024;
 
 /// The feature channels every static map has, in storage order.
 pub const CHANNEL_NAMES: [&str; 4] = [
@@ -215,7 +220,9 @@ pub struct StaticMapBuilder {
     intensity: Vec<IntensityStats>,
     /// 1-based index of the last scan that hit / saw through each voxel (0 = never).
     last_hit: Vec<u32>,
-    last_free: Vec<u32>,
+    /// Atomic so that the rays of one scan are traced in parallel: every ray of a scan
+    /// writes the same value, so the order of the writes does not matter.
+    last_free: Vec<AtomicU32>,
     /// Lowest return per cell (the ground, where there is any).
     lowest_z: Vec<f32>,
     scans: u32,
@@ -235,7 +242,7 @@ impl StaticMapBuilder {
             voxels: vec![VoxelStats::default(); n],
             intensity: vec![IntensityStats::default(); with_intensity],
             last_hit: vec![0; with_rays],
-            last_free: vec![0; with_rays],
+            last_free: (0..with_rays).map(|_| AtomicU32::new(0)).collect(),
             lowest_z: vec![f32::INFINITY; with_rays / slices],
             scans: 0,
             returns: 0,
@@ -280,12 +287,18 @@ impl StaticMapBuilder {
         let scan = self.scans;
         let intensity =
             (self.config.intensity && intensity.len() == points.len()).then_some(intensity);
+        if self.config.dynamic_removal {
+            // Returns beyond the grid still see through it on their way out. The rays of
+            // one scan mark voxels with the same scan number, so they are traced in
+            // parallel; the hits below come from the same scan, so the order between the
+            // two does not change the map either.
+            let this = &*self;
+            points
+                .par_chunks(RAYS_PER_TASK)
+                .for_each(|chunk| chunk.iter().for_each(|p| this.trace_free(origin, *p, scan)));
+        }
         for (i, p) in points.iter().enumerate() {
             let voxel = self.voxel(p[0], p[1], p[2]);
-            if self.config.dynamic_removal {
-                // Returns beyond the grid still see through it on their way out.
-                self.trace_free(origin, *p, scan);
-            }
             let Some(v) = voxel else {
                 continue;
             };
@@ -310,7 +323,7 @@ impl StaticMapBuilder {
     /// Marks the voxels the ray from `origin` to `end` passes through as seen through,
     /// sampling every half voxel and stopping one cell short of the return itself. The
     /// ray is first clipped to the voxel grid's box, so only samples inside it are taken.
-    fn trace_free(&mut self, origin: [f64; 3], end: [f64; 3], scan: u32) {
+    fn trace_free(&self, origin: [f64; 3], end: [f64; 3], scan: u32) {
         let d = [end[0] - origin[0], end[1] - origin[1], end[2] - origin[2]];
         let length = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
         let free_length = length - self.config.cell_size_m;
@@ -348,7 +361,7 @@ impl StaticMapBuilder {
             if let Some(v) = self.voxel(origin[0] + t * d[0], origin[1] + t * d[1], z) {
                 // Clipping keeps z in range; the indexer clamps slices at the edges.
                 if z >= self.config.z_min_m && z < self.config.z_max_m {
-                    self.last_free[v] = scan;
+                    self.last_free[v].store(scan, Ordering::Relaxed);
                 }
             }
             t += step;
@@ -376,7 +389,8 @@ impl StaticMapBuilder {
                 let stats = self.voxels[v];
                 let slice_top = c.z_min_m + (s + 1) as f64 * c.voxel_height_m;
                 let above_ground = protected_below.is_some_and(|z| slice_top > z);
-                if c.dynamic_removal && above_ground && self.last_free[v] > self.last_hit[v] {
+                let seen_through = self.last_free[v].load(Ordering::Relaxed);
+                if c.dynamic_removal && above_ground && seen_through > self.last_hit[v] {
                     dynamic_removed += u64::from(stats.count);
                     continue;
                 }
