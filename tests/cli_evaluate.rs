@@ -92,18 +92,28 @@ fn evaluate(
     c.arg("--out").arg(out).output().unwrap()
 }
 
-#[test]
-fn evaluate_scores_the_learned_and_the_handcrafted_map_as_the_library_does() {
-    let dir = tempfile::tempdir().unwrap();
-    let shard = dir.path().join("test.shard");
+/// The wall map's shard (`test.shard`, with ground truth) and untrained `fcn` weights
+/// (`w.safetensors`) in `dir`, and the network they hold.
+fn wall_shard_and_weights(
+    dir: &Path,
+) -> (std::path::PathBuf, std::path::PathBuf, Network<CpuBackend>) {
+    let shard = dir.join("test.shard");
     write_shard(
         &shard,
         CHANNEL_NAMES.iter().map(|s| s.to_string()).collect(),
     );
     let cpu = CpuBackend::new();
     let net = Network::initialise(&cpu, Architecture::preset("fcn", 4).unwrap(), 5).unwrap();
-    let weights_path = dir.path().join("w.safetensors");
+    let weights_path = dir.join("w.safetensors");
     std::fs::write(&weights_path, weights::to_safetensors(&cpu, &net).unwrap()).unwrap();
+    (shard, weights_path, net)
+}
+
+#[test]
+fn evaluate_scores_the_learned_and_the_handcrafted_map_as_the_library_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let (shard, weights_path, net) = wall_shard_and_weights(dir.path());
+    let cpu = CpuBackend::new();
     // A one-cell inflation: the wall's obstacles span rows 5–8.
     let baseline = dir.path().join("b.toml");
     std::fs::write(&baseline, "inflation_radius_m = 0.25\n").unwrap();
@@ -328,15 +338,7 @@ const PX: usize = 8;
 fn pictures_draw_the_handcrafted_map_at_its_fitted_costs_on_one_scale() {
     use medirl_core::picture::viridis;
     let dir = tempfile::tempdir().unwrap();
-    let shard = dir.path().join("test.shard");
-    write_shard(
-        &shard,
-        CHANNEL_NAMES.iter().map(|s| s.to_string()).collect(),
-    );
-    let cpu = CpuBackend::new();
-    let net = Network::initialise(&cpu, Architecture::preset("fcn", 4).unwrap(), 5).unwrap();
-    let weights_path = dir.path().join("w.safetensors");
-    std::fs::write(&weights_path, weights::to_safetensors(&cpu, &net).unwrap()).unwrap();
+    let (shard, weights_path, _) = wall_shard_and_weights(dir.path());
     let out = dir.path().join("fixed");
     let flags = [
         "--iterations",
