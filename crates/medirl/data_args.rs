@@ -113,7 +113,8 @@ pub struct GridArgs {
     rows: u32,
     #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u32).range(2..=4096))]
     cols: u32,
-    #[arg(long, default_value_t = 0.25)]
+    /// Metres a cell (for `infer --features`, only the pictures' metre scale).
+    #[arg(long, default_value_t = 0.25, allow_hyphen_values = true)]
     cell_size: f64,
     /// Row of the vehicle's cell (on the middle column); default: three quarters down.
     #[arg(long)]
@@ -144,16 +145,22 @@ pub struct MapArgs {
     #[arg(long, default_value_t = 1.0)]
     window_after: f64,
     /// Add a fifth channel, `mean_intensity`: the mean intensity of each cell's returns, as
-    /// the clouds' `intensity` field gives it (off by default: the paper's maps are geometry
-    /// only; clouds without the field leave it 0).
+    /// the clouds' `intensity` field (else `reflectivity`) gives it (off by default: the
+    /// paper's maps are geometry only; clouds without the field leave it 0).
     #[arg(long)]
     intensity: bool,
 }
 
 impl GridArgs {
-    /// `--cell-size` (m).
-    pub fn cell_size_m(&self) -> f64 {
-        self.cell_size
+    /// `--cell-size` (m), refused unless a positive length.
+    pub fn cell_size_m(&self) -> anyhow::Result<f64> {
+        if !(self.cell_size > 0.0 && self.cell_size.is_finite()) {
+            crate::input_bail!(
+                "--cell-size {}: must be a positive number of metres",
+                self.cell_size
+            );
+        }
+        Ok(self.cell_size)
     }
 
     pub fn map_config(&self) -> anyhow::Result<MapConfig> {
@@ -162,12 +169,7 @@ impl GridArgs {
         if ego_row >= rows {
             crate::input_bail!("--ego-row {ego_row}: the grid has {rows} rows");
         }
-        if !(self.cell_size > 0.0 && self.cell_size.is_finite()) {
-            crate::input_bail!(
-                "--cell-size {}: must be a positive number of metres",
-                self.cell_size
-            );
-        }
+        self.cell_size_m()?;
         Ok(MapConfig {
             rows,
             cols,

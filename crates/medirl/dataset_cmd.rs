@@ -315,10 +315,12 @@ fn draw_samples(shard: &Path, samples: u64, png: &Path, shown: &Path) -> Result<
             dynamic_removed: 0,
         };
         let cells: Vec<(usize, usize)> = s.cells.iter().map(|c| (c.row, c.col)).collect();
+        // 4 px a cell, fewer for grids over 1024 cells across.
+        let factor = medirl_core::figure::MapFigure::pixels_per_cell_for(h.rows, h.cols).min(4);
         for c in 0..h.channel_names.len().min(s.features.len() / n) {
             let mut image = crate::map_cmd::channel_image(&map, c);
             image.draw_demonstration(&cells);
-            images.push(image.upscale(4));
+            images.push(image.upscale(factor));
         }
         if truth_column {
             let cost: Vec<f32> = match &s.ground_truth {
@@ -332,7 +334,7 @@ fn draw_samples(shard: &Path, samples: u64, png: &Path, shown: &Path) -> Result<
             };
             let mut image = Image::from_field(&cost, h.rows, h.cols);
             image.draw_demonstration(&cells);
-            images.push(image.upscale(4));
+            images.push(image.upscale(factor));
         }
     }
     if images.is_empty() {

@@ -280,7 +280,7 @@ fn infer_on<B: LayerBackend<Scalar = f32> + Backend>(backend: &B, args: &InferAr
                 f,
                 read_features(f)?,
                 Vec::new(),
-                args.along_log.grid().cell_size_m(),
+                args.along_log.grid().cell_size_m()?,
             ),
             (None, Some(shard)) => {
                 let (shape, features, demos, cell_m) =

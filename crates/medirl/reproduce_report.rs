@@ -83,10 +83,11 @@ fn pictures(out: &Path) -> Vec<PictureRow> {
             }
             rows.push(PictureRow {
                 caption: format!(
-                    "{} held-out sample {sample}: each cost map (viridis, low dark, on the one \
-                     scale of its colour bar, `[evaluate] colour_range`) with the \
-                     demonstration in white, its start cyan and goal red; the handcrafted \
-                     map at the fitted costs it is scored with.",
+                    "{} held-out sample {sample}: each cost map (viridis, low dark, on its \
+                     colour bar: one scale for every map when `[evaluate] colour_range` is \
+                     set, else one per sample and model) with the demonstration in white, \
+                     its start cyan and goal red; the handcrafted map at the fitted costs \
+                     it is scored with.",
                     match world {
                         World::Calibrated => "Calibrated",
                         World::Miscalibrated => "Miscalibrated",

@@ -171,11 +171,13 @@ impl ColourScale {
     }
 }
 
-/// A number as a tick label: three significant digits, no exponent for the ranges maps
-/// and training curves have.
+/// A number as a tick label: whole numbers without decimals, else about three significant
+/// digits; an exponent for magnitudes below 10⁻³ or from 10⁶.
 pub fn tick_label(v: f64) -> String {
     let a = v.abs();
-    if a >= 100.0 {
+    if a != 0.0 && !(1e-3..1e6).contains(&a) {
+        format!("{v:.2e}")
+    } else if v.fract() == 0.0 || a >= 100.0 {
         format!("{v:.0}")
     } else if a >= 10.0 {
         format!("{v:.1}")
@@ -230,9 +232,16 @@ impl MapFigure<'_> {
         format!("colour: {}; grey: unseen / unreachable", self.unit)
     }
 
-    /// At least 4 pixels a cell (a 100 × 100 map is 400 px across), up to 8 for small maps.
+    /// At least 4 pixels a cell (a 100 × 100 map is 400 px across), up to 8 for small maps;
+    /// grids over 1024 cells across get fewer, down to 1, so a picture stays within about
+    /// 4096 px (50 MB of pixels).
     pub fn pixels_per_cell_for(rows: usize, cols: usize) -> usize {
-        (400 / rows.max(cols).max(1)).clamp(4, 8)
+        let across = rows.max(cols).max(1);
+        if across > 1024 {
+            (4096 / across).max(1)
+        } else {
+            (400 / across).clamp(4, 8)
+        }
     }
 
     pub fn render(&self) -> Image {
@@ -307,11 +316,15 @@ impl MapFigure<'_> {
         }
         let label_left = bar_left + BAR_W + 4;
         let mid = 0.5 * (self.scale.lo + self.scale.hi);
-        for (v, r) in [
-            (self.scale.hi, top),
-            (mid, top + map_h / 2 - GLYPH / 2),
-            (self.scale.lo, top + map_h - GLYPH),
-        ] {
+        // As many labels as fit without overprinting: the top, then the bottom, the middle.
+        let mut labels = vec![(self.scale.hi, top)];
+        if map_h >= 2 * GLYPH + 2 {
+            labels.push((self.scale.lo, top + map_h - GLYPH));
+        }
+        if map_h >= 3 * GLYPH + 4 {
+            labels.push((mid, top + map_h / 2 - GLYPH / 2));
+        }
+        for (v, r) in labels {
             draw_text(&mut image, r, label_left, &tick_label(f64::from(v)), INK, 1);
         }
 
@@ -322,7 +335,7 @@ impl MapFigure<'_> {
             let px = (metres / cell * f as f64).round() as usize;
             if px > 0 {
                 fill_rect(&mut image, y + 2, MARGIN, 4, px, INK);
-                let label = format!("{} m", tick_label(metres).trim_end_matches(".00"));
+                let label = format!("{} m", tick_label(metres));
                 draw_text(&mut image, y, MARGIN + px + 6, &label, INK, 1);
             }
         }
@@ -432,7 +445,7 @@ impl LinePlot {
         if x_hi <= x_lo {
             x_hi = x_lo + 1.0;
         }
-        let pad = ((y_hi - y_lo) * 0.05).max(1e-6);
+        let pad = ((y_hi - y_lo) * 0.05).max(1e-6 * y_hi.abs().max(1.0));
         let (y_lo, y_hi) = (y_lo - pad, y_hi + pad);
         let legend_h = self.series.len() * (GLYPH + 4);
         let top = 2 * GLYPH + 2 * MARGIN + legend_h;
@@ -458,7 +471,7 @@ impl LinePlot {
         for x in ticks(x_lo, x_hi, 8) {
             let c = px(x).round() as usize;
             fill_rect(&mut image, bottom + 1, c, 4, 1, INK);
-            let label = tick_label(x).trim_end_matches(".00").to_string();
+            let label = tick_label(x);
             let lx = c.saturating_sub(text_width(&label, 1) / 2);
             draw_text(&mut image, bottom + 8, lx, &label, INK, 1);
         }
@@ -594,6 +607,11 @@ mod tests {
         assert_eq!(ticks(0.0, 10.0, 5), vec![0.0, 2.0, 4.0, 6.0, 8.0, 10.0]);
         assert_eq!(tick_label(6.1234), "6.12");
         assert_eq!(tick_label(36.82), "36.8");
+        assert_eq!(tick_label(20.0), "20");
+        assert_eq!(tick_label(0.0004), "4.00e-4");
+        assert_eq!(tick_label(0.0), "0");
+        assert_eq!(MapFigure::pixels_per_cell_for(4096, 10), 1);
+        assert_eq!(MapFigure::pixels_per_cell_for(1000, 10), 4);
     }
 
     #[test]

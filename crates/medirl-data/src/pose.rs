@@ -89,10 +89,12 @@ impl Transform {
 
     /// Linear interpolation of translation, normalised lerp of rotation (short arc).
     pub fn interpolate(&self, other: &Transform, f: f64) -> Transform {
+        // Normalised as every decoded pose is: a degenerate quaternion becomes the identity.
         Self::from_glam(
             self.offset().lerp(other.offset(), f),
             self.quat().lerp(other.quat(), f),
         )
+        .normalised()
     }
 }
 
