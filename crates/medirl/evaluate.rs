@@ -3,7 +3,7 @@
 //! truth, the oracle. The evaluation itself is `medirl_core::evaluation::evaluate`; this
 //! command reads the files, runs it, writes the pictures and serialises its report.
 
-use crate::infer::{check_trained_channels, read_network, write_cost_picture, CostPicture};
+use crate::infer::{check_trained_channels, cost_figure, read_network, write_figure};
 use crate::input_error::input;
 use crate::output::StagedDir;
 use crate::select::NetworkBackendArgs;
@@ -14,9 +14,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use medirl_core::baseline::Handcrafted;
 use medirl_core::evaluation::{
     evaluate, EvaluationData, EvaluationError, EvaluationOptions, EvaluationReport, Learned,
-    Progress, TruthView,
+    PictureMap, Progress, TruthView,
 };
-use medirl_core::figure::ColourScale;
+use medirl_core::figure::{ColourScale, MapFigure};
 use medirl_core::train::TrainingBackend;
 use medirl_core::BackendError;
 use medirl_data::training::read_training_set;
@@ -195,22 +195,19 @@ fn evaluate_on<B: TrainingBackend>(
                     .map(|q| &q.cost[..]),
             )
         });
-        let map = if p.map == "learned" {
-            format!("{arch} cost")
-        } else {
-            p.map.clone()
+        let map = match p.map {
+            PictureMap::Learned => format!("{arch} cost"),
+            PictureMap::Handcrafted {
+                free_cost,
+                obstacle_cost,
+            } => format!("handcrafted (free {free_cost:.2}, obstacle {obstacle_cost:.2})"),
         };
-        let picture = CostPicture {
-            title: format!("held-out sample {}: {map}", p.sample),
-            cost: &p.cost,
-            rows: h,
-            cols: w,
-            cell_size_m: Some(cell_m),
-            scale,
+        let title = format!("held-out sample {}: {map}", p.sample);
+        let figure = MapFigure {
             demonstration: Some(&p.demonstration),
-            planned: None,
+            ..cost_figure(title, &p.cost, (h, w), cell_m, scale)
         };
-        write_cost_picture(&out, &p.name, picture)?;
+        write_figure(&out, &p.name, &figure)?;
     }
     let summary = Summary {
         weights: args.weights.display().to_string(),

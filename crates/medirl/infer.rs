@@ -188,36 +188,27 @@ pub fn check_trained_channels(
 /// nats of log-likelihood, `len` in cells (docs/mdp.md).
 pub const COST_UNIT: &str = "cost, nats per cell length";
 
-/// A cost map's picture: title, colour bar over `scale` with the unit, metre scale, the
-/// demonstration or planned path with start and goal marked, at least 4 px a cell.
-pub struct CostPicture<'a> {
-    pub title: String,
-    pub cost: &'a [f32],
-    pub rows: usize,
-    pub cols: usize,
-    pub cell_size_m: Option<f64>,
-    pub scale: ColourScale,
-    pub demonstration: Option<&'a [(usize, usize)]>,
-    pub planned: Option<&'a [(usize, usize)]>,
+/// A cost map's figure: `cost` (`rows × cols`) on `scale`, its colour bar in [`COST_UNIT`],
+/// metre scale at `cell_size_m`; set `demonstration` or `planned` on it to draw a path.
+pub fn cost_figure<'a>(
+    title: String,
+    cost: &'a [f32],
+    shape: (usize, usize),
+    cell_size_m: f64,
+    scale: ColourScale,
+) -> MapFigure<'a> {
+    MapFigure {
+        cell_size_m: Some(cell_size_m),
+        ..MapFigure::new(title, cost, shape, scale, COST_UNIT)
+    }
 }
 
-/// Writes `picture` as `file` in `out`.
-pub fn write_cost_picture(out: &StagedDir, file: &str, picture: CostPicture<'_>) -> Result<()> {
-    MapFigure {
-        title: picture.title,
-        values: picture.cost,
-        rows: picture.rows,
-        cols: picture.cols,
-        cell_size_m: picture.cell_size_m,
-        scale: picture.scale,
-        unit: COST_UNIT,
-        demonstration: picture.demonstration,
-        planned: picture.planned,
-        pixels_per_cell: MapFigure::pixels_per_cell_for(picture.rows, picture.cols),
-    }
-    .render()
-    .write_png(&out.path(file))
-    .with_context(|| format!("writing {file}"))
+/// Writes `figure` as `file` in `out`.
+pub fn write_figure(out: &StagedDir, file: &str, figure: &MapFigure<'_>) -> Result<()> {
+    figure
+        .render()
+        .write_png(&out.path(file))
+        .with_context(|| format!("writing {file}"))
 }
 
 /// Features of every sample of a shard, `[N][C][H][W]`, checked against the channel names
@@ -348,17 +339,11 @@ fn infer_on<B: LayerBackend<Scalar = f32> + Backend>(backend: &B, args: &InferAr
         } else {
             ("cost.png".to_string(), format!("{arch} cost"))
         };
-        let picture = CostPicture {
-            title,
-            cost: map,
-            rows: shape.height,
-            cols: shape.width,
-            cell_size_m: Some(cell_m),
-            scale,
+        let figure = MapFigure {
             demonstration: demos.get(i).map(Vec::as_slice),
-            planned: None,
+            ..cost_figure(title, map, (shape.height, shape.width), cell_m, scale)
         };
-        write_cost_picture(&out, &file, picture)?;
+        write_figure(&out, &file, &figure)?;
     }
     let dir = out.commit()?;
     let info = backend.info();

@@ -73,17 +73,11 @@ fn channel_unit(name: &str) -> &'static str {
 /// unit, unseen cells grey for the statistics, and the metre scale.
 fn channel_figure(map: &StaticMap, channel: usize, name: &str, cell_m: f64) -> Image {
     let values = channel_values(map, channel);
+    let scale = ColourScale::spanning([&values[..]]);
+    let unit = channel_unit(name);
     MapFigure {
-        title: name.to_string(),
-        values: &values,
-        rows: map.rows,
-        cols: map.cols,
         cell_size_m: Some(cell_m),
-        scale: ColourScale::spanning([&values[..]]),
-        unit: channel_unit(name),
-        demonstration: None,
-        planned: None,
-        pixels_per_cell: MapFigure::pixels_per_cell_for(map.rows, map.cols),
+        ..MapFigure::new(name.to_string(), &values, (map.rows, map.cols), scale, unit)
     }
     .render()
 }

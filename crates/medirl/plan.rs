@@ -1,14 +1,14 @@
 //! `medirl plan`: the cheapest 8-connected path on a cost map (`medirl_core::planner`),
 //! written as `path.json` and a picture.
 
-use crate::infer::{write_cost_picture, CostPicture};
+use crate::infer::{cost_figure, write_figure};
 use crate::input_bail;
 use crate::input_error::input;
 use crate::npy::read_float_array;
 use crate::output::StagedDir;
 use anyhow::Result;
 use clap::Args;
-use medirl_core::figure::ColourScale;
+use medirl_core::figure::{ColourScale, MapFigure};
 use medirl_core::planner::plan;
 use medirl_core::{Cell, GridShape};
 use serde::Serialize;
@@ -107,17 +107,13 @@ pub fn run(args: PlanArgs) -> Result<()> {
     )?;
     let drawn: Vec<(usize, usize)> = path.cells.iter().map(|c| (c.row, c.col)).collect();
     let costs: Vec<f32> = map.iter().map(|&v| v as f32).collect();
-    let picture = CostPicture {
-        title: format!("path cost {:.3}", path.cost),
-        cost: &costs,
-        rows: height,
-        cols: width,
-        cell_size_m: Some(args.cell_size),
-        scale: ColourScale::spanning([&costs[..]]),
-        demonstration: None,
+    let title = format!("path cost {:.3}", path.cost);
+    let scale = ColourScale::spanning([&costs[..]]);
+    let figure = MapFigure {
         planned: Some(&drawn),
+        ..cost_figure(title, &costs, (height, width), args.cell_size, scale)
     };
-    write_cost_picture(&out, "path.png", picture)?;
+    write_figure(&out, "path.png", &figure)?;
     let dir = out.commit()?;
     println!(
         "{}: {} cells from {start} to {goal}, cost {:.6}",

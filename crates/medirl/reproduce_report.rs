@@ -115,7 +115,8 @@ fn training_curves(out: &Path) -> Option<PictureRow> {
     (!pictures.is_empty()).then(|| PictureRow {
         caption: "Training curves (`medirl train`): per epoch the mean training NLL and the \
                   validation NLL beside the validation split's best constant cost, and the \
-                  held-out NLL of the kept weights beside the held-out best constant."
+                  held-out NLL of the kept weights beside the held-out split's best constant \
+                  cost and handcrafted map."
             .into(),
         pictures,
     })

@@ -25,7 +25,7 @@ use medirl_core::evaluation::{
 use medirl_core::nn::weights::{self, Standardisation};
 use medirl_core::nn::NnError;
 use medirl_core::train::config::describe_toml_error;
-use medirl_core::train::curve::training_curve;
+use medirl_core::train::curve::{training_curve, HeldOutNll};
 use medirl_core::train::synthetic::{generate, SyntheticConfig};
 use medirl_core::train::TrainError;
 use medirl_core::train::{
@@ -362,10 +362,11 @@ pub fn run(args: TrainArgs) -> Result<()> {
         &trained.architecture,
         &trained.epochs,
         trained.validation_constant_nll,
-        report
-            .learned
-            .as_ref()
-            .map(|l| (l.nll, report.best_constant.nll)),
+        report.learned.as_ref().map(|l| HeldOutNll {
+            learned: l.nll,
+            best_constant: report.best_constant.nll,
+            handcrafted: report.handcrafted.as_ref().map(|h| h.scores.nll),
+        }),
     );
     let path = run.file(TRAINING_CURVE);
     curve

@@ -226,7 +226,30 @@ pub struct MapFigure<'a> {
     pub pixels_per_cell: usize,
 }
 
-impl MapFigure<'_> {
+impl<'a> MapFigure<'a> {
+    /// A `rows × cols` map of `values` on `scale`, with no metre scale, demonstration or
+    /// planned path (set those fields as needed) at [`MapFigure::pixels_per_cell_for`].
+    pub fn new(
+        title: String,
+        values: &'a [f32],
+        (rows, cols): (usize, usize),
+        scale: ColourScale,
+        unit: &'a str,
+    ) -> Self {
+        Self {
+            title,
+            values,
+            rows,
+            cols,
+            cell_size_m: None,
+            scale,
+            unit,
+            demonstration: None,
+            planned: None,
+            pixels_per_cell: Self::pixels_per_cell_for(rows, cols),
+        }
+    }
+
     /// The line under the map that says what the colours measure.
     fn unit_line(&self) -> String {
         format!("colour: {}; grey: unseen / unreachable", self.unit)
@@ -249,7 +272,12 @@ impl MapFigure<'_> {
         const BAR_W: usize = 16;
         let f = self.pixels_per_cell.max(1);
         let (map_h, map_w) = (self.rows * f, self.cols * f);
-        let tick_w = text_width("00000", 1);
+        let mid = 0.5 * (self.scale.lo + self.scale.hi);
+        let tick_w = [self.scale.lo, mid, self.scale.hi]
+            .map(|v| text_width(&tick_label(f64::from(v)), 1))
+            .into_iter()
+            .max()
+            .unwrap_or(0);
         let title_h = 2 * GLYPH + 2 * MARGIN;
         let legend_h = 3 * (GLYPH + 6) + MARGIN;
         let width = (MARGIN + map_w + MARGIN + BAR_W + 4 + tick_w + MARGIN)
@@ -315,7 +343,6 @@ impl MapFigure<'_> {
             );
         }
         let label_left = bar_left + BAR_W + 4;
-        let mid = 0.5 * (self.scale.lo + self.scale.hi);
         // As many labels as fit without overprinting: the top, then the bottom, the middle.
         let mut labels = vec![(self.scale.hi, top)];
         if map_h >= 2 * GLYPH + 2 {
@@ -620,16 +647,15 @@ mod tests {
         let values: Vec<f32> = (0..rows * cols).map(|i| (i % cols) as f32).collect();
         let demo: Vec<(usize, usize)> = (5..25).map(|r| (r, 20)).collect();
         let figure = MapFigure {
-            title: "sample 0 - fcn".into(),
-            values: &values,
-            rows,
-            cols,
             cell_size_m: Some(0.25),
-            scale: ColourScale::spanning([&values[..]]),
-            unit: "cost",
             demonstration: Some(&demo),
-            planned: None,
-            pixels_per_cell: MapFigure::pixels_per_cell_for(rows, cols),
+            ..MapFigure::new(
+                "sample 0 - fcn".into(),
+                &values,
+                (rows, cols),
+                ColourScale::spanning([&values[..]]),
+                "cost",
+            )
         };
         assert_eq!(figure.pixels_per_cell, 8);
         let image = figure.render();

@@ -235,10 +235,20 @@ pub struct Picture {
     pub name: String,
     /// The held-out sample (its index in the split).
     pub sample: usize,
-    /// Which map: `learned`, or `handcrafted` at the costs it is scored with.
-    pub map: String,
+    pub map: PictureMap,
     pub cost: Vec<f32>,
     pub demonstration: Vec<(usize, usize)>,
+}
+
+/// Which map a [`Picture`] shows.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PictureMap {
+    Learned,
+    /// At the fitted costs its NLL and MHD are scored with.
+    Handcrafted {
+        free_cost: f64,
+        obstacle_cost: f64,
+    },
 }
 
 /// The report and the pictures.
@@ -536,7 +546,7 @@ pub fn evaluate<B: TrainingBackend>(
                         pictures.push(Picture {
                             name: format!("learned_{i:03}.png"),
                             sample: i,
-                            map: "learned".into(),
+                            map: PictureMap::Learned,
                             cost: own.to_vec(),
                             demonstration: drawn(i),
                         });
@@ -606,10 +616,10 @@ pub fn evaluate<B: TrainingBackend>(
                         pictures.push(Picture {
                             name: format!("handcrafted_{i:03}.png"),
                             sample: i,
-                            map: format!(
-                                "handcrafted (free {:.2}, obstacle {:.2})",
-                                fit.free_cost, fit.obstacle_cost
-                            ),
+                            map: PictureMap::Handcrafted {
+                                free_cost: fit.free_cost,
+                                obstacle_cost: fit.obstacle_cost,
+                            },
                             cost: costs(&blocked[i], free, obstacle),
                             demonstration: drawn(i),
                         });

@@ -1,6 +1,7 @@
 //! The training curve of a run as a picture (`RUN/training_curve.png`): per epoch the
 //! mean training NLL and the validation NLL, beside the validation split's best constant
-//! cost and, once scored, the held-out NLL and its best constant.
+//! cost and, once scored, the held-out NLL beside the held-out split's best constant and
+//! handcrafted map.
 
 use super::trainer::EpochReport;
 use crate::figure::{LinePlot, Series};
@@ -8,15 +9,25 @@ use crate::figure::{LinePlot, Series};
 const TRAIN: [u8; 3] = [31, 119, 180];
 const VALIDATION: [u8; 3] = [214, 39, 40];
 const HELD_OUT: [u8; 3] = [44, 160, 44];
+const HANDCRAFTED: [u8; 3] = [148, 103, 189];
+
+/// The held-out split's NLLs the curve ends beside: the kept weights', the best constant
+/// cost's and, when the data have its channels, the handcrafted map's.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HeldOutNll {
+    pub learned: f64,
+    pub best_constant: f64,
+    pub handcrafted: Option<f64>,
+}
 
 /// The training curve of `architecture`'s run: `epochs` as [`super::Trainer`] reported
 /// them; the best constant's NLL on the validation split (flat, dashed) and the
-/// held-out split's NLL of the learned cost and of its best constant, when known.
+/// held-out split's NLLs, when known.
 pub fn training_curve(
     architecture: &str,
     epochs: &[EpochReport],
     validation_constant_nll: Option<f64>,
-    held_out: Option<(f64, f64)>,
+    held_out: Option<HeldOutNll>,
 ) -> LinePlot {
     let x = |e: &EpochReport| e.epoch as f64;
     let (first, last) = (epochs.first().map_or(0.0, x), epochs.last().map_or(1.0, x));
@@ -46,19 +57,27 @@ pub fn training_curve(
             dashed: true,
         });
     }
-    if let Some((learned, constant)) = held_out {
+    if let Some(h) = held_out {
         series.push(Series {
-            name: format!("held-out NLL of the kept weights ({learned:.2})"),
+            name: format!("held-out NLL of the kept weights ({:.2})", h.learned),
             colour: HELD_OUT,
-            points: flat(learned),
+            points: flat(h.learned),
             dashed: false,
         });
         series.push(Series {
-            name: format!("held-out, best constant cost ({constant:.2})"),
+            name: format!("held-out, best constant cost ({:.2})", h.best_constant),
             colour: HELD_OUT,
-            points: flat(constant),
+            points: flat(h.best_constant),
             dashed: true,
         });
+        if let Some(handcrafted) = h.handcrafted {
+            series.push(Series {
+                name: format!("held-out, handcrafted map ({handcrafted:.2})"),
+                colour: HANDCRAFTED,
+                points: flat(handcrafted),
+                dashed: true,
+            });
+        }
     }
     LinePlot {
         title: format!("{architecture}: NLL per demonstration"),
@@ -92,8 +111,14 @@ mod tests {
             epoch(2, 38.0, None),
             epoch(3, 36.0, Some(37.5)),
         ];
-        let plot = training_curve("fcn", &epochs, Some(41.0), Some((36.8, 41.0)));
-        assert_eq!(plot.series.len(), 5);
+        let held_out = HeldOutNll {
+            learned: 36.8,
+            best_constant: 41.0,
+            handcrafted: Some(39.4),
+        };
+        let plot = training_curve("fcn", &epochs, Some(41.0), Some(held_out));
+        assert_eq!(plot.series.len(), 6);
+        assert_eq!(plot.series[5].points, vec![(1.0, 39.4), (3.0, 39.4)]);
         assert_eq!(
             plot.series[0].points,
             vec![(1.0, 40.0), (2.0, 38.0), (3.0, 36.0)]
