@@ -6,6 +6,7 @@ mod bench_train;
 mod data_args;
 mod dataset_cmd;
 mod evaluate;
+mod heap;
 mod infer;
 mod infer_log;
 mod ingest_bench;
@@ -146,6 +147,7 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
+    heap::keep_freed_memory();
     let cli = match parse(std::env::args_os()) {
         Ok(cli) => cli,
         Err(e) if e.use_stderr() => {

@@ -21,7 +21,7 @@ use rayon::prelude::*;
 use std::cell::RefCell;
 
 /// Bytes of im2col columns a tile aims for: well inside a core's L2 cache.
-const TILE_COLUMN_BYTES: usize = 384 * 1024;
+const TILE_COLUMN_BYTES: usize = 768 * 1024;
 
 thread_local! {
     static COLUMNS: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
