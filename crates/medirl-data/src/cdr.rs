@@ -186,7 +186,7 @@ impl CdrWriter {
     }
 
     fn align(&mut self, size: usize) {
-        while (self.data.len() - HEADER_LEN) % size != 0 {
+        while !(self.data.len() - HEADER_LEN).is_multiple_of(size) {
             self.data.push(0);
         }
     }

@@ -106,7 +106,7 @@ fn put_str(buf: &mut Vec<u8>, s: &str) {
 }
 
 fn pad4(buf: &mut Vec<u8>) {
-    while buf.len() % 4 != 0 {
+    while !buf.len().is_multiple_of(4) {
         buf.push(0);
     }
 }

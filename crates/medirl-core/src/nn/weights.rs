@@ -43,7 +43,7 @@ impl Standardisation {
     pub fn apply(&self, features: &mut [f32], plane: usize) {
         let channels = self.mean.len();
         assert!(
-            channels > 0 && plane > 0 && features.len() % (channels * plane) == 0,
+            channels > 0 && plane > 0 && features.len().is_multiple_of(channels * plane),
             "{} values are not whole maps of {channels} channels of {plane} cells",
             features.len()
         );

@@ -69,7 +69,7 @@ impl Dihedral {
     pub fn map<T: Copy>(self, shape: GridShape, values: &[T]) -> Vec<T> {
         let plane = shape.cells();
         assert!(
-            plane > 0 && values.len() % plane == 0,
+            plane > 0 && values.len().is_multiple_of(plane),
             "whole planes of {plane} cells"
         );
         let out_shape = self.shape(shape);

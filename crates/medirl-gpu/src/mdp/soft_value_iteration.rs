@@ -87,7 +87,7 @@ impl SoftValueIteration {
             pass.set_bind_group(0, if k % 2 == 0 { &a_to_b } else { &b_to_a }, &[]);
             pass.dispatch_workgroups(strip_x, strip_y, 1);
         }
-        iterations % 2 == 0
+        iterations.is_multiple_of(2)
     }
 
     /// Records π from V_K into `policy` (`[map][row][col][move]`).

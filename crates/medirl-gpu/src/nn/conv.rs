@@ -85,7 +85,9 @@ impl ConvKernels {
 }
 
 fn check_conv(input: Shape4, weight: Shape4) -> Result<(), NnError> {
-    if weight.channels != input.channels || weight.height != weight.width || weight.height % 2 == 0
+    if weight.channels != input.channels
+        || weight.height != weight.width
+        || weight.height.is_multiple_of(2)
     {
         return Err(NnError::Shape(format!(
             "conv weight {weight} does not fit input {input} (needs [out][{}][k][k], k odd)",
