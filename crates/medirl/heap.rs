@@ -1,7 +1,7 @@
 //! The process's allocator settings. A training or inference step allocates its layer
 //! outputs (up to tens of MB each) and frees them when the step ends; glibc serves
 //! blocks that large with fresh `mmap`s and unmaps them on free, so every step would
-//! page-fault its whole working set back in (≈ 15 % of a batch-8 ms-fcn step on the fast
+//! page-fault its whole working set back in (≈ 16 % of a batch-8 ms-fcn step on the fast
 //! CPU path, measured with `perf`). Keeping freed blocks in the heap lets the next step
 //! reuse them. Steps repeat the same sizes, so the heap stops growing after the first.
 

@@ -389,9 +389,11 @@ impl StaticMapBuilder {
                 let stats = self.voxels[v];
                 let slice_top = c.z_min_m + (s + 1) as f64 * c.voxel_height_m;
                 let above_ground = protected_below.is_some_and(|z| slice_top > z);
-                // Without dynamic removal there are no ray records to read.
-                let seen_through = || self.last_free[v].load(Ordering::Relaxed);
-                if c.dynamic_removal && above_ground && seen_through() > self.last_hit[v] {
+                // Without dynamic removal there are no ray records: `&&` never reads them.
+                if c.dynamic_removal
+                    && above_ground
+                    && self.last_free[v].load(Ordering::Relaxed) > self.last_hit[v]
+                {
                     dynamic_removed += u64::from(stats.count);
                     continue;
                 }
