@@ -424,6 +424,14 @@ fn print_learnability(test: &Path, l: &Option<Learnability>) {
             pct(l.oracle_margin)
         );
     }
+    if let Some(a) = &l.obstacle_ablation {
+        println!(
+            "  obstacles priced as the median traversable cell: NLL {:.3}; obstacle margin {:+.3} nats ({} of the oracle margin)",
+            a.nll,
+            a.margin,
+            pct(Some(a.share_of_oracle_margin))
+        );
+    }
     println!("  demonstration cells seen: {}", pct(l.demo_cells_seen));
     println!(
         "  not traversable among {} seen in-world cells: {}",

@@ -3,13 +3,16 @@
 //! (the oracle margin), how much of what they drive over the static maps saw, how many
 //! non-traversable cells the maps hold and how well each input channel alone separates
 //! them, and how many artificial collision trajectories the evaluation would generate.
-//! A dataset whose oracle margin is small carries nothing a cost map could learn.
+//! A dataset whose oracle margin is small carries nothing a cost map could learn; one
+//! whose obstacle margin (what the oracle loses when its obstacles are priced like a
+//! typical traversable cell) is not clearly positive says nothing about obstacles beyond
+//! "not on the path", so no IRL objective on it can rank obstacles above grass.
 
 use crate::ground_truth::SampleTruth;
 use crate::training::{known_cells, TrainingSet};
 use medirl_core::evaluation::reference::{
-    best_constant_cost, oracle, ConstantReference, HeldOut, OracleReference, ReferenceError,
-    SearchOptions,
+    best_constant_cost, obstacles_at_median, oracle, relative_hidden_cost, ConstantReference,
+    HeldOut, OracleReference, ReferenceError, SearchOptions,
 };
 use medirl_core::metrics::{area_under_curve, collision_trajectories, COLLISION_SHIFTS};
 use medirl_core::Backend;
@@ -21,6 +24,23 @@ use serde::Serialize;
 pub struct ChannelAuc {
     pub channel: String,
     pub auc: Option<f64>,
+}
+
+/// The oracle with its obstacles re-priced: every known non-traversable cell of a sample
+/// costs what the sample's median known traversable cell costs, at the oracle's own fit
+/// `a + s·(H − min H)`. What the demonstrations say about obstacles beyond "not on the
+/// path": if this map explains them as well as the oracle, they do not tell obstacles
+/// from grass.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct ObstacleAblation {
+    /// Held-out NLL of the re-priced map.
+    pub nll: f64,
+    /// `nll − oracle NLL` (nats a demonstration): clearly positive when the drivers'
+    /// paths show that obstacles cost more than the ground they tolerate.
+    pub margin: f64,
+    /// `margin / (best-constant NLL − oracle NLL)`: the share of the oracle margin that
+    /// rests on pricing obstacles above a typical traversable cell.
+    pub share_of_oracle_margin: f64,
 }
 
 /// Everything [`measure`] reports for one split.
@@ -36,6 +56,8 @@ pub struct Learnability {
     pub oracle: Option<OracleReference>,
     /// `(best-constant NLL − oracle NLL) / best-constant NLL`.
     pub oracle_margin: Option<f64>,
+    /// The oracle with obstacles priced as its median traversable cell.
+    pub obstacle_ablation: Option<ObstacleAblation>,
     /// Share of demonstration cells with a lidar return (visibility > 0).
     pub demo_cells_seen: Option<f64>,
     /// Share of seen in-world cells that are not traversable.
@@ -107,6 +129,7 @@ pub fn measure<B: Backend>(
         needs_ground_truth.extend([
             "oracle",
             "oracle_margin",
+            "obstacle_ablation",
             "not_traversable_share_seen",
             "channel_auc",
             "collision_trajectories",
@@ -119,6 +142,7 @@ pub fn measure<B: Backend>(
             best_constant,
             oracle: None,
             oracle_margin: None,
+            obstacle_ablation: None,
             demo_cells_seen,
             not_traversable_share_seen: None,
             seen_in_world_cells: 0,
@@ -132,6 +156,17 @@ pub fn measure<B: Backend>(
     let hidden: Vec<Vec<f32>> = truths.iter().map(|t| t.hidden_cost.clone()).collect();
     let oracle = oracle(backend, &held_out, &hidden, best_constant.cost, &options)?;
     let known: Vec<Vec<usize>> = truths.iter().map(|t| known_cells(t).collect()).collect();
+    progress("obstacle ablation");
+    let ablated = obstacles_at_median_of(&hidden, &truths, &known);
+    let (a, s) = (oracle.a as f32, oracle.s as f32);
+    let ablated_nll = held_out.mean_nll(backend, |i, out| {
+        out.extend(ablated[i].iter().map(|&h| a + s * h))
+    })?;
+    let obstacle_ablation = Some(ObstacleAblation {
+        nll: ablated_nll,
+        margin: ablated_nll - oracle.nll,
+        share_of_oracle_margin: (ablated_nll - oracle.nll) / (best_constant.nll - oracle.nll),
+    });
 
     // Seen in-world cells: traversability shares and per-channel separation.
     progress("ground-truth figures");
@@ -181,6 +216,7 @@ pub fn measure<B: Backend>(
         best_constant,
         oracle_margin: Some((best_constant.nll - oracle.nll) / best_constant.nll),
         oracle: Some(oracle),
+        obstacle_ablation,
         demo_cells_seen,
         not_traversable_share_seen: (!labels.is_empty())
             .then(|| positives as f64 / labels.len() as f64),
@@ -189,6 +225,33 @@ pub fn measure<B: Backend>(
         collision_trajectories: Some(collisions),
         needs_ground_truth,
     })
+}
+
+/// Each sample's `H − min H` (as the oracle scales it) with its known non-traversable
+/// cells set to the median over its known traversable cells.
+fn obstacles_at_median_of(
+    hidden: &[Vec<f32>],
+    truths: &[&SampleTruth],
+    known: &[Vec<usize>],
+) -> Vec<Vec<f32>> {
+    hidden
+        .iter()
+        .zip(truths)
+        .zip(known)
+        .map(|((h, t), known)| {
+            // The oracle has already checked that every sample has a finite cell.
+            let rel = relative_hidden_cost(h).unwrap_or_else(|| h.clone());
+            let mut is_known = vec![false; h.len()];
+            for &c in known {
+                is_known[c] = true;
+            }
+            obstacles_at_median(
+                &rel,
+                |c| is_known[c] && t.traversable[c] == 0,
+                |c| is_known[c] && t.traversable[c] == 1,
+            )
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -269,6 +332,62 @@ mod tests {
         assert!(l.needs_ground_truth.is_empty());
     }
 
+    /// A 9 × 13 sample whose straight path (row 4, hidden cost 1) through grass (3) is
+    /// blocked on columns 5–7 (100, not traversable): the demonstration detours over the
+    /// grass of row 3.
+    fn blocked_path_set() -> TrainingSet {
+        let shape = GridShape::new(9, 13);
+        let n = shape.cells();
+        let mut hidden = vec![3f32; n];
+        let mut traversable = vec![1u8; n];
+        for c in 0..13 {
+            hidden[4 * 13 + c] = 1.0;
+        }
+        for c in 5..8 {
+            hidden[4 * 13 + c] = 100.0;
+            traversable[4 * 13 + c] = 0;
+        }
+        let mut route: Vec<Cell> = (0..5).map(|c| Cell::new(4, c)).collect();
+        route.extend((5..8).map(|c| Cell::new(3, c)));
+        route.extend((8..13).map(|c| Cell::new(4, c)));
+        let map: Vec<f32> = [vec![0f32; n], vec![1f32; n]].concat();
+        TrainingSet {
+            dataset: Dataset {
+                shape,
+                channels: 2,
+                maps: vec![map],
+                samples: vec![Sample {
+                    map: 0,
+                    demonstration: Demonstration::from_cells(shape, route).unwrap(),
+                }],
+            },
+            channel_names: vec!["mean_height".into(), "visibility".into()],
+            cell_size_m: 0.25,
+            truth: vec![Some(SampleTruth {
+                hidden_cost: hidden,
+                traversable,
+            })],
+            dropped_loops: 0,
+            format_version: 3,
+        }
+    }
+
+    #[test]
+    fn a_detour_around_a_blockage_is_what_the_obstacle_ablation_measures() {
+        let backend = CpuBackend::new();
+        let blocked = measure(&backend, &blocked_path_set(), 0.99, 40, |_| {}).unwrap();
+        let a = blocked.obstacle_ablation.unwrap();
+        // Priced like grass, the blockage no longer forces the detour: straight through is
+        // as cheap as round, so the demonstration's detour loses about ln 2 nats at least.
+        assert!(a.margin > 0.5, "{a:?}");
+        assert!(a.share_of_oracle_margin > 0.0);
+        // The corridor's wall lies two rows from the path behind grass the drivers avoid
+        // anyway: re-pricing it changes little of what explains the demonstration.
+        let away = measure(&backend, &corridor_set(true), 0.99, 40, |_| {}).unwrap();
+        let b = away.obstacle_ablation.unwrap();
+        assert!(b.margin.abs() < 0.5 * a.margin, "{b:?} vs {a:?}");
+    }
+
     #[test]
     fn without_ground_truth_only_the_constant_and_the_coverage_are_reported() {
         let l = measure(&CpuBackend::new(), &corridor_set(false), 0.99, 40, |_| {}).unwrap();
@@ -276,6 +395,7 @@ mod tests {
         assert!(l.oracle.is_none() && l.oracle_margin.is_none());
         assert_eq!(l.demo_cells_seen, Some(1.0));
         assert!(l.needs_ground_truth.contains(&"oracle_margin"));
+        assert!(l.obstacle_ablation.is_none());
         assert!(l.needs_ground_truth.contains(&"collision_trajectories"));
     }
 }

@@ -257,6 +257,32 @@ pub fn relative_hidden_cost(hidden: &[f32]) -> Option<Vec<f32>> {
     })
 }
 
+/// `relative` (a sample's `H − min H`, as [`oracle`] scales it) with every cell where
+/// `obstacle` holds re-priced at the median over the cells where `free` holds: the oracle
+/// with obstacles priced like a typical traversable cell. Unchanged when no cell is free.
+pub fn obstacles_at_median(
+    relative: &[f32],
+    obstacle: impl Fn(usize) -> bool,
+    free: impl Fn(usize) -> bool,
+) -> Vec<f32> {
+    let mut out = relative.to_vec();
+    let mut values: Vec<f32> = (0..relative.len())
+        .filter(|&i| free(i))
+        .map(|i| relative[i])
+        .collect();
+    if values.is_empty() {
+        return out;
+    }
+    let mid = values.len() / 2;
+    let median = *values.select_nth_unstable_by(mid, f32::total_cmp).1;
+    for (i, v) in out.iter_mut().enumerate() {
+        if obstacle(i) {
+            *v = median;
+        }
+    }
+    out
+}
+
 /// Clamps a log-cost into the searched bracket; the distance outside is returned so the
 /// objective can push the simplex back.
 fn clamp_log(x: f64, options: &SearchOptions) -> (f64, f64) {
