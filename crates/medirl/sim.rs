@@ -158,13 +158,14 @@ fn check_drivers(args: CheckArgs) -> Result<()> {
     for (name, p) in [("planned", &report.planned), ("driven", &report.driven)] {
         println!(
             "{name:>8}: best constant {:.3} NLL {:.2}; oracle a {:.3} s {:.3} NLL {:.2}; margin {:.1} %; \
-             {} of {} cells not traversable, {} moves onto costly cells",
+             obstacle margin {:+.3} nats; {} of {} cells not traversable, {} moves onto costly cells",
             p.best_constant.cost,
             p.best_constant.nll,
             p.oracle.a,
             p.oracle.s,
             p.oracle.nll,
             100.0 * p.oracle_margin,
+            p.obstacle_margin,
             p.not_traversable_cells,
             p.cells,
             p.moves_onto_costly_cells

@@ -9,8 +9,8 @@ use crate::drivers;
 use crate::driving::{self, Driven, LogWorld};
 use crate::world::features::Features;
 use medirl_core::evaluation::reference::{
-    best_constant_cost, oracle, ConstantReference, HeldOut, OracleReference, ReferenceError,
-    SearchOptions,
+    best_constant_cost, obstacles_at_median, oracle, relative_hidden_cost, ConstantReference,
+    HeldOut, OracleReference, ReferenceError, SearchOptions,
 };
 use medirl_core::{Cell, Demonstration, FastCpuBackend, GridShape};
 use rayon::prelude::*;
@@ -35,6 +35,11 @@ pub struct PathsScore {
     pub oracle: OracleReference,
     /// (best-constant NLL − oracle NLL) / best-constant NLL.
     pub oracle_margin: f64,
+    /// NLL of the oracle with its obstacles (cells at the blocked cost) priced as the
+    /// window's median traversable cell, minus the oracle's (nats a path): what the paths
+    /// say about obstacles beyond "not on the path" (`dataset inspect`'s
+    /// `obstacle_ablation.margin`).
+    pub obstacle_margin: f64,
     pub cells: usize,
     /// Cells of these paths the cart cannot occupy.
     pub not_traversable_cells: usize,
@@ -71,7 +76,7 @@ pub fn check_drivers(
     options: &CheckOptions,
     progress: &(dyn Fn() + Sync),
 ) -> Result<DriverCheck, ReferenceError> {
-    let styles = drivers::styles(config.drivers.count, config.seed);
+    let styles = drivers::styles_of(&config.drivers, config.seed);
     let logs = options
         .logs
         .unwrap_or(config.recording.logs)
@@ -105,8 +110,10 @@ pub fn check_drivers(
     let shape = GridShape::new(options.window, options.window);
     let hidden: Vec<Vec<f32>> = scored.iter().map(|s| s.hidden.clone()).collect();
     let backend = FastCpuBackend::new();
+    let blocked = config.drivers.blocked_cost as f32;
     let score = |demos: Vec<Demonstration>| -> Result<PathsScore, ReferenceError> {
-        let (cells, not_traversable_cells, moves_onto_costly_cells) = path_counts(&demos, &hidden);
+        let (cells, not_traversable_cells, moves_onto_costly_cells) =
+            path_counts(&demos, &hidden, blocked);
         let held_out = HeldOut::new(shape, demos, options.discount, options.iterations, 8)?;
         let best_constant = best_constant_cost(&backend, &held_out, &options.search)?;
         let oracle = oracle(
@@ -116,7 +123,15 @@ pub fn check_drivers(
             best_constant.cost,
             &options.search,
         )?;
+        let (a, s) = (oracle.a as f32, oracle.s as f32);
+        let ablated_nll = held_out.mean_nll(&backend, |i, out| {
+            let h = &hidden[i];
+            let rel = relative_hidden_cost(h).unwrap_or_else(|| h.clone());
+            let ablated = obstacles_at_median(&rel, |c| h[c] >= blocked, |c| h[c] < blocked);
+            out.extend(ablated.iter().map(|&v| a + s * v));
+        })?;
         Ok(PathsScore {
+            obstacle_margin: ablated_nll - oracle.nll,
             oracle_margin: (best_constant.nll - oracle.nll) / best_constant.nll,
             best_constant,
             oracle,
@@ -141,7 +156,11 @@ pub fn check_drivers(
 }
 
 /// Cells, non-traversable cells (at the blocked cost) and moves onto costly cells.
-fn path_counts(demos: &[Demonstration], hidden: &[Vec<f32>]) -> (usize, usize, usize) {
+fn path_counts(
+    demos: &[Demonstration],
+    hidden: &[Vec<f32>],
+    blocked_cost: f32,
+) -> (usize, usize, usize) {
     let (mut cells, mut blocked, mut costly) = (0, 0, 0);
     for (d, h) in demos.iter().zip(hidden) {
         let w = (h.len() as f64).sqrt() as usize;
@@ -149,7 +168,7 @@ fn path_counts(demos: &[Demonstration], hidden: &[Vec<f32>]) -> (usize, usize, u
         for (i, c) in d.cells().iter().enumerate() {
             let v = h[c.row * w + c.col];
             cells += 1;
-            blocked += usize::from(v >= drivers::BLOCKED_COST);
+            blocked += usize::from(v >= blocked_cost);
             costly += usize::from(i > 0 && v >= low + 3.0);
         }
     }

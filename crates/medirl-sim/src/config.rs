@@ -58,6 +58,11 @@ pub struct WorldConfig {
     /// of path; 0 leaves only the benches, racks and walls every world has.
     #[serde(default)]
     pub furniture_per_100m: f64,
+    /// Path blockages (a skip, a works fence, a parked van standing across the whole
+    /// width of a path) per 100 m of path; drivers detour over the verge's grass.
+    /// 0 (the default) places none.
+    #[serde(default)]
+    pub blockages_per_100m: f64,
     /// Lattice lines (alternately north–south and east–west, inner lines only) that are
     /// roads: a 6.5 m carriageway a kerb below 2.5 m footways, crossed by the other paths
     /// at dropped kerbs.
@@ -71,6 +76,24 @@ pub struct WorldConfig {
 pub struct DriversConfig {
     /// Number of distinct driving styles (the paper has 13).
     pub count: usize,
+    /// Hidden cost per metre of a cell the cart cannot occupy (finite, so the MDP stays
+    /// defined). Worlds with blockages need it high enough (100) that no driver ploughs
+    /// through one rather than detour over grass.
+    #[serde(default = "default_blocked_cost")]
+    pub blocked_cost: f64,
+    /// Cost per metre the drivers add for the cart's body near an obstacle:
+    /// `body_weight · max(0, 1 − d/0.8 m)²` at distance `d` from the nearest
+    /// non-traversable cell (0: none).
+    #[serde(default)]
+    pub body_weight: f64,
+    /// The drivers see what the cart would hit and swerve round it
+    /// (`vehicle::follow_clear`); otherwise they follow the plan by pure pursuit alone.
+    #[serde(default)]
+    pub see_obstacles: bool,
+}
+
+fn default_blocked_cost() -> f64 {
+    40.0
 }
 
 /// The HDL-32E model.
@@ -227,6 +250,36 @@ impl SimConfig {
             return Err(bad(
                 "world.trees_per_ha",
                 w.trees_per_ha.to_string(),
+                "must be ≥ 0",
+            ));
+        }
+        for (key, v) in [
+            ("world.furniture_per_100m", w.furniture_per_100m),
+            ("world.blockages_per_100m", w.blockages_per_100m),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(key, v.to_string(), "must be ≥ 0"));
+            }
+        }
+        if w.blockages_per_100m > 10.0 {
+            return Err(bad(
+                "world.blockages_per_100m",
+                w.blockages_per_100m.to_string(),
+                "must be at most 10 (one every 10 m leaves no path to drive)",
+            ));
+        }
+        let d = &self.drivers;
+        if !(d.blocked_cost.is_finite() && (2.0..=1000.0).contains(&d.blocked_cost)) {
+            return Err(bad(
+                "drivers.blocked_cost",
+                d.blocked_cost.to_string(),
+                "must be between 2 and 1000 (a cost per metre above every traversable cell's)",
+            ));
+        }
+        if !(d.body_weight.is_finite() && d.body_weight >= 0.0) {
+            return Err(bad(
+                "drivers.body_weight",
+                d.body_weight.to_string(),
                 "must be ≥ 0",
             ));
         }

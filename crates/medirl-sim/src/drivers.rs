@@ -15,8 +15,12 @@ use serde::Serialize;
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
-/// Cost per metre of a cell the cart cannot occupy: high, but finite so the MDP stays defined.
+/// Cost per metre of a cell the cart cannot occupy, unless `drivers.blocked_cost` says
+/// otherwise: high, but finite so the MDP stays defined.
 pub const BLOCKED_COST: f32 = 40.0;
+
+/// Clearance (m) below which the cart's body (0.7 m half width) nears an obstacle.
+const BODY_CLEARANCE_M: f64 = 0.8;
 
 /// How far from a kerb the driver still feels it (m): about half the cart's width.
 const KERB_FELT_M: f64 = 0.35;
@@ -40,9 +44,27 @@ pub struct DriverStyle {
     pub controller: Controller,
     /// Moving-average window (cells) applied to the planned path before steering.
     pub smoothing_cells: usize,
+    /// Cost per metre where the cart cannot be (`drivers.blocked_cost`).
+    pub blocked_cost: f64,
+    /// Weight of the body-clearance term (`drivers.body_weight`).
+    pub body_weight: f64,
+    /// Swerves round what the cart would hit (`drivers.see_obstacles`).
+    pub see_obstacles: bool,
 }
 
-/// `count` distinct but related styles, the same for a given seed.
+/// [`styles`] with the population-wide settings of `config` applied.
+pub fn styles_of(config: &crate::config::DriversConfig, seed: u64) -> Vec<DriverStyle> {
+    let mut all = styles(config.count, seed);
+    for s in &mut all {
+        s.blocked_cost = config.blocked_cost;
+        s.body_weight = config.body_weight;
+        s.see_obstacles = config.see_obstacles;
+    }
+    all
+}
+
+/// `count` distinct but related styles, the same for a given seed, with the default
+/// blocked cost, no body term and drivers who follow their plan alone.
 pub fn styles(count: usize, seed: u64) -> Vec<DriverStyle> {
     let mut rng = stream(seed, "drivers");
     (0..count)
@@ -72,6 +94,9 @@ pub fn styles(count: usize, seed: u64) -> Vec<DriverStyle> {
                     steer_rate: uniform(&mut rng, 1.0, 2.5),
                 },
                 smoothing_cells: rng.random_range(1..3),
+                blocked_cost: f64::from(BLOCKED_COST),
+                body_weight: 0.0,
+                see_obstacles: false,
             }
         })
         .collect()
@@ -82,7 +107,7 @@ pub fn cost_map(features: &Features, style: &DriverStyle) -> Vec<f32> {
     (0..features.traversable.len())
         .map(|i| {
             if !features.traversable[i] {
-                return BLOCKED_COST;
+                return style.blocked_cost as f32;
             }
             let f = features.flags[i];
             let has = |b: u16| if f & b != 0 { 1.0 } else { 0.0 };
@@ -100,8 +125,14 @@ pub fn cost_map(features: &Features, style: &DriverStyle) -> Vec<f32> {
                 + style.ramp_cost * has(flag::STEEP_RAMP)
                 + style.road_cost * has(flag::ROAD)
                 + style.clearance_weight * (-clearance / 0.6).exp()
+                // The cart's body: half its width from an obstacle (plus a margin) every
+                // driver keeps clear, so that a detour round a corner does not clip it.
+                + style.body_weight
+                    * ((BODY_CLEARANCE_M - clearance) / BODY_CLEARANCE_M)
+                        .max(0.0)
+                        .powi(2)
                 + 2.0 * features.slope[i] as f64;
-            c.min(BLOCKED_COST as f64 - 1.0) as f32
+            c.min(style.blocked_cost - 1.0) as f32
         })
         .collect()
 }

@@ -158,7 +158,21 @@ impl<'a> Session<'a> {
         // is planned, not forced on the cart by its heading.
         waypoints.truncate(handover_index(&waypoints, HANDOVER_M));
         let max_time = 4.0 * length / self.style.controller.speed_m_s + 10.0;
-        let states = vehicle::follow(&waypoints, self.state, &self.style.controller, max_time);
+        let free = |x: f64, y: f64| {
+            let (r, c) = features.cell_of(x, y);
+            features.traversable[r * features.cols + c]
+        };
+        let states = if self.style.see_obstacles {
+            vehicle::follow_clear(
+                &waypoints,
+                self.state,
+                &self.style.controller,
+                max_time,
+                &free,
+            )
+        } else {
+            vehicle::follow(&waypoints, self.state, &self.style.controller, max_time)
+        };
         let states = within_world(self.world, states);
         let demonstration_cells = dedup_cells(states.iter().map(|s| features.cell_of(s.x, s.y)));
         Driven {

@@ -92,6 +92,7 @@ impl<'a> WorldTruth<'a> {
                 "grass": flag::GRASS, "kerb": flag::KERB, "dropped_kerb": flag::DROPPED_KERB,
                 "steep_ramp": flag::STEEP_RAMP, "stairs": flag::STAIRS, "overhead": flag::OVERHEAD,
                 "narrow_gap": flag::NARROW_GAP, "path": flag::PATH, "low_canopy": flag::LOW_CANOPY,
+                "road": flag::ROAD, "near_blockage": flag::NEAR_BLOCKAGE,
             }),
             mounts: serde_json::Value::Null,
             calibration_fault: None,

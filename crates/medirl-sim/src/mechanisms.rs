@@ -23,6 +23,8 @@ pub struct MechanismCounts {
     pub road_crossing: u64,
     pub steep_ramp: u64,
     pub grass: u64,
+    /// On grass within 3 m of a blockage across a path: the detours over the verge.
+    pub blockage_detour: u64,
     /// Stairs and low canopies block the cart; these should stay near zero.
     pub stairs: u64,
     pub low_canopy: u64,
@@ -46,6 +48,7 @@ impl AddAssign for MechanismCounts {
         self.road_crossing += o.road_crossing;
         self.steep_ramp += o.steep_ramp;
         self.grass += o.grass;
+        self.blockage_detour += o.blockage_detour;
         self.stairs += o.stairs;
         self.low_canopy += o.low_canopy;
         self.near_pedestrian += o.near_pedestrian;
@@ -79,6 +82,7 @@ pub fn count(
         m.road_crossing += b(f & flag::ROAD != 0);
         m.steep_ramp += b(f & flag::STEEP_RAMP != 0);
         m.grass += b(f & flag::GRASS != 0);
+        m.blockage_detour += b(f & flag::GRASS != 0 && f & flag::NEAR_BLOCKAGE != 0);
         m.stairs += b(f & flag::STAIRS != 0);
         m.low_canopy += b(f & flag::LOW_CANOPY != 0);
         m.near_pedestrian += b(pedestrians_m

@@ -118,6 +118,7 @@ pub fn reference_world_config() -> WorldConfig {
         trees_per_ha: 40.0,
         pedestrians: 20,
         furniture_per_100m: 0.0,
+        blockages_per_100m: 0.0,
         roads: 0,
     }
 }

@@ -89,7 +89,7 @@ pub fn simulate(
     out_dir: &Path,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Summary, SimError> {
-    let styles = drivers::styles(config.drivers.count, config.seed);
+    let styles = drivers::styles_of(&config.drivers, config.seed);
     let logs: Vec<LogSummary> = (0..config.recording.logs)
         .into_par_iter()
         .map(|k| simulate_log(config, &styles[k % styles.len()], k, out_dir, progress))

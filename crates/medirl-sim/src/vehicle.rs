@@ -40,9 +40,27 @@ pub struct Controller {
     pub steer_rate: f64,
 }
 
+/// How far ahead (m) a driver checks that the cart's centre stays on ground it can occupy.
+const LOOK_CLEAR_M: f64 = 1.5;
+
 /// Drives along `path` from `start` until within 0.3 m of its end or `max_time_s` has
 /// passed; returns every state at [`CONTROL_DT_S`], the start included.
 pub fn follow(path: &[[f64; 2]], start: State, c: &Controller, max_time_s: f64) -> Vec<State> {
+    follow_clear(path, start, c, max_time_s, &|_, _| true)
+}
+
+/// [`follow`] by a driver who sees what they would hit: when the arc [`LOOK_CLEAR_M`]
+/// ahead would put the cart's centre where `free(x, y)` fails, they steer at once (no
+/// steering-rate limit, within the turning circle) onto the curvature nearest the one
+/// they wanted that keeps it clear; where none does (a gap met at an angle) they keep
+/// to the path.
+pub fn follow_clear(
+    path: &[[f64; 2]],
+    start: State,
+    c: &Controller,
+    max_time_s: f64,
+    free: &dyn Fn(f64, f64) -> bool,
+) -> Vec<State> {
     let mut states = vec![start];
     if path.is_empty() {
         return states;
@@ -83,6 +101,24 @@ pub fn follow(path: &[[f64; 2]], start: State, c: &Controller, max_time_s: f64) 
         };
         let step = c.steer_rate * s.v_m_s.abs().max(0.3) * CONTROL_DT_S;
         curvature += (wanted - curvature).clamp(-step, step);
+        // The arc of curvature k, sampled every 0.25 m (chord directions at half the
+        // turn so far).
+        let clear_ahead = |k: f64| {
+            (1..=6).all(|i| {
+                let d = LOOK_CLEAR_M * f64::from(i) / 6.0;
+                let heading = s.yaw + k * d / 2.0;
+                free(s.x + d * heading.cos(), s.y + d * heading.sin())
+            })
+        };
+        if !reversing && !clear_ahead(curvature) {
+            if let Some(k) = (0..=16)
+                .map(|i| -max_k + 2.0 * max_k * f64::from(i) / 16.0)
+                .filter(|&k| clear_ahead(k))
+                .min_by(|a, b| (a - wanted).abs().total_cmp(&(b - wanted).abs()))
+            {
+                curvature = k;
+            }
+        }
         let remaining: f64 = dist(path[near], s)
             + path[near..]
                 .windows(2)
@@ -157,6 +193,36 @@ impl Track {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_driver_who_sees_an_obstacle_ahead_steers_off_the_path_at_once() {
+        // Moving at 2.5 m/s along y = 0 towards a 0.3 m post 1.4 m ahead: within the
+        // first tenth of a second the seeing driver has turned off the line, the blind one
+        // holds it. (The swerve is the least that clears the arc 1.5 m ahead, decided anew
+        // every step; it keeps the cart's centre off most corners, not all of them.)
+        let path: Vec<[f64; 2]> = (0..=48).map(|k| [k as f64 * 0.25, 0.0]).collect();
+        let start = State {
+            t_s: 0.0,
+            x: 4.6,
+            y: 0.0,
+            yaw: 0.0,
+            v_m_s: 2.5,
+        };
+        let c = Controller {
+            speed_m_s: 2.5,
+            lookahead_m: 0.8,
+            steer_rate: 1.5,
+        };
+        let post = |x: f64, y: f64| (x - 6.0).abs() <= 0.15 && y.abs() <= 0.15;
+        let blind = follow(&path, start, &c, 0.1);
+        assert!(blind.iter().all(|s| s.yaw == 0.0 && s.y == 0.0));
+        let seeing = follow_clear(&path, start, &c, 0.1, &|x, y| !post(x, y));
+        let end = seeing.last().unwrap();
+        assert!(end.yaw.abs() > 0.01 && end.y.abs() > 1e-4, "{end:?}");
+        // With nothing in the way it drives exactly as the blind driver.
+        let free = follow_clear(&path, start, &c, 0.1, &|_, _| true);
+        assert_eq!(free, blind);
+    }
 
     #[test]
     fn the_cart_reaches_the_end_of_a_straight_path_within_its_limits() {

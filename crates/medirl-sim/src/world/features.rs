@@ -1,6 +1,6 @@
 //! What the drivers and the evaluation see of a world, per planning cell: traversability,
 //! clearance to obstacles, position across a path, slope, and flags for each mechanism of
-//! SIMULATOR.md (grass, kerb, dropped kerb, steep ramp, stairs, overhead, narrow gap).
+//! SIMULATOR.md (grass, kerb, dropped kerb, steep ramp, stairs, overhead, narrow gap, near a blockage).
 
 use super::generate::{distance_to_segment, LOW_CANOPY_MAX_M};
 use super::*;
@@ -28,6 +28,8 @@ pub mod flag {
     pub const LOW_CANOPY: u16 = 256;
     /// A road's carriageway.
     pub const ROAD: u16 = 512;
+    /// Within 3 m of a blockage across a path (where drivers detour).
+    pub const NEAR_BLOCKAGE: u16 = 1024;
 }
 
 /// Per-cell features over the planning raster.
@@ -193,6 +195,11 @@ impl Features {
                     flags[i] |= flag::OVERHEAD;
                 }
             });
+            if p.kind == Kind::Blockage {
+                let r = 3.0;
+                let grown = [fp[0] - r, fp[1] - r, fp[2] + r, fp[3] + r];
+                for_cells_in(&shape, grown, |i, _, _| flags[i] |= flag::NEAR_BLOCKAGE);
+            }
             if narrow {
                 let r = ENCLOSING_RADIUS_M;
                 let grown = [fp[0] - r, fp[1] - r, fp[2] + r, fp[3] + r];

@@ -67,6 +67,7 @@ pub fn generate(config: &WorldConfig, seed: u64) -> World {
     b.furniture(&mut rng);
     b.street_furniture(config.furniture_per_100m, &mut rng);
     b.buildings(&xs, &ys, &mut rng);
+    b.blockages(config.blockages_per_100m, &mut rng);
     // The footways join the path network last, so nothing above was placed across a road.
     b.world.paths.extend(footways);
     b.pedestrians(config.pedestrians, &mut rng);
@@ -572,6 +573,7 @@ pub fn distance_to_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
 mod tests {
     use super::*;
     use crate::config::{SimConfig, SMALL_TEST_CONFIG};
+    use crate::world::features::{flag, Features};
 
     fn world() -> World {
         let c = SimConfig::parse(SMALL_TEST_CONFIG, "t").unwrap();
@@ -675,6 +677,63 @@ mod tests {
                 assert_eq!(w.material.at(x, y, 0), Material::Grass as u8, "{p:?}");
             }
         }
+    }
+
+    #[test]
+    fn blockages_span_a_path_and_leave_a_verge_to_pass_on() {
+        let mut c = SimConfig::parse(SMALL_TEST_CONFIG, "t").unwrap();
+        c.world.blockages_per_100m = 5.0;
+        let w = generate(&c.world, c.seed);
+        let f = Features::of(&w, c.world.cell_m);
+        let blockages: Vec<&Primitive> = w
+            .primitives
+            .iter()
+            .filter(|p| p.kind == Kind::Blockage)
+            .collect();
+        assert!(blockages.len() >= 3, "{}", blockages.len());
+        for p in blockages {
+            let Shape::Box {
+                x,
+                y,
+                half_length,
+                half_width,
+                yaw,
+                ..
+            } = p.shape
+            else {
+                panic!("{p:?}")
+            };
+            // Across the whole path: the cells just inside both of its long sides are
+            // blocked…
+            let (ax, ay) = (yaw.cos(), yaw.sin());
+            for side in [-1.0, 1.0] {
+                let (px, py) = (
+                    x - ay * side * (half_width - 0.2),
+                    y + ax * side * (half_width - 0.2),
+                );
+                let (r, col) = f.cell_of(px, py);
+                assert!(!f.traversable[r * f.cols + col], "{p:?}");
+            }
+            // …and on at least one side, 1.5 m beyond it, the cart can pass over grass
+            // along the blockage's whole length.
+            let open = [-1.0, 1.0].iter().any(|&side| {
+                (-4..=4).all(|k| {
+                    let s = half_length * k as f64 / 4.0;
+                    let off = half_width + 1.5;
+                    let (px, py) = (x + ax * s - ay * side * off, y + ay * s + ax * side * off);
+                    let (r, col) = f.cell_of(px, py);
+                    let i = r * f.cols + col;
+                    f.traversable[i] && f.flags[i] & flag::GRASS != 0
+                })
+            });
+            assert!(open, "{p:?}");
+        }
+        // None with the default of 0.
+        let base = generate(
+            &SimConfig::parse(SMALL_TEST_CONFIG, "t").unwrap().world,
+            c.seed,
+        );
+        assert!(base.primitives.iter().all(|p| p.kind != Kind::Blockage));
     }
 
     #[test]

@@ -85,6 +85,9 @@ pub enum Kind {
     Bin,
     /// A planter in the middle of a wide path: drivers pass on either side.
     Planter,
+    /// A skip, works fence or parked van across a path's whole width: drivers leave the
+    /// path over the verge's grass to pass it.
+    Blockage,
 }
 
 /// A solid: vertical cylinder, yawed box, or (canopies) a porous spheroid.

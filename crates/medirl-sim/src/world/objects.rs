@@ -433,4 +433,184 @@ impl Builder {
             }
         }
     }
+
+    /// Blockages across paths, `per_100m` per 100 m of path: a skip, a works fence or a
+    /// parked van standing across the whole width (0.3 m beyond each edge), 2–5 m long,
+    /// 0.9–2.2 m tall, never within 6 m of a segment's end (junctions and destinations
+    /// stay open), each with a detour over one verge: a strip of grass or paving 3 m wide
+    /// and 3 m longer than the blockage at either end, cleared of what stood on it (street
+    /// furniture, fence runs, trees; a blockage is not placed where a building, wall,
+    /// or parked car is in the way, nor within 1 m of a gate, bollard
+    /// line or underpass). They are what makes drivers
+    /// choose between ground they tolerate (grass) and ground they cannot cross.
+    pub(super) fn blockages(&mut self, per_100m: f64, rng: &mut ChaCha8Rng) {
+        if per_100m <= 0.0 {
+            return;
+        }
+        let paths = self.world.paths.clone();
+        for seg in paths {
+            let (dx, dy) = (seg.to[0] - seg.from[0], seg.to[1] - seg.from[1]);
+            let len = dx.hypot(dy);
+            if len < 14.0 {
+                continue;
+            }
+            let (ux, uy) = (dx / len, dy / len);
+            // `per_100m · len / 100` on average: the whole part, and one more with the
+            // fraction's probability.
+            let expected = per_100m * len / 100.0;
+            let count =
+                expected.floor() as usize + usize::from(rng.random::<f64>() < expected.fract());
+            for _ in 0..count {
+                let half_length = uniform(rng, 1.0, 2.5);
+                let height = uniform(rng, 0.9, 2.2);
+                let metal = rng.random::<bool>();
+                let first = if rng.random::<bool>() { 1.0 } else { -1.0 };
+                // Up to 8 tries at a place with a detour.
+                let placed = (0..8).find_map(|_| {
+                    let along = uniform(rng, 6.0, len - 6.0);
+                    [first, -first]
+                        .iter()
+                        .find_map(|&side| self.detour_strip(&seg, along, half_length + 3.0, side))
+                        .map(|cleared| (along, cleared))
+                });
+                let Some((along, cleared)) = placed else {
+                    continue;
+                };
+                self.remove_primitives(&cleared);
+                let (x, y) = (seg.from[0] + ux * along, seg.from[1] + uy * along);
+                let ground = f64::from(self.world.structure.at(x, y, 0.0));
+                self.world.primitives.push(Primitive {
+                    kind: Kind::Blockage,
+                    material: if metal {
+                        Material::Metal
+                    } else {
+                        Material::Wood
+                    },
+                    shape: Shape::Box {
+                        x,
+                        y,
+                        half_length,
+                        half_width: seg.width_m / 2.0 + 0.3,
+                        yaw: uy.atan2(ux),
+                        z0: ground - 0.05,
+                        z1: ground + height,
+                    },
+                });
+            }
+        }
+    }
+
+    /// The strip beside `seg` on `side` (+1 left of its direction, −1 right), from its
+    /// edge to 3 m out and `reach` either way of `along`: None unless it is all grass or
+    /// paving with only movable things on it (street furniture, fence runs, trees, canopies low
+    /// enough to block the cart), else the indices of those things.
+    fn detour_strip(
+        &self,
+        seg: &PathSegment,
+        along: f64,
+        reach: f64,
+        side: f64,
+    ) -> Option<Vec<usize>> {
+        const WIDTH_M: f64 = 3.0;
+        let (dx, dy) = (seg.to[0] - seg.from[0], seg.to[1] - seg.from[1]);
+        let len = dx.hypot(dy);
+        let (ux, uy) = (dx / len, dy / len);
+        let edge = seg.width_m / 2.0;
+        let point = |s: f64, off: f64| {
+            (
+                seg.from[0] + ux * (along + s) - uy * off * side,
+                seg.from[1] + uy * (along + s) + ux * off * side,
+            )
+        };
+        let steps = (2.0 * reach / 0.25).ceil() as usize;
+        let lanes = (WIDTH_M / 0.25).round() as usize;
+        let cells: Vec<(f64, f64)> = (0..=steps)
+            .flat_map(|i| {
+                let s = -reach + 2.0 * reach * i as f64 / steps as f64;
+                (1..=lanes).map(move |j| (s, edge + 0.25 * j as f64))
+            })
+            .map(|(s, off)| point(s, off))
+            .collect();
+        // Grass or paving (a plaza or a wider walkway); never stairs, a road or a building.
+        let open_ground = |m: u8| m == Material::Grass as u8 || m == Material::Paving as u8;
+        if !cells
+            .iter()
+            .all(|&(px, py)| open_ground(self.world.material.at(px, py, 0)))
+        {
+            return None;
+        }
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for &(px, py) in &cells {
+            lo = [lo[0].min(px), lo[1].min(py)];
+            hi = [hi[0].max(px), hi[1].max(py)];
+        }
+        // Gates, bollard lines and underpasses keep their fences and walls: no blockage
+        // within 1 m of the strip.
+        let near_narrow_gap = self.world.primitives.iter().any(|p| {
+            let (fp, _) = p.shape.bounds();
+            matches!(
+                p.kind,
+                Kind::GatePost | Kind::Bollard | Kind::UnderpassWall | Kind::UnderpassDeck
+            ) && fp[0] <= hi[0] + 1.0
+                && fp[2] >= lo[0] - 1.0
+                && fp[1] <= hi[1] + 1.0
+                && fp[3] >= lo[1] - 1.0
+        });
+        if near_narrow_gap {
+            return None;
+        }
+        let mut movable = Vec::new();
+        for (k, p) in self.world.primitives.iter().enumerate() {
+            let (fp, [z0, _]) = p.shape.bounds();
+            if fp[0] > hi[0] || fp[2] < lo[0] || fp[1] > hi[1] || fp[3] < lo[1] {
+                continue;
+            }
+            let centre = ((fp[0] + fp[2]) / 2.0, (fp[1] + fp[3]) / 2.0);
+            let ground = f64::from(self.world.structure.at(centre.0, centre.1, 0.0));
+            if p.kind == Kind::Canopy && z0 > ground + 2.7 {
+                continue; // high enough to drive under
+            }
+            if !cells.iter().any(|&(px, py)| p.shape.covers(px, py)) {
+                continue;
+            }
+            let fence_run = p.kind == Kind::Wall && p.material == Material::Wood;
+            match p.kind {
+                Kind::LampPost
+                | Kind::Bin
+                | Kind::Bench
+                | Kind::BikeRack
+                | Kind::Trunk
+                | Kind::Canopy => movable.push(k),
+                Kind::Wall if fence_run => movable.push(k),
+                _ => return None,
+            }
+        }
+        Some(movable)
+    }
+
+    /// Removes the primitives at `indices`, and with a tree's trunk or canopy the other.
+    fn remove_primitives(&mut self, indices: &[usize]) {
+        let prims = &self.world.primitives;
+        let trees: Vec<(f64, f64)> = indices
+            .iter()
+            .filter(|&&k| matches!(prims[k].kind, Kind::Trunk | Kind::Canopy))
+            .map(|&k| {
+                let (fp, _) = prims[k].shape.bounds();
+                ((fp[0] + fp[2]) / 2.0, (fp[1] + fp[3]) / 2.0)
+            })
+            .collect();
+        let mut k = 0;
+        self.world.primitives.retain(|p| {
+            let keep = !indices.contains(&k) && {
+                let (fp, _) = p.shape.bounds();
+                let c = ((fp[0] + fp[2]) / 2.0, (fp[1] + fp[3]) / 2.0);
+                !(matches!(p.kind, Kind::Trunk | Kind::Canopy)
+                    && trees
+                        .iter()
+                        .any(|t| (t.0 - c.0).abs() < 1e-9 && (t.1 - c.1).abs() < 1e-9))
+            };
+            k += 1;
+            keep
+        });
+    }
 }
