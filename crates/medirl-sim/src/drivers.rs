@@ -226,17 +226,21 @@ pub struct Plan {
     pub reached_goal: bool,
 }
 
+/// How far (m) beyond its start and goal a plan's window reaches.
+pub const PLAN_MARGIN_M: f64 = 6.0;
+
 /// Plans from `start` to `goal` by sampling the driver's Boltzmann policy, computed by
-/// soft value iteration on a window around both with reward −cost·cell/temperature.
+/// soft value iteration with reward −cost·cell/temperature on a window around both,
+/// `margin_m` beyond them on every side.
 pub fn plan<R: Rng>(
     features: &Features,
     cost: &[f32],
     style: &DriverStyle,
-    start: (usize, usize),
-    goal: (usize, usize),
+    (start, goal): ((usize, usize), (usize, usize)),
+    margin_m: f64,
     rng: &mut R,
 ) -> Plan {
-    let margin = (6.0 / features.cell_m).round() as usize;
+    let margin = (margin_m / features.cell_m).round() as usize;
     let r0 = start.0.min(goal.0).saturating_sub(margin);
     let c0 = start.1.min(goal.1).saturating_sub(margin);
     let r1 = (start.0.max(goal.0) + margin + 1).min(features.rows);
@@ -346,7 +350,7 @@ mod tests {
         let start = f.cell_of(8.0, 8.0);
         let goal = f.cell_of(8.0, 20.0);
         let mut rng = stream(1, "t");
-        let p = plan(&f, &cost, &s[3], start, goal, &mut rng);
+        let p = plan(&f, &cost, &s[3], (start, goal), PLAN_MARGIN_M, &mut rng);
         assert!(p.reached_goal);
         assert_eq!(p.cells[0], start);
         for w in p.cells.windows(2) {

@@ -17,6 +17,12 @@ use rand_chacha::ChaCha8Rng;
 
 /// How far before a plan's goal the driver hands over to the next plan (m).
 pub const HANDOVER_M: f64 = 2.0;
+/// A driver who sees obstacles keeps the cart's centre this far (m) from them: a corner
+/// grazed by the body does not put the centre on it.
+const CENTRE_CLEARANCE_M: f32 = 0.3;
+/// How many times a driver who sees obstacles chooses again after a plan or drive that
+/// touched one.
+const RETRIES: usize = 5;
 
 /// One log's world as `simulate` and `check-drivers` both build it: the log's seed, the
 /// generated world, its cell features and the driver's hidden cost. One place, so the
@@ -151,16 +157,59 @@ impl<'a> Session<'a> {
             );
             goal = drivers::route_goal(features, &self.dist, start, length);
         }
-        let plan = drivers::plan(features, self.cost, self.style, start, goal, &mut self.rng);
+        // A driver who sees obstacles does not drive into one: where the sampled plan or
+        // the drive along it would put the cart's centre on ground it cannot occupy, they
+        // choose again (a fresh plan from their policy), up to [`RETRIES`] times, and keep
+        // the drive that touched least. Each try plans over a window 6 m wider, for a way
+        // round that a narrower window cut off.
+        let tries = if self.style.see_obstacles {
+            1 + RETRIES
+        } else {
+            1
+        };
+        let mut best: Option<(usize, Driven)> = None;
+        for attempt in 0..tries {
+            let margin_m = drivers::PLAN_MARGIN_M * (1.0 + attempt as f64);
+            let driven = self.drive(start, goal, margin_m);
+            let touched = driven
+                .plan
+                .cells
+                .iter()
+                .chain(&driven.demonstration_cells)
+                .filter(|&&(r, c)| !features.traversable[r * features.cols + c])
+                .count();
+            if best.as_ref().is_none_or(|(t, _)| touched < *t) {
+                best = Some((touched, driven));
+            }
+            if touched == 0 {
+                break;
+            }
+        }
+        best.map(|(_, d)| d).expect("at least one try")
+    }
+
+    /// One plan from `start` to `goal` sampled from the driver's policy, and the drive
+    /// along it; the plan's window reaches `margin_m` beyond start and goal.
+    fn drive(&mut self, start: (usize, usize), goal: (usize, usize), margin_m: f64) -> Driven {
+        let features = self.features;
+        let plan = drivers::plan(
+            features,
+            self.cost,
+            self.style,
+            (start, goal),
+            margin_m,
+            &mut self.rng,
+        );
         let mut waypoints =
             drivers::smoothed_waypoints(features, &plan.cells, self.style.smoothing_cells);
         // The driver plans the next piece before this one ends, so a turn at the handover
         // is planned, not forced on the cart by its heading.
         waypoints.truncate(handover_index(&waypoints, HANDOVER_M));
-        let max_time = 4.0 * length / self.style.controller.speed_m_s + 10.0;
+        let max_time = 4.0 * self.length_m / self.style.controller.speed_m_s + 10.0;
         let free = |x: f64, y: f64| {
             let (r, c) = features.cell_of(x, y);
-            features.traversable[r * features.cols + c]
+            let i = r * features.cols + c;
+            features.traversable[i] && features.clearance_m[i] >= CENTRE_CLEARANCE_M
         };
         let states = if self.style.see_obstacles {
             vehicle::follow_clear(

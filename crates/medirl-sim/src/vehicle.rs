@@ -41,7 +41,24 @@ pub struct Controller {
 }
 
 /// How far ahead (m) a driver checks that the cart's centre stays on ground it can occupy.
-const LOOK_CLEAR_M: f64 = 1.5;
+const LOOK_CLEAR_M: f64 = 3.0;
+
+/// How far behind (backing up) or ahead (pulling forward in a many-point turn) a driver
+/// who sees obstacles checks the arc they are on (m): more than the 0.2 m they need to
+/// stop from the manoeuvring speed.
+const TURN_CLEAR_M: f64 = 1.0;
+
+/// Which way the cart is being driven.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Gear {
+    /// Following the path.
+    Forward,
+    /// Backing up on opposite lock until the path lies ahead.
+    Reverse,
+    /// Pulling forward on full lock towards the path, where backing up further would hit
+    /// something.
+    PullForward,
+}
 
 /// Drives along `path` from `start` until within 0.3 m of its end or `max_time_s` has
 /// passed; returns every state at [`CONTROL_DT_S`], the start included.
@@ -53,7 +70,9 @@ pub fn follow(path: &[[f64; 2]], start: State, c: &Controller, max_time_s: f64) 
 /// ahead would put the cart's centre where `free(x, y)` fails, they steer at once (no
 /// steering-rate limit, within the turning circle) onto the curvature nearest the one
 /// they wanted that keeps it clear; where none does (a gap met at an angle) they keep
-/// to the path.
+/// to the path. Backing up in a three-point turn they check [`TURN_CLEAR_M`] behind, and
+/// where something is there pull forward on full lock towards the path, then back up
+/// again (a many-point turn).
 pub fn follow_clear(
     path: &[[f64; 2]],
     start: State,
@@ -69,7 +88,7 @@ pub fn follow_clear(
     let mut s = start;
     let mut curvature = 0.0f64;
     let mut near = 0usize;
-    let mut reversing = false;
+    let mut gear = Gear::Forward;
     let max_k = 1.0 / MIN_TURN_RADIUS_M;
     while s.t_s - start.t_s < max_time_s {
         if (goal[0] - s.x).hypot(goal[1] - s.y) < 0.3 {
@@ -85,35 +104,46 @@ pub fn follow_clear(
             .unwrap_or(path.len() - 1);
         let p = path[target];
         let alpha = wrap((p[1] - s.y).atan2(p[0] - s.x) - s.yaw);
-        // A driver whose path lies behind does not loop round at full lock: they stop,
-        // back up on opposite lock until the path is roughly ahead, then drive on (a
-        // three-point turn).
-        if !reversing && alpha.abs() > REVERSE_ABOVE_RAD && s.v_m_s.abs() < 0.2 {
-            reversing = true;
-        } else if reversing && alpha.abs() < FORWARD_BELOW_RAD {
-            reversing = false;
-        }
-        let ld = dist(p, s).max(0.3);
-        let wanted = if reversing {
-            -alpha.signum() * max_k
-        } else {
-            (2.0 * alpha.sin() / ld).clamp(-max_k, max_k)
-        };
-        let step = c.steer_rate * s.v_m_s.abs().max(0.3) * CONTROL_DT_S;
-        curvature += (wanted - curvature).clamp(-step, step);
-        // The arc of curvature k, sampled every 0.25 m (chord directions at half the
-        // turn so far).
-        let clear_ahead = |k: f64| {
-            (1..=6).all(|i| {
-                let d = LOOK_CLEAR_M * f64::from(i) / 6.0;
+        // The arc of curvature k over `length` metres forwards (`dir` 1) or backwards
+        // (−1), sampled every 0.25 m (chord directions at half the turn so far): whether
+        // it keeps the cart's centre where `free` holds.
+        let arc_clear = |k: f64, dir: f64, length: f64| {
+            let samples = (length / 0.25).round().max(1.0) as u32;
+            (1..=samples).all(|i| {
+                let d = dir * length * f64::from(i) / f64::from(samples);
                 let heading = s.yaw + k * d / 2.0;
                 free(s.x + d * heading.cos(), s.y + d * heading.sin())
             })
         };
-        if !reversing && !clear_ahead(curvature) {
+        // A driver whose path lies behind does not loop round at full lock: they stop,
+        // back up on opposite lock until the path is roughly ahead, then drive on (a
+        // three-point turn). Where something is behind, they pull forward on full lock
+        // towards the path and back up again (a many-point turn).
+        gear = match gear {
+            Gear::Forward if alpha.abs() > REVERSE_ABOVE_RAD && s.v_m_s.abs() < 0.2 => {
+                Gear::Reverse
+            }
+            Gear::Reverse | Gear::PullForward if alpha.abs() < FORWARD_BELOW_RAD => Gear::Forward,
+            Gear::Reverse if !arc_clear(-alpha.signum() * max_k, -1.0, TURN_CLEAR_M) => {
+                Gear::PullForward
+            }
+            Gear::PullForward if !arc_clear(alpha.signum() * max_k, 1.0, TURN_CLEAR_M) => {
+                Gear::Reverse
+            }
+            g => g,
+        };
+        let ld = dist(p, s).max(0.3);
+        let wanted = match gear {
+            Gear::Reverse => -alpha.signum() * max_k,
+            Gear::PullForward => alpha.signum() * max_k,
+            Gear::Forward => (2.0 * alpha.sin() / ld).clamp(-max_k, max_k),
+        };
+        let step = c.steer_rate * s.v_m_s.abs().max(0.3) * CONTROL_DT_S;
+        curvature += (wanted - curvature).clamp(-step, step);
+        if gear == Gear::Forward && !arc_clear(curvature, 1.0, LOOK_CLEAR_M) {
             if let Some(k) = (0..=16)
                 .map(|i| -max_k + 2.0 * max_k * f64::from(i) / 16.0)
-                .filter(|&k| clear_ahead(k))
+                .filter(|&k| arc_clear(k, 1.0, LOOK_CLEAR_M))
                 .min_by(|a, b| (a - wanted).abs().total_cmp(&(b - wanted).abs()))
             {
                 curvature = k;
@@ -124,8 +154,10 @@ pub fn follow_clear(
                 .windows(2)
                 .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
                 .sum::<f64>();
-        let v_target = if reversing {
+        let v_target = if gear == Gear::Reverse {
             -REVERSE_SPEED_M_S
+        } else if gear == Gear::PullForward {
+            REVERSE_SPEED_M_S
         } else if alpha.abs() > REVERSE_ABOVE_RAD {
             0.0 // brake first
         } else {
@@ -198,7 +230,7 @@ mod tests {
     fn a_driver_who_sees_an_obstacle_ahead_steers_off_the_path_at_once() {
         // Moving at 2.5 m/s along y = 0 towards a 0.3 m post 1.4 m ahead: within the
         // first tenth of a second the seeing driver has turned off the line, the blind one
-        // holds it. (The swerve is the least that clears the arc 1.5 m ahead, decided anew
+        // holds it. (The swerve is the least that clears the arc 3 m ahead, decided anew
         // every step; it keeps the cart's centre off most corners, not all of them.)
         let path: Vec<[f64; 2]> = (0..=48).map(|k| [k as f64 * 0.25, 0.0]).collect();
         let start = State {
@@ -265,6 +297,51 @@ mod tests {
         let widest = states.iter().map(|s| s.y.abs()).fold(0.0, f64::max);
         assert!(widest < 2.0 * MIN_TURN_RADIUS_M, "strayed {widest} m");
         let end = states.last().unwrap();
+        assert!((end.x + 10.0).hypot(end.y) < 0.35, "{end:?}");
+    }
+
+    #[test]
+    fn a_driver_who_sees_something_behind_pulls_forward_instead_of_backing_into_it() {
+        // The backing-up manoeuvre above, with a post where the blind driver backs up: the
+        // seeing driver stops short of it, pulls forward on full lock and backs up again
+        // (a many-point turn), never putting the cart's centre within the post's 0.3 m
+        // square, and still reaches the path's end.
+        let path: Vec<[f64; 2]> = (0..=40).map(|k| [-(k as f64) * 0.25, 0.0]).collect();
+        let start = State {
+            t_s: 0.0,
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+            v_m_s: 0.0,
+        };
+        let c = Controller {
+            speed_m_s: 2.5,
+            lookahead_m: 2.0,
+            steer_rate: 1.0,
+        };
+        let blind = follow(&path, start, &c, 60.0);
+        let backed = blind
+            .iter()
+            .filter(|s| s.v_m_s < -0.5)
+            .nth(100)
+            .expect("the blind driver backs up for a second");
+        let post = |x: f64, y: f64| (x - backed.x).abs() <= 0.3 && (y - backed.y).abs() <= 0.3;
+        let seeing = follow_clear(&path, start, &c, 60.0, &|x, y| !post(x, y));
+        assert!(
+            seeing.iter().all(|s| !post(s.x, s.y)),
+            "backed into the post"
+        );
+        assert!(
+            seeing
+                .windows(2)
+                .any(|w| w[0].v_m_s < 0.0 && w[1].v_m_s > w[0].v_m_s)
+                && seeing
+                    .iter()
+                    .skip_while(|s| s.v_m_s >= 0.0)
+                    .any(|s| s.v_m_s > 0.1),
+            "pulled forward after backing up"
+        );
+        let end = seeing.last().unwrap();
         assert!((end.x + 10.0).hypot(end.y) < 0.35, "{end:?}");
     }
 

@@ -714,8 +714,9 @@ mod tests {
                 let (r, col) = f.cell_of(px, py);
                 assert!(!f.traversable[r * f.cols + col], "{p:?}");
             }
-            // …and on at least one side, 1.5 m beyond it, the cart can pass over grass
-            // along the blockage's whole length.
+            // …and on at least one side, 1.5 m beyond it, the cart can pass over grass or
+            // paving (where the verge's strip meets a junction's walkway) along the
+            // blockage's whole length.
             let open = [-1.0, 1.0].iter().any(|&side| {
                 (-4..=4).all(|k| {
                     let s = half_length * k as f64 / 4.0;
@@ -723,7 +724,7 @@ mod tests {
                     let (px, py) = (x + ax * s - ay * side * off, y + ay * s + ax * side * off);
                     let (r, col) = f.cell_of(px, py);
                     let i = r * f.cols + col;
-                    f.traversable[i] && f.flags[i] & flag::GRASS != 0
+                    f.traversable[i] && f.flags[i] & (flag::GRASS | flag::PATH) != 0
                 })
             });
             assert!(open, "{p:?}");

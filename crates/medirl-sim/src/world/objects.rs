@@ -470,7 +470,7 @@ impl Builder {
                     let along = uniform(rng, 6.0, len - 6.0);
                     [first, -first]
                         .iter()
-                        .find_map(|&side| self.detour_strip(&seg, along, half_length + 3.0, side))
+                        .find_map(|&side| self.detour_strip(&seg, along, half_length + 6.0, side))
                         .map(|cleared| (along, cleared))
                 });
                 let Some((along, cleared)) = placed else {
