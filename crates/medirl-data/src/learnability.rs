@@ -11,8 +11,8 @@
 use crate::ground_truth::SampleTruth;
 use crate::training::{known_cells, TrainingSet};
 use medirl_core::evaluation::reference::{
-    best_constant_cost, obstacles_at_median, oracle, relative_hidden_cost, ConstantReference,
-    HeldOut, OracleReference, ReferenceError, SearchOptions,
+    best_constant_cost, obstacle_ablated_nll, oracle, ConstantReference, HeldOut, OracleReference,
+    ReferenceError, SearchOptions,
 };
 use medirl_core::metrics::{area_under_curve, collision_trajectories, COLLISION_SHIFTS};
 use medirl_core::Backend;
@@ -157,11 +157,18 @@ pub fn measure<B: Backend>(
     let oracle = oracle(backend, &held_out, &hidden, best_constant.cost, &options)?;
     let known: Vec<Vec<usize>> = truths.iter().map(|t| known_cells(t).collect()).collect();
     progress("obstacle ablation");
-    let ablated = obstacles_at_median_of(&hidden, &truths, &known);
-    let (a, s) = (oracle.a as f32, oracle.s as f32);
-    let ablated_nll = held_out.mean_nll(backend, |i, out| {
-        out.extend(ablated[i].iter().map(|&h| a + s * h))
-    })?;
+    // Known cells only: a ground-truth label and a finite hidden cost (`known_cells`).
+    let labelled = |i: usize, c: usize, label: u8| {
+        truths[i].traversable[c] == label && hidden[i][c].is_finite()
+    };
+    let ablated_nll = obstacle_ablated_nll(
+        backend,
+        &held_out,
+        &hidden,
+        &oracle,
+        |i, c| labelled(i, c, 0),
+        |i, c| labelled(i, c, 1),
+    )?;
     let obstacle_ablation = Some(ObstacleAblation {
         nll: ablated_nll,
         margin: ablated_nll - oracle.nll,
@@ -225,33 +232,6 @@ pub fn measure<B: Backend>(
         collision_trajectories: Some(collisions),
         needs_ground_truth,
     })
-}
-
-/// Each sample's `H − min H` (as the oracle scales it) with its known non-traversable
-/// cells set to the median over its known traversable cells.
-fn obstacles_at_median_of(
-    hidden: &[Vec<f32>],
-    truths: &[&SampleTruth],
-    known: &[Vec<usize>],
-) -> Vec<Vec<f32>> {
-    hidden
-        .iter()
-        .zip(truths)
-        .zip(known)
-        .map(|((h, t), known)| {
-            // The oracle has already checked that every sample has a finite cell.
-            let rel = relative_hidden_cost(h).unwrap_or_else(|| h.clone());
-            let mut is_known = vec![false; h.len()];
-            for &c in known {
-                is_known[c] = true;
-            }
-            obstacles_at_median(
-                &rel,
-                |c| is_known[c] && t.traversable[c] == 0,
-                |c| is_known[c] && t.traversable[c] == 1,
-            )
-        })
-        .collect()
 }
 
 #[cfg(test)]

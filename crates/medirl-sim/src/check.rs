@@ -9,8 +9,8 @@ use crate::drivers;
 use crate::driving::{self, Driven, LogWorld};
 use crate::world::features::Features;
 use medirl_core::evaluation::reference::{
-    best_constant_cost, obstacles_at_median, oracle, relative_hidden_cost, ConstantReference,
-    HeldOut, OracleReference, ReferenceError, SearchOptions,
+    best_constant_cost, obstacle_ablated_nll, oracle, ConstantReference, HeldOut, OracleReference,
+    ReferenceError, SearchOptions,
 };
 use medirl_core::{Cell, Demonstration, FastCpuBackend, GridShape};
 use rayon::prelude::*;
@@ -123,13 +123,14 @@ pub fn check_drivers(
             best_constant.cost,
             &options.search,
         )?;
-        let (a, s) = (oracle.a as f32, oracle.s as f32);
-        let ablated_nll = held_out.mean_nll(&backend, |i, out| {
-            let h = &hidden[i];
-            let rel = relative_hidden_cost(h).unwrap_or_else(|| h.clone());
-            let ablated = obstacles_at_median(&rel, |c| h[c] >= blocked, |c| h[c] < blocked);
-            out.extend(ablated.iter().map(|&v| a + s * v));
-        })?;
+        let ablated_nll = obstacle_ablated_nll(
+            &backend,
+            &held_out,
+            &hidden,
+            &oracle,
+            |i, c| hidden[i][c] >= blocked,
+            |i, c| hidden[i][c] < blocked,
+        )?;
         Ok(PathsScore {
             obstacle_margin: ablated_nll - oracle.nll,
             oracle_margin: (best_constant.nll - oracle.nll) / best_constant.nll,

@@ -283,6 +283,29 @@ pub fn obstacles_at_median(
     out
 }
 
+/// Mean NLL of the oracle at its own fit (`fit.a + fit.s·(H − min H)`) with each sample's
+/// obstacles priced like its typical traversable cell ([`obstacles_at_median`]):
+/// `obstacle(i, c)` and `free(i, c)` say which cells of sample `i` are which. Its excess
+/// over `fit.nll` is what the demonstrations say about obstacles beyond "not on the path"
+/// (`dataset inspect`'s `obstacle_ablation`, `sim check-drivers`' obstacle margin).
+pub fn obstacle_ablated_nll<B: Backend>(
+    backend: &B,
+    held_out: &HeldOut,
+    hidden: &[Vec<f32>],
+    fit: &OracleReference,
+    obstacle: impl Fn(usize, usize) -> bool,
+    free: impl Fn(usize, usize) -> bool,
+) -> Result<f64, ReferenceError> {
+    let (a, s) = (fit.a as f32, fit.s as f32);
+    held_out.mean_nll(backend, |i, out| {
+        let h = &hidden[i];
+        // `oracle` has already checked that every sample has a finite cell.
+        let relative = relative_hidden_cost(h).unwrap_or_else(|| h.clone());
+        let ablated = obstacles_at_median(&relative, |c| obstacle(i, c), |c| free(i, c));
+        out.extend(ablated.iter().map(|&v| a + s * v));
+    })
+}
+
 /// Clamps a log-cost into the searched bracket; the distance outside is returned so the
 /// objective can push the simplex back.
 fn clamp_log(x: f64, options: &SearchOptions) -> (f64, f64) {
