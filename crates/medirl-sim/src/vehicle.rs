@@ -277,9 +277,9 @@ mod tests {
         assert!(states.iter().all(|s| s.v_m_s <= 2.5 + 1e-9));
     }
 
-    #[test]
-    fn a_path_behind_the_cart_is_reached_by_backing_up_not_by_a_wide_loop() {
-        let path: Vec<[f64; 2]> = (0..=40).map(|k| [-(k as f64) * 0.25, 0.0]).collect();
+    /// A 10 m path straight behind a cart standing at the origin facing +x.
+    fn behind_the_cart() -> (Vec<[f64; 2]>, State, Controller) {
+        let path = (0..=40).map(|k| [-(k as f64) * 0.25, 0.0]).collect();
         let start = State {
             t_s: 0.0,
             x: 0.0,
@@ -292,6 +292,12 @@ mod tests {
             lookahead_m: 2.0,
             steer_rate: 1.0,
         };
+        (path, start, c)
+    }
+
+    #[test]
+    fn a_path_behind_the_cart_is_reached_by_backing_up_not_by_a_wide_loop() {
+        let (path, start, c) = behind_the_cart();
         let states = follow(&path, start, &c, 60.0);
         assert!(states.iter().any(|s| s.v_m_s < 0.0), "it reversed");
         let widest = states.iter().map(|s| s.y.abs()).fold(0.0, f64::max);
@@ -306,19 +312,7 @@ mod tests {
         // seeing driver stops short of it, pulls forward on full lock and backs up again
         // (a many-point turn), never putting the cart's centre within the post's 0.3 m
         // square, and still reaches the path's end.
-        let path: Vec<[f64; 2]> = (0..=40).map(|k| [-(k as f64) * 0.25, 0.0]).collect();
-        let start = State {
-            t_s: 0.0,
-            x: 0.0,
-            y: 0.0,
-            yaw: 0.0,
-            v_m_s: 0.0,
-        };
-        let c = Controller {
-            speed_m_s: 2.5,
-            lookahead_m: 2.0,
-            steer_rate: 1.0,
-        };
+        let (path, start, c) = behind_the_cart();
         let blind = follow(&path, start, &c, 60.0);
         let backed = blind
             .iter()
