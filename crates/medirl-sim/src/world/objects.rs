@@ -438,7 +438,7 @@ impl Builder {
     /// parked van standing across the whole width (0.3 m beyond each edge), 2–5 m long,
     /// 0.9–2.2 m tall, never within 6 m of a segment's end (junctions and destinations
     /// stay open), each with a detour over one verge: a strip of grass or paving 3 m wide
-    /// and 3 m longer than the blockage at either end, cleared of what stood on it (street
+    /// and 6 m longer than the blockage at either end, cleared of what stood on it (street
     /// furniture, fence runs, trees; a blockage is not placed where a building, wall,
     /// or parked car is in the way, nor within 1 m of a gate, bollard
     /// line or underpass). They are what makes drivers
