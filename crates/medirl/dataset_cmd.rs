@@ -165,13 +165,14 @@ fn build(args: BuildArgs) -> Result<()> {
     );
     for log in &report.logs {
         println!(
-            "  {}: {} samples ({} cut), dropped: {} trajectory ends, {} leave grid, {} loop back to their goal, {} no scans; warnings {}",
+            "  {}: {} samples ({} cut), dropped: {} trajectory ends, {} leave grid, {} loop back to their goal, {} back up, {} no scans; warnings {}",
             log.log,
             log.samples.built,
             log.samples.cut,
             log.samples.dropped_trajectory_ends,
             log.samples.dropped_leaves_grid,
             log.samples.dropped_loops_to_goal,
+            log.samples.dropped_reverses,
             log.samples.dropped_no_scans,
             serde_json::to_string(&log.warnings)?
         );

@@ -214,12 +214,14 @@ fn why_no_samples(counts: &SampleCounts, config: &SampleConfig) -> String {
     format!(
         "of {} sample start(s), {} have less than --demo-length {length} m of driving after \
          them, {} leave the grid before --min-demo-length {} m, {} loop back to their goal, \
-         {} have no scan in their window (--window-before/--window-after)",
+         {} back up before it, {} have no scan in their window \
+         (--window-before/--window-after)",
         counts.candidates,
         counts.dropped_trajectory_ends,
         counts.dropped_leaves_grid,
         config.demo.min_length_m,
         counts.dropped_loops_to_goal,
+        counts.dropped_reverses,
         counts.dropped_no_scans
     )
 }

@@ -2,7 +2,10 @@
 //! frame, discretised to cells, repeats removed, gaps filled to 8-adjacency, the corner of
 //! every staircase step dropped (the diagonal move, [`thin_corners`]) and turned into
 //! canonical moves. A path that leaves the grid is **cut** at its last in-grid cell; it is
-//! dropped only when what is left is shorter than `min_length_m`.
+//! dropped only when what is left is shorter than `min_length_m`. A path on which the
+//! vehicle backs up (a three-point turn, a manoeuvre out of a tight spot) ends where the
+//! backing up starts: the MDP has no reverse move, and a manoeuvre says nothing of the
+//! route the driver chose; it is dropped when what is left is shorter than `min_length_m`.
 
 use crate::pose::{Trajectory, Transform};
 use crate::static_map::MapConfig;
@@ -36,7 +39,13 @@ pub enum DemoSkip {
     /// Ended at the first visit of its last cell (see [`cut_at_first_goal_visit`]), less
     /// than `min_length_m` was left.
     LoopsToGoal,
+    /// Ended where the vehicle started backing up, less than `min_length_m` was left.
+    Reverses,
 }
+
+/// Backing up over this distance (m, along the vehicle's heading, without forward motion
+/// between) ends a demonstration: more than odometry's jitter at a standstill.
+pub const REVERSING_M: f64 = 0.2;
 
 /// A demonstration and whether it was cut at the grid's edge.
 #[derive(Clone, Debug, PartialEq)]
@@ -56,19 +65,44 @@ pub fn demonstration_at(
     let start = trajectory.at(start_ns).ok_or(DemoSkip::TrajectoryEnds)?;
     let mut path = vec![start.translation];
     let mut driven = 0.0;
+    // Backing up so far (m) and the path and length where it began.
+    let mut backing = 0.0;
+    let mut forward_end = (1, 0.0);
+    let mut reversed = false;
     for (stamp, pose) in trajectory.iter() {
         if stamp <= start_ns {
             continue;
         }
         let last = path[path.len() - 1];
         let p = pose.translation;
-        driven += ((p[0] - last[0]).powi(2) + (p[1] - last[1]).powi(2)).sqrt();
+        let (dx, dy) = (p[0] - last[0], p[1] - last[1]);
+        let (sin, cos) = pose.yaw().sin_cos();
+        let along = dx * cos + dy * sin;
+        if along < 0.0 {
+            if backing == 0.0 {
+                forward_end = (path.len(), driven);
+            }
+            backing -= along;
+            if backing > REVERSING_M {
+                reversed = true;
+                break;
+            }
+        } else {
+            backing = 0.0;
+        }
+        driven += dx.hypot(dy);
         path.push(p);
         if driven >= config.length_m {
             break;
         }
     }
-    if driven < config.length_m {
+    let min_length_m = config.min_length_m.min(config.length_m);
+    if reversed {
+        path.truncate(forward_end.0);
+        if forward_end.1 < min_length_m {
+            return Err(DemoSkip::Reverses);
+        }
+    } else if driven < config.length_m {
         return Err(DemoSkip::TrajectoryEnds);
     }
     let in_map: Vec<[f64; 2]> = path
@@ -80,7 +114,6 @@ pub fn demonstration_at(
         .collect();
     let (cells, kept_length_m, cut) = cells_along(&in_map, map);
     let mut cells = thin_corners(&cells);
-    let min_length_m = config.min_length_m.min(config.length_m);
     if kept_length_m < min_length_m || cells.len() < 2 {
         return Err(DemoSkip::LeavesGrid);
     }
@@ -203,11 +236,11 @@ mod tests {
     #[test]
     fn leaving_the_grid_cuts_or_drops() {
         let mut traj = Trajectory::default();
-        // Drives backwards: off the rear edge after 6.25 m.
+        // Drives towards the map's rear edge (facing it): off the grid after 6.25 m.
         for i in 0..=20 {
             traj.push(
                 i * 100_000_000,
-                Transform::from_xyz_rpy([-(i as f64), 0.0, 0.0], 0.0, 0.0, 0.0),
+                Transform::from_xyz_rpy([-(i as f64), 0.0, 0.0], 0.0, 0.0, std::f64::consts::PI),
             );
         }
         // 6 m stay on the grid (x = −6 is row 99): kept with the default 5 m minimum ...
@@ -225,5 +258,84 @@ mod tests {
         };
         let dropped = demonstration_at(&traj, 0, &Transform::IDENTITY, &map(), &strict);
         assert_eq!(dropped, Err(DemoSkip::LeavesGrid));
+    }
+
+    /// 8 m forward along +x at 0.1 m a pose, then backing up along −x facing +x.
+    fn forward_then_back(back_m: f64) -> Trajectory {
+        let mut traj = Trajectory::default();
+        let mut x = 0.0;
+        let mut t = 0;
+        let mut push = |x: f64| {
+            traj.push(t, Transform::from_xyz_rpy([x, 0.0, 0.0], 0.0, 0.0, 0.0));
+            t += 100_000_000;
+        };
+        for _ in 0..=80 {
+            push(x);
+            x += 0.1;
+        }
+        x -= 0.1;
+        for _ in 0..(back_m / 0.1).round() as usize {
+            x -= 0.1;
+            push(x);
+        }
+        traj
+    }
+
+    #[test]
+    fn backing_up_ends_a_demonstration_where_it_starts() {
+        // Backing up 10 m after 8 m forward: the demonstration is the 8 m forward (rows
+        // 75 → 43), kept with the default 5 m minimum, dropped with a 9 m one.
+        let traj = forward_then_back(10.0);
+        let config = DemoConfig::default();
+        let built = demonstration_at(&traj, 0, &Transform::IDENTITY, &map(), &config).unwrap();
+        let cells = built.demonstration.cells();
+        assert_eq!(cells[0], Cell::new(75, 50));
+        assert_eq!(*cells.last().unwrap(), Cell::new(43, 50));
+        assert!(cells.windows(2).all(|w| w[1].row + 1 == w[0].row));
+        let strict = DemoConfig {
+            min_length_m: 9.0,
+            ..config
+        };
+        let dropped = demonstration_at(&traj, 0, &Transform::IDENTITY, &map(), &strict);
+        assert_eq!(dropped, Err(DemoSkip::Reverses));
+    }
+
+    #[test]
+    fn a_start_while_backing_up_gives_no_demonstration() {
+        let traj = forward_then_back(10.0);
+        let start_ns = 85 * 100_000_000;
+        let got = demonstration_at(
+            &traj,
+            start_ns,
+            &Transform::IDENTITY,
+            &map(),
+            &DemoConfig::default(),
+        );
+        assert_eq!(got, Err(DemoSkip::Reverses));
+    }
+
+    #[test]
+    fn jitter_backwards_below_the_threshold_does_not_end_a_demonstration() {
+        // Odometry jitter at a standstill: 5 cm back, then on forward for 15 m.
+        let mut traj = Trajectory::default();
+        let xs = (0..=30)
+            .map(|i| i as f64 * 0.1)
+            .chain([2.95])
+            .chain((31..=200).map(|i| i as f64 * 0.1));
+        for (k, x) in xs.enumerate() {
+            traj.push(
+                k as i64 * 100_000_000,
+                Transform::from_xyz_rpy([x, 0.0, 0.0], 0.0, 0.0, 0.0),
+            );
+        }
+        let built = demonstration_at(
+            &traj,
+            0,
+            &Transform::IDENTITY,
+            &map(),
+            &DemoConfig::default(),
+        )
+        .unwrap();
+        assert!(built.demonstration.cells().len() > 55);
     }
 }

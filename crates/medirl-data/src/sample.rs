@@ -58,6 +58,8 @@ pub struct SampleCounts {
     pub dropped_leaves_grid: u64,
     /// Too short once ended at the first visit of their last cell.
     pub dropped_loops_to_goal: u64,
+    /// Too short once ended where the vehicle started backing up.
+    pub dropped_reverses: u64,
     pub dropped_no_scans: u64,
 }
 
@@ -153,6 +155,7 @@ fn plan_windows(survey: &Survey, config: &SampleConfig, counts: &mut SampleCount
                 Err(DemoSkip::TrajectoryEnds) => counts.dropped_trajectory_ends += 1,
                 Err(DemoSkip::LeavesGrid) => counts.dropped_leaves_grid += 1,
                 Err(DemoSkip::LoopsToGoal) => counts.dropped_loops_to_goal += 1,
+                Err(DemoSkip::Reverses) => counts.dropped_reverses += 1,
             }
         }
     }

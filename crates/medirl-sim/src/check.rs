@@ -242,12 +242,15 @@ mod tests {
 
     /// The drivers plan by sampling their hidden cost's Boltzmann policy, so that cost must
     /// explain their plans clearly better than any constant (5 % of the NLL, where this
-    /// world's 4 segments give about 15 %); the drives follow the plans to within two cells,
-    /// and the oracle never explains them worse than the constant (it falls back to it).
+    /// world's 3 logs of 4 segments give about 34 %), and the drives, which follow the plans
+    /// to within two cells and are scored up to their first backing up, keep more than 5 %
+    /// too (about 34 % here; a controller that turned round to reach a handover point it
+    /// had missed gave 2 %).
     #[test]
     fn the_hidden_cost_explains_the_plans() {
-        let text =
-            SMALL_TEST_CONFIG.replace("trajectories_per_log = 2", "trajectories_per_log = 4");
+        let text = SMALL_TEST_CONFIG
+            .replace("trajectories_per_log = 2", "trajectories_per_log = 4")
+            .replace("logs = 1", "logs = 3");
         let config = SimConfig::parse(&text, "t.toml").unwrap();
         let options = CheckOptions {
             discount: 0.99,
@@ -263,7 +266,7 @@ mod tests {
             },
         };
         let check = check_drivers(&config, &options, &|| {}).unwrap();
-        assert!(check.segments >= 3, "{check:?}");
+        assert!(check.segments >= 8, "{check:?}");
         assert!(
             check.planned.oracle.nll < check.planned.best_constant.nll,
             "{check:?}"
@@ -273,6 +276,7 @@ mod tests {
             check.driven.oracle.nll <= check.driven.best_constant.nll,
             "{check:?}"
         );
+        assert!(check.driven.oracle_margin > 0.05, "{check:?}");
         assert!(check.plan_deviation_m < 0.5, "{check:?}");
     }
 }

@@ -23,6 +23,8 @@ const CENTRE_CLEARANCE_M: f32 = 0.3;
 /// How many times a driver who sees obstacles chooses again after a plan or drive that
 /// touched one.
 const RETRIES: usize = 5;
+/// A driven cell this far (m) from every planned one has left the plan.
+const STRAY_M: f64 = 1.0;
 
 /// One log's world as `simulate` and `check-drivers` both build it: the log's seed, the
 /// generated world, its cell features and the driver's hidden cost. One place, so the
@@ -83,7 +85,8 @@ pub struct Driven {
     pub plan: Plan,
     /// The cart's states at [`vehicle::CONTROL_DT_S`], the start included.
     pub states: Vec<State>,
-    /// Cells the cart's centre crossed, repeats removed, staircase corners dropped.
+    /// Cells the cart's centre crossed until it first backed up (as `dataset build` ends a
+    /// demonstration there), repeats removed, staircase corners dropped.
     pub demonstration_cells: Vec<(usize, usize)>,
 }
 
@@ -177,7 +180,8 @@ impl<'a> Session<'a> {
                 .iter()
                 .chain(&driven.demonstration_cells)
                 .filter(|&&(r, c)| !features.traversable[r * features.cols + c])
-                .count();
+                .count()
+                + strayed_cells(features, &driven);
             if best.as_ref().is_none_or(|(t, _)| touched < *t) {
                 best = Some((touched, driven));
             }
@@ -223,7 +227,13 @@ impl<'a> Session<'a> {
             vehicle::follow(&waypoints, self.state, &self.style.controller, max_time)
         };
         let states = within_world(self.world, states);
-        let demonstration_cells = dedup_cells(states.iter().map(|s| features.cell_of(s.x, s.y)));
+        // As `dataset build` ends a demonstration where the vehicle backs up.
+        let demonstration_cells = dedup_cells(
+            states
+                .iter()
+                .take_while(|s| s.v_m_s >= 0.0)
+                .map(|s| features.cell_of(s.x, s.y)),
+        );
         Driven {
             start,
             goal,
@@ -257,6 +267,22 @@ impl<'a> Session<'a> {
             self.state.v_m_s = 0.0;
         }
     }
+}
+
+/// Cells the cart's centre crossed more than [`STRAY_M`] from every planned cell, backing
+/// up included: where the controller lost the plan (a manoeuvre that looped off it), which
+/// a driver does not do.
+fn strayed_cells(features: &Features, driven: &Driven) -> usize {
+    dedup_cells(driven.states.iter().map(|s| features.cell_of(s.x, s.y)))
+        .iter()
+        .filter(|&&d| {
+            driven
+                .plan
+                .cells
+                .iter()
+                .all(|&p| cell_distance_m(features, d, p) > STRAY_M)
+        })
+        .count()
 }
 
 /// Mean distance from each driven cell to the nearest planned one (m).

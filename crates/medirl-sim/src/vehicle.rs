@@ -48,8 +48,18 @@ const LOOK_CLEAR_M: f64 = 3.0;
 /// stop from the manoeuvring speed.
 const TURN_CLEAR_M: f64 = 1.0;
 
+/// A cart that passes a path's end this close to it (m) has arrived: a driver who misses
+/// the handover point by half a metre drives on into the next plan, they do not turn round
+/// to reach it.
+pub const END_PASSED_WITHIN_M: f64 = 1.0;
+
+/// How far (m) a driver who faces something they cannot steer round backs out before
+/// trying again, and how many times they do so on one path before keeping to it.
+const BACK_OUT_M: f64 = 1.5;
+const MAX_BACK_OUTS: usize = 3;
+
 /// Which way the cart is being driven.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 enum Gear {
     /// Following the path.
     Forward,
@@ -58,10 +68,14 @@ enum Gear {
     /// Pulling forward on full lock towards the path, where backing up further would hit
     /// something.
     PullForward,
+    /// Backing out straight (this many metres more) from something ahead that no arc
+    /// clears.
+    BackOut(f64),
 }
 
-/// Drives along `path` from `start` until within 0.3 m of its end or `max_time_s` has
-/// passed; returns every state at [`CONTROL_DT_S`], the start included.
+/// Drives along `path` from `start` until within 0.3 m of its end, past its end within
+/// [`END_PASSED_WITHIN_M`] of it, or `max_time_s` has passed; returns every state at
+/// [`CONTROL_DT_S`], the start included.
 pub fn follow(path: &[[f64; 2]], start: State, c: &Controller, max_time_s: f64) -> Vec<State> {
     follow_clear(path, start, c, max_time_s, &|_, _| true)
 }
@@ -69,10 +83,11 @@ pub fn follow(path: &[[f64; 2]], start: State, c: &Controller, max_time_s: f64) 
 /// [`follow`] by a driver who sees what they would hit: when the arc [`LOOK_CLEAR_M`]
 /// ahead would put the cart's centre where `free(x, y)` fails, they steer at once (no
 /// steering-rate limit, within the turning circle) onto the curvature nearest the one
-/// they wanted that keeps it clear; where none does (a gap met at an angle) they keep
-/// to the path. Backing up in a three-point turn they check [`TURN_CLEAR_M`] behind, and
-/// where something is there pull forward on full lock towards the path, then back up
-/// again (a many-point turn).
+/// they wanted that keeps it clear, or failing that one clear over their stopping distance;
+/// where none does they stop and back out [`BACK_OUT_M`] straight (up to
+/// [`MAX_BACK_OUTS`] times a path, then they keep to it). Backing up in a three-point turn
+/// they check [`TURN_CLEAR_M`] behind, and where something is there pull forward on full
+/// lock towards the path, then back up again (a many-point turn).
 pub fn follow_clear(
     path: &[[f64; 2]],
     start: State,
@@ -85,13 +100,32 @@ pub fn follow_clear(
         return states;
     }
     let goal = path[path.len() - 1];
+    // The direction the path arrives at its end in: the cart has passed the end once it is
+    // beyond the line through the end across it.
+    let arrival = path
+        .iter()
+        .rev()
+        .find(|p| (goal[0] - p[0]).hypot(goal[1] - p[1]) > 1e-9)
+        .map(|p| {
+            let (dx, dy) = (goal[0] - p[0], goal[1] - p[1]);
+            let n = dx.hypot(dy);
+            [dx / n, dy / n]
+        });
     let mut s = start;
     let mut curvature = 0.0f64;
     let mut near = 0usize;
     let mut gear = Gear::Forward;
+    let mut back_outs = 0;
+    let mut blocked_ahead = false;
     let max_k = 1.0 / MIN_TURN_RADIUS_M;
     while s.t_s - start.t_s < max_time_s {
-        if (goal[0] - s.x).hypot(goal[1] - s.y) < 0.3 {
+        let to_goal = (goal[0] - s.x).hypot(goal[1] - s.y);
+        let passed = arrival.is_some_and(|[ax, ay]| {
+            near + 2 >= path.len()
+                && to_goal < END_PASSED_WITHIN_M
+                && (s.x - goal[0]) * ax + (s.y - goal[1]) * ay >= 0.0
+        });
+        if to_goal < 0.3 || passed {
             break;
         }
         // Progress along the path only moves forward, so loops in it are driven in order.
@@ -120,6 +154,14 @@ pub fn follow_clear(
         // three-point turn). Where something is behind, they pull forward on full lock
         // towards the path and back up again (a many-point turn).
         gear = match gear {
+            Gear::BackOut(left) if left <= 0.0 || !arc_clear(curvature, -1.0, TURN_CLEAR_M) => {
+                Gear::Forward
+            }
+            Gear::BackOut(left) => Gear::BackOut(left + s.v_m_s.min(0.0) * CONTROL_DT_S),
+            Gear::Forward if blocked_ahead && s.v_m_s.abs() < 0.05 => {
+                back_outs += 1;
+                Gear::BackOut(BACK_OUT_M)
+            }
             Gear::Forward if alpha.abs() > REVERSE_ABOVE_RAD && s.v_m_s.abs() < 0.2 => {
                 Gear::Reverse
             }
@@ -137,16 +179,24 @@ pub fn follow_clear(
             Gear::Reverse => -alpha.signum() * max_k,
             Gear::PullForward => alpha.signum() * max_k,
             Gear::Forward => (2.0 * alpha.sin() / ld).clamp(-max_k, max_k),
+            Gear::BackOut(_) => 0.0,
         };
         let step = c.steer_rate * s.v_m_s.abs().max(0.3) * CONTROL_DT_S;
         curvature += (wanted - curvature).clamp(-step, step);
+        // Where no arc clears the look-ahead, one that clears the stopping distance (and
+        // half a metre) will do; where none does either, they stop and back out.
+        blocked_ahead = false;
         if gear == Gear::Forward && !arc_clear(curvature, 1.0, LOOK_CLEAR_M) {
-            if let Some(k) = (0..=16)
-                .map(|i| -max_k + 2.0 * max_k * f64::from(i) / 16.0)
-                .filter(|&k| arc_clear(k, 1.0, LOOK_CLEAR_M))
-                .min_by(|a, b| (a - wanted).abs().total_cmp(&(b - wanted).abs()))
-            {
-                curvature = k;
+            let clearing = |length: f64| {
+                (0..=16)
+                    .map(|i| -max_k + 2.0 * max_k * f64::from(i) / 16.0)
+                    .filter(|&k| arc_clear(k, 1.0, length))
+                    .min_by(|a, b| (a - wanted).abs().total_cmp(&(b - wanted).abs()))
+            };
+            let stopping_m = s.v_m_s * s.v_m_s / (2.0 * MAX_DECEL_M_S2) + 0.5;
+            match clearing(LOOK_CLEAR_M).or_else(|| clearing(stopping_m.min(LOOK_CLEAR_M))) {
+                Some(k) => curvature = k,
+                None => blocked_ahead = back_outs < MAX_BACK_OUTS,
             }
         }
         let remaining: f64 = dist(path[near], s)
@@ -154,11 +204,11 @@ pub fn follow_clear(
                 .windows(2)
                 .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
                 .sum::<f64>();
-        let v_target = if gear == Gear::Reverse {
+        let v_target = if matches!(gear, Gear::Reverse | Gear::BackOut(_)) {
             -REVERSE_SPEED_M_S
         } else if gear == Gear::PullForward {
             REVERSE_SPEED_M_S
-        } else if alpha.abs() > REVERSE_ABOVE_RAD {
+        } else if blocked_ahead || alpha.abs() > REVERSE_ABOVE_RAD {
             0.0 // brake first
         } else {
             c.speed_m_s
@@ -337,6 +387,68 @@ mod tests {
         );
         let end = seeing.last().unwrap();
         assert!((end.x + 10.0).hypot(end.y) < 0.35, "{end:?}");
+    }
+
+    #[test]
+    fn a_cart_that_passes_its_path_end_half_a_metre_off_drives_on_instead_of_turning_back() {
+        // Half a metre off a straight 10 m path, steering too gently to close the gap: the
+        // cart passes the end 0.4–0.5 m to its side. It stops there (within
+        // END_PASSED_WITHIN_M, beyond the end), never backing up to reach it.
+        let path: Vec<[f64; 2]> = (0..=40).map(|k| [k as f64 * 0.25, 0.0]).collect();
+        let start = State {
+            t_s: 0.0,
+            x: 0.0,
+            y: 0.5,
+            yaw: 0.0,
+            v_m_s: 2.0,
+        };
+        let c = Controller {
+            speed_m_s: 2.0,
+            lookahead_m: 1.0,
+            steer_rate: 0.01,
+        };
+        let states = follow(&path, start, &c, 30.0);
+        let end = states.last().unwrap();
+        let off = (end.x - 10.0).hypot(end.y);
+        assert!(
+            end.x >= 10.0 && (0.3..END_PASSED_WITHIN_M).contains(&off),
+            "{end:?}"
+        );
+        assert!(states.iter().all(|s| s.v_m_s >= 0.0), "backed up");
+    }
+
+    #[test]
+    fn a_driver_who_cannot_steer_round_a_wall_ahead_stops_short_and_backs_out() {
+        // A 10 m wide wall across the path 6 m ahead of a cart at 2.5 m/s: no arc clears
+        // it. The blind driver drives into it; the seeing one stops short, backs out
+        // (MAX_BACK_OUTS times), and keeps its centre off the wall meanwhile.
+        let path: Vec<[f64; 2]> = (0..=48).map(|k| [k as f64 * 0.25, 0.0]).collect();
+        let start = State {
+            t_s: 0.0,
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+            v_m_s: 2.5,
+        };
+        let c = Controller {
+            speed_m_s: 2.5,
+            lookahead_m: 0.8,
+            steer_rate: 1.5,
+        };
+        let wall = |x: f64, y: f64| (6.0..=6.5).contains(&x) && y.abs() <= 5.0;
+        let blind = follow(&path, start, &c, 10.0);
+        assert!(blind.iter().any(|s| wall(s.x, s.y)));
+        let seeing = follow_clear(&path, start, &c, 60.0, &|x, y| !wall(x, y));
+        let hit = seeing
+            .iter()
+            .position(|s| wall(s.x, s.y))
+            .unwrap_or(seeing.len());
+        let backing_ups = seeing[..hit]
+            .windows(2)
+            .filter(|w| w[0].v_m_s >= 0.0 && w[1].v_m_s < 0.0)
+            .count();
+        assert_eq!(backing_ups, MAX_BACK_OUTS);
+        assert!(seeing[..hit].iter().all(|s| s.x < 6.0), "reached the wall");
     }
 
     #[test]
