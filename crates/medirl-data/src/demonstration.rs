@@ -185,6 +185,15 @@ mod tests {
         MapConfig::default()
     }
 
+    /// The demonstration from `start_ns` in the world frame on the default map.
+    fn built_from(
+        traj: &Trajectory,
+        start_ns: i64,
+        config: &DemoConfig,
+    ) -> Result<BuiltDemonstration, DemoSkip> {
+        demonstration_at(traj, start_ns, &Transform::IDENTITY, &map(), config)
+    }
+
     #[test]
     fn straight_ahead_path_gives_the_middle_column() {
         let mut traj = Trajectory::default();
@@ -194,14 +203,7 @@ mod tests {
                 Transform::from_xyz_rpy([i as f64, 0.0, 0.0], 0.0, 0.0, 0.0),
             );
         }
-        let built = demonstration_at(
-            &traj,
-            0,
-            &Transform::IDENTITY,
-            &map(),
-            &DemoConfig::default(),
-        )
-        .unwrap();
+        let built = built_from(&traj, 0, &DemoConfig::default()).unwrap();
         let cells = built.demonstration.cells();
         // The vehicle is the centre of cell (75, 50).
         assert_eq!(cells[0], Cell::new(75, 50));
@@ -245,7 +247,7 @@ mod tests {
         }
         // 6 m stay on the grid (x = −6 is row 99): kept with the default 5 m minimum ...
         let config = DemoConfig::default();
-        let cut = demonstration_at(&traj, 0, &Transform::IDENTITY, &map(), &config).unwrap();
+        let cut = built_from(&traj, 0, &config).unwrap();
         assert!(cut.cut);
         assert_eq!(
             *cut.demonstration.cells().last().unwrap(),
@@ -256,7 +258,7 @@ mod tests {
             min_length_m: 8.0,
             ..config
         };
-        let dropped = demonstration_at(&traj, 0, &Transform::IDENTITY, &map(), &strict);
+        let dropped = built_from(&traj, 0, &strict);
         assert_eq!(dropped, Err(DemoSkip::LeavesGrid));
     }
 
@@ -287,7 +289,7 @@ mod tests {
         // 75 → 43), kept with the default 5 m minimum, dropped with a 9 m one.
         let traj = forward_then_back(10.0);
         let config = DemoConfig::default();
-        let built = demonstration_at(&traj, 0, &Transform::IDENTITY, &map(), &config).unwrap();
+        let built = built_from(&traj, 0, &config).unwrap();
         let cells = built.demonstration.cells();
         assert_eq!(cells[0], Cell::new(75, 50));
         assert_eq!(*cells.last().unwrap(), Cell::new(43, 50));
@@ -296,7 +298,7 @@ mod tests {
             min_length_m: 9.0,
             ..config
         };
-        let dropped = demonstration_at(&traj, 0, &Transform::IDENTITY, &map(), &strict);
+        let dropped = built_from(&traj, 0, &strict);
         assert_eq!(dropped, Err(DemoSkip::Reverses));
     }
 
@@ -304,13 +306,7 @@ mod tests {
     fn a_start_while_backing_up_gives_no_demonstration() {
         let traj = forward_then_back(10.0);
         let start_ns = 85 * 100_000_000;
-        let got = demonstration_at(
-            &traj,
-            start_ns,
-            &Transform::IDENTITY,
-            &map(),
-            &DemoConfig::default(),
-        );
+        let got = built_from(&traj, start_ns, &DemoConfig::default());
         assert_eq!(got, Err(DemoSkip::Reverses));
     }
 
@@ -328,14 +324,7 @@ mod tests {
                 Transform::from_xyz_rpy([x, 0.0, 0.0], 0.0, 0.0, 0.0),
             );
         }
-        let built = demonstration_at(
-            &traj,
-            0,
-            &Transform::IDENTITY,
-            &map(),
-            &DemoConfig::default(),
-        )
-        .unwrap();
+        let built = built_from(&traj, 0, &DemoConfig::default()).unwrap();
         assert!(built.demonstration.cells().len() > 55);
     }
 }

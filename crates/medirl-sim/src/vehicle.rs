@@ -276,25 +276,39 @@ impl Track {
 mod tests {
     use super::*;
 
+    /// `n + 1` points along +x from the origin, 0.25 m apart.
+    fn along_x(n: usize) -> Vec<[f64; 2]> {
+        (0..=n).map(|k| [k as f64 * 0.25, 0.0]).collect()
+    }
+
+    /// The cart at (x, y) facing +x at `v_m_s`, at time 0.
+    fn heading_x(x: f64, y: f64, v_m_s: f64) -> State {
+        State {
+            t_s: 0.0,
+            x,
+            y,
+            yaw: 0.0,
+            v_m_s,
+        }
+    }
+
+    fn driver(speed_m_s: f64, lookahead_m: f64, steer_rate: f64) -> Controller {
+        Controller {
+            speed_m_s,
+            lookahead_m,
+            steer_rate,
+        }
+    }
+
     #[test]
     fn a_driver_who_sees_an_obstacle_ahead_steers_off_the_path_at_once() {
         // Moving at 2.5 m/s along y = 0 towards a 0.3 m post 1.4 m ahead: within the
         // first tenth of a second the seeing driver has turned off the line, the blind one
         // holds it. (The swerve is the least that clears the arc 3 m ahead, decided anew
         // every step; it keeps the cart's centre off most corners, not all of them.)
-        let path: Vec<[f64; 2]> = (0..=48).map(|k| [k as f64 * 0.25, 0.0]).collect();
-        let start = State {
-            t_s: 0.0,
-            x: 4.6,
-            y: 0.0,
-            yaw: 0.0,
-            v_m_s: 2.5,
-        };
-        let c = Controller {
-            speed_m_s: 2.5,
-            lookahead_m: 0.8,
-            steer_rate: 1.5,
-        };
+        let path = along_x(48);
+        let start = heading_x(4.6, 0.0, 2.5);
+        let c = driver(2.5, 0.8, 1.5);
         let post = |x: f64, y: f64| (x - 6.0).abs() <= 0.15 && y.abs() <= 0.15;
         let blind = follow(&path, start, &c, 0.1);
         assert!(blind.iter().all(|s| s.yaw == 0.0 && s.y == 0.0));
@@ -308,19 +322,9 @@ mod tests {
 
     #[test]
     fn the_cart_reaches_the_end_of_a_straight_path_within_its_limits() {
-        let path: Vec<[f64; 2]> = (0..=40).map(|k| [k as f64 * 0.25, 0.0]).collect();
-        let start = State {
-            t_s: 0.0,
-            x: 0.0,
-            y: 0.0,
-            yaw: 0.0,
-            v_m_s: 0.0,
-        };
-        let c = Controller {
-            speed_m_s: 2.5,
-            lookahead_m: 2.0,
-            steer_rate: 0.5,
-        };
+        let path = along_x(40);
+        let start = heading_x(0.0, 0.0, 0.0);
+        let c = driver(2.5, 2.0, 0.5);
         let states = follow(&path, start, &c, 30.0);
         let end = states.last().unwrap();
         assert!((end.x - 10.0).abs() < 0.35 && end.y.abs() < 0.05, "{end:?}");
@@ -330,18 +334,8 @@ mod tests {
     /// A 10 m path straight behind a cart standing at the origin facing +x.
     fn behind_the_cart() -> (Vec<[f64; 2]>, State, Controller) {
         let path = (0..=40).map(|k| [-(k as f64) * 0.25, 0.0]).collect();
-        let start = State {
-            t_s: 0.0,
-            x: 0.0,
-            y: 0.0,
-            yaw: 0.0,
-            v_m_s: 0.0,
-        };
-        let c = Controller {
-            speed_m_s: 2.5,
-            lookahead_m: 2.0,
-            steer_rate: 1.0,
-        };
+        let start = heading_x(0.0, 0.0, 0.0);
+        let c = driver(2.5, 2.0, 1.0);
         (path, start, c)
     }
 
@@ -394,19 +388,9 @@ mod tests {
         // Half a metre off a straight 10 m path, steering too gently to close the gap: the
         // cart passes the end 0.4–0.5 m to its side. It stops there (within
         // END_PASSED_WITHIN_M, beyond the end), never backing up to reach it.
-        let path: Vec<[f64; 2]> = (0..=40).map(|k| [k as f64 * 0.25, 0.0]).collect();
-        let start = State {
-            t_s: 0.0,
-            x: 0.0,
-            y: 0.5,
-            yaw: 0.0,
-            v_m_s: 2.0,
-        };
-        let c = Controller {
-            speed_m_s: 2.0,
-            lookahead_m: 1.0,
-            steer_rate: 0.01,
-        };
+        let path = along_x(40);
+        let start = heading_x(0.0, 0.5, 2.0);
+        let c = driver(2.0, 1.0, 0.01);
         let states = follow(&path, start, &c, 30.0);
         let end = states.last().unwrap();
         let off = (end.x - 10.0).hypot(end.y);
@@ -422,19 +406,9 @@ mod tests {
         // A 10 m wide wall across the path 6 m ahead of a cart at 2.5 m/s: no arc clears
         // it. The blind driver drives into it; the seeing one stops short, backs out
         // (MAX_BACK_OUTS times), and keeps its centre off the wall meanwhile.
-        let path: Vec<[f64; 2]> = (0..=48).map(|k| [k as f64 * 0.25, 0.0]).collect();
-        let start = State {
-            t_s: 0.0,
-            x: 0.0,
-            y: 0.0,
-            yaw: 0.0,
-            v_m_s: 2.5,
-        };
-        let c = Controller {
-            speed_m_s: 2.5,
-            lookahead_m: 0.8,
-            steer_rate: 1.5,
-        };
+        let path = along_x(48);
+        let start = heading_x(0.0, 0.0, 2.5);
+        let c = driver(2.5, 0.8, 1.5);
         let wall = |x: f64, y: f64| (6.0..=6.5).contains(&x) && y.abs() <= 5.0;
         let blind = follow(&path, start, &c, 10.0);
         assert!(blind.iter().any(|s| wall(s.x, s.y)));
@@ -453,20 +427,10 @@ mod tests {
 
     #[test]
     fn a_right_angle_is_driven_no_tighter_than_the_turning_radius() {
-        let mut path: Vec<[f64; 2]> = (0..=40).map(|k| [k as f64 * 0.25, 0.0]).collect();
+        let mut path = along_x(40);
         path.extend((1..=40).map(|k| [10.0, k as f64 * 0.25]));
-        let start = State {
-            t_s: 0.0,
-            x: 0.0,
-            y: 0.0,
-            yaw: 0.0,
-            v_m_s: 0.0,
-        };
-        let c = Controller {
-            speed_m_s: 3.0,
-            lookahead_m: 2.0,
-            steer_rate: 2.0,
-        };
+        let start = heading_x(0.0, 0.0, 0.0);
+        let c = driver(3.0, 2.0, 2.0);
         let states = follow(&path, start, &c, 60.0);
         for w in states.windows(2) {
             let ds = (w[1].x - w[0].x).hypot(w[1].y - w[0].y);
