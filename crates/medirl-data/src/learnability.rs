@@ -9,7 +9,7 @@
 //! "not on the path", so no IRL objective on it can rank obstacles above grass.
 
 use crate::ground_truth::SampleTruth;
-use crate::training::{known_cells, TrainingSet};
+use crate::training::{is_known, known_cells, TrainingSet};
 use medirl_core::evaluation::reference::{
     best_constant_cost, obstacle_ablated_nll, oracle, ConstantReference, HeldOut, OracleReference,
     ReferenceError, SearchOptions,
@@ -155,12 +155,9 @@ pub fn measure<B: Backend>(
     progress("oracle fit");
     let hidden: Vec<Vec<f32>> = truths.iter().map(|t| t.hidden_cost.clone()).collect();
     let oracle = oracle(backend, &held_out, &hidden, best_constant.cost, &options)?;
-    let known: Vec<Vec<usize>> = truths.iter().map(|t| known_cells(t).collect()).collect();
     progress("obstacle ablation");
-    // Known cells only: a ground-truth label and a finite hidden cost (`known_cells`).
-    let labelled = |i: usize, c: usize, label: u8| {
-        truths[i].traversable[c] == label && hidden[i][c].is_finite()
-    };
+    let labelled =
+        |i: usize, c: usize, label: u8| is_known(truths[i], c) && truths[i].traversable[c] == label;
     let ablated_nll = obstacle_ablated_nll(
         backend,
         &held_out,
@@ -177,6 +174,7 @@ pub fn measure<B: Backend>(
 
     // Seen in-world cells: traversability shares and per-channel separation.
     progress("ground-truth figures");
+    let known: Vec<Vec<usize>> = truths.iter().map(|t| known_cells(t).collect()).collect();
     let mut labels = Vec::new();
     let mut values: Vec<Vec<f32>> = vec![Vec::new(); data.channels];
     let mut collisions = 0;

@@ -125,15 +125,15 @@ pub fn channel_statistics(dataset: &Dataset) -> (Vec<f32>, Vec<f32>) {
     (s.mean, s.std)
 }
 
-/// Cells of a sample's ground truth inside the world (where the hidden cost is known).
+/// Whether cell `c` of a sample's ground truth is inside the world: labelled, with a finite
+/// hidden cost.
+pub fn is_known(truth: &SampleTruth, c: usize) -> bool {
+    truth.traversable[c] != UNKNOWN && truth.hidden_cost[c].is_finite()
+}
+
+/// Cells of a sample's ground truth inside the world ([`is_known`]).
 pub fn known_cells(truth: &SampleTruth) -> impl Iterator<Item = usize> + '_ {
-    truth
-        .traversable
-        .iter()
-        .zip(&truth.hidden_cost)
-        .enumerate()
-        .filter(|(_, (&t, c))| t != UNKNOWN && c.is_finite())
-        .map(|(i, _)| i)
+    (0..truth.traversable.len()).filter(|&c| is_known(truth, c))
 }
 
 #[cfg(test)]

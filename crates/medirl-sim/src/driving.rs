@@ -21,7 +21,7 @@ pub const HANDOVER_M: f64 = 2.0;
 /// grazed by the body does not put the centre on it.
 const CENTRE_CLEARANCE_M: f32 = 0.3;
 /// How many times a driver who sees obstacles chooses again after a plan or drive that
-/// touched one.
+/// touched one or strayed off the plan.
 const RETRIES: usize = 5;
 /// A driven cell this far (m) from every planned one has left the plan.
 const STRAY_M: f64 = 1.0;
@@ -161,10 +161,10 @@ impl<'a> Session<'a> {
             goal = drivers::route_goal(features, &self.dist, start, length);
         }
         // A driver who sees obstacles does not drive into one: where the sampled plan or
-        // the drive along it would put the cart's centre on ground it cannot occupy, they
-        // choose again (a fresh plan from their policy), up to [`RETRIES`] times, and keep
-        // the drive that touched least. Each try plans over a window 6 m wider, for a way
-        // round that a narrower window cut off.
+        // the drive along it would put the cart's centre on ground it cannot occupy, or the
+        // drive strays off the plan, they choose again (a fresh plan from their policy), up
+        // to [`RETRIES`] times, and keep the drive with the fewest such cells. Each try
+        // plans over a window 6 m wider, for a way round that a narrower window cut off.
         let tries = if self.style.see_obstacles {
             1 + RETRIES
         } else {
@@ -174,7 +174,7 @@ impl<'a> Session<'a> {
         for attempt in 0..tries {
             let margin_m = drivers::PLAN_MARGIN_M * (1.0 + attempt as f64);
             let driven = self.drive(start, goal, margin_m);
-            let touched = driven
+            let faults = driven
                 .plan
                 .cells
                 .iter()
@@ -182,10 +182,10 @@ impl<'a> Session<'a> {
                 .filter(|&&(r, c)| !features.traversable[r * features.cols + c])
                 .count()
                 + strayed_cells(features, &driven);
-            if best.as_ref().is_none_or(|(t, _)| touched < *t) {
-                best = Some((touched, driven));
+            if best.as_ref().is_none_or(|(t, _)| faults < *t) {
+                best = Some((faults, driven));
             }
-            if touched == 0 {
+            if faults == 0 {
                 break;
             }
         }
