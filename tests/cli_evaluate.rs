@@ -43,6 +43,17 @@ fn write_shard(path: &Path, channels: Vec<String>) {
 }
 
 fn write_shard_with(path: &Path, channels: Vec<String>, cell_size_m: f32, truth: bool) {
+    write_shard_of(path, channels, cell_size_m, truth, &features());
+}
+
+/// The wall map's shard with the feature planes `features` (`[C][H][W]`).
+fn write_shard_of(
+    path: &Path,
+    channels: Vec<String>,
+    cell_size_m: f32,
+    truth: bool,
+    features: &[f32],
+) {
     let header = ShardHeader {
         rows: ROWS,
         cols: COLS,
@@ -53,7 +64,7 @@ fn write_shard_with(path: &Path, channels: Vec<String>, cell_size_m: f32, truth:
     for k in 0..3 {
         w.push(&ShardSample {
             start_ns: k as i64,
-            features: features(),
+            features: features.to_vec(),
             cells: demonstration(k),
             source_log: "log.mcap".into(),
             driver_id: "1".into(),
@@ -257,6 +268,67 @@ fn evaluate_scores_the_learned_and_the_handcrafted_map_as_the_library_does() {
         "{summary}"
     );
     assert!(out.join("learned_000.png").is_file() && out.join("handcrafted_001.png").is_file());
+}
+
+#[test]
+fn weights_trained_on_some_channels_read_those_of_a_shard_in_their_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let cpu = CpuBackend::new();
+    let net = Network::initialise(&cpu, Architecture::preset("fcn", 2).unwrap(), 5).unwrap();
+    // Trained on variance then height (of the four channels a static map has); the scales
+    // differ so that a swap would change the costs.
+    let picked = ["height_variance", "mean_height"]
+        .map(String::from)
+        .to_vec();
+    let standardisation = weights::Standardisation {
+        channels: picked.clone(),
+        mean: vec![0.1, 0.2],
+        std: vec![0.5, 2.0],
+    };
+    let weights_path = dir.path().join("w.safetensors");
+    let bytes = weights::to_safetensors_with(&cpu, &net, Some(&standardisation)).unwrap();
+    std::fs::write(&weights_path, bytes).unwrap();
+    let all = dir.path().join("all.shard");
+    write_shard(&all, CHANNEL_NAMES.iter().map(|s| s.to_string()).collect());
+    // The same maps with the planes stored in another order: those two first, in the
+    // network's order, then visibility and point count (the handcrafted map's).
+    let plane = ROWS * COLS;
+    let f = features();
+    let reordered: Vec<f32> = [&f[plane..2 * plane], &f[..plane], &f[2 * plane..]].concat();
+    let rest: Vec<String> = CHANNEL_NAMES[2..].iter().map(|s| s.to_string()).collect();
+    let names = [&picked[..], &rest[..]].concat();
+    let only = dir.path().join("reordered.shard");
+    write_shard_of(&only, names, 0.25, true, &reordered);
+    let nll = |shard: &Path, out: &str| {
+        let result = evaluate(
+            &weights_path,
+            shard,
+            &["--iterations", "40", "--samples", "1"],
+            None,
+            &dir.path().join(out),
+        );
+        let stderr = String::from_utf8_lossy(&result.stderr);
+        assert!(result.status.success(), "{stderr}");
+        let summary: serde_json::Value =
+            serde_json::from_str(String::from_utf8_lossy(&result.stdout).trim()).unwrap();
+        summary["learned"]["nll"].as_f64().unwrap()
+    };
+    // Bit for bit: the same planes in the same order give the same costs.
+    assert_eq!(nll(&all, "all"), nll(&only, "reordered"));
+    // A shard without one of them is refused, naming both channel lists.
+    let other = dir.path().join("other.shard");
+    write_shard(
+        &other,
+        ["a", "b", "c", "mean_height"].map(String::from).to_vec(),
+    );
+    let result = evaluate(&weights_path, &other, &[], None, &dir.path().join("no"));
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert_eq!(result.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("height_variance") && stderr.contains("\"a\""),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("no").exists());
 }
 
 #[test]

@@ -429,3 +429,52 @@ fn a_run_on_shards_resumes_only_on_the_same_data() {
     exits(&mut train(&[&"--resume", &run]), 0);
     assert!(run.join("summary.json").is_file());
 }
+
+#[test]
+fn a_run_on_some_channels_records_them_and_infer_reads_those() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    write_shards(&data, 0.0);
+    let shard_training = TRAINING
+        .replace("held_out_maps = 2\n", "")
+        .split("[synthetic]")
+        .next()
+        .unwrap()
+        .to_string();
+    let picked = shard_training.replace("[training]\n", "[training]\nchannels = [\"count\"]\n");
+    let config = write(dir.path(), "t.toml", &picked);
+    let run = dir.path().join("run");
+    exits(
+        &mut train(&[&"--config", &config, &"--dataset", &data, &"--out", &run]),
+        0,
+    );
+    let bytes = std::fs::read(run.join("weights.safetensors")).unwrap();
+    let standardisation = weights::read_standardisation(&bytes).unwrap().unwrap();
+    assert_eq!(standardisation.channels, ["count"]);
+    assert_eq!(standardisation.mean.len(), 1);
+    // `infer` picks the count out of the two-channel shard.
+    let out = dir.path().join("cost");
+    let mut infer = medirl();
+    infer
+        .args(["infer", "--backend", "cpu", "--weights"])
+        .arg(run.join("weights.safetensors"))
+        .arg("--shard")
+        .arg(data.join("test.shard"))
+        .arg("--out")
+        .arg(&out);
+    exits(&mut infer, 0);
+    assert!(out.join("cost.npy").is_file());
+    // A channel the dataset lacks is named, with the ones it has, and nothing is written.
+    let missing = shard_training.replace("[training]\n", "[training]\nchannels = [\"seen\"]\n");
+    let config = write(dir.path(), "m.toml", &missing);
+    let never = dir.path().join("never");
+    let msg = exits(
+        &mut train(&[&"--config", &config, &"--dataset", &data, &"--out", &never]),
+        2,
+    );
+    assert!(
+        msg.contains("training.channels") && msg.contains("\"seen\"") && msg.contains("\"height\""),
+        "{msg}"
+    );
+    assert!(!never.exists());
+}

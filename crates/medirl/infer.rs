@@ -4,7 +4,7 @@
 
 use crate::data_args::user_error;
 use crate::infer_log::{infer_log, LogInferArgs, LogInferPaths};
-use crate::input_error::input;
+use crate::input_error::{input, InputError};
 use crate::npy::read_float_array;
 use crate::output::StagedDir;
 use crate::select::NetworkBackendArgs;
@@ -15,6 +15,7 @@ use medirl_core::figure::{ColourScale, MapFigure};
 use medirl_core::nn::architecture::{Graph, Op};
 use medirl_core::nn::weights::{self, Standardisation};
 use medirl_core::nn::{LayerBackend, Network, Shape4};
+use medirl_core::train::dataset::channel_indices;
 use medirl_core::Backend;
 use std::path::{Path, PathBuf};
 
@@ -164,24 +165,27 @@ pub fn warn_on_unfamiliar_channels(features: &[f32], shape: Shape4, s: &Standard
 /// Cells of a demonstration, to draw.
 type Drawn = Vec<(usize, usize)>;
 
-/// Refuses a shard whose channels are not the ones the network was trained on, when the
-/// weights record them.
-pub fn check_trained_channels(
+/// The shard's channels the network reads: those its weights were trained on when they
+/// name them (in the weights' order), else all of them. Refuses a shard that lacks one.
+pub fn trained_channels(
     path: &Path,
     channels: &[String],
     standardisation: Option<&Standardisation>,
-) -> Result<()> {
-    if let Some(s) = standardisation.filter(|s| !s.channels.is_empty()) {
-        if s.channels != channels {
-            input_bail!(
-                "{}: channels {:?}, but the network was trained on {:?}",
-                path.display(),
-                channels,
-                s.channels
-            );
+) -> Result<Vec<String>> {
+    match standardisation.filter(|s| !s.channels.is_empty()) {
+        Some(s) => {
+            if let Err(missing) = channel_indices(channels, &s.channels) {
+                input_bail!(
+                    "{}: channels {channels:?}, but the network was trained on {:?} ({missing:?} \
+                     is missing)",
+                    path.display(),
+                    s.channels
+                );
+            }
+            Ok(s.channels.clone())
         }
+        None => Ok(channels.to_vec()),
     }
-    Ok(())
 }
 
 /// What the colours of every cost picture measure: the MDP charges a move `len(a)·cost(s)`
@@ -218,11 +222,14 @@ fn read_shard_features(
     standardisation: Option<&Standardisation>,
 ) -> Result<(Shape4, Vec<f32>, Vec<Drawn>, f64)> {
     // The shard's errors name the file and sample already.
-    let set = medirl_data::training::read_training_set(path).map_err(user_error)?;
+    let mut set = medirl_data::training::read_training_set(path).map_err(user_error)?;
     if let Some(notice) = medirl_data::shard::unchecked_notice(path, set.format_version) {
         eprintln!("{notice}");
     }
-    check_trained_channels(path, &set.channel_names, standardisation)?;
+    let read = trained_channels(path, &set.channel_names, standardisation)?;
+    if read != set.channel_names {
+        set.select_channels(&read).map_err(InputError)?;
+    }
     let d = &set.dataset;
     if d.maps.is_empty() {
         input_bail!("{}: the shard holds no samples", path.display());

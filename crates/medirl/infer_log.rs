@@ -11,6 +11,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use medirl_core::nn::weights::Standardisation;
 use medirl_core::nn::{LayerBackend, Network, Shape4};
+use medirl_core::train::dataset::{channel_indices, select_planes};
 use medirl_core::Backend;
 use medirl_data::cost_log::{CostLogError, CostLogWriter, CostMap, Frames};
 use medirl_data::dataset::check_scans_placeable;
@@ -69,33 +70,37 @@ fn trained_with_intensity<B: LayerBackend>(
     }
 }
 
-/// Refuses weights that cannot take the maps a log gives: other channels than a static
-/// map's (`channels`), or a grid smaller than the network's convolutions.
-fn check_network_fits<B: LayerBackend>(
+/// The planes of a log's static maps (channels `channels`) the network reads, in its
+/// order: those the weights record, else all of them. Refuses weights that cannot take
+/// these maps: a channel they lack, another channel count, or a grid smaller than the
+/// network's convolutions.
+fn network_input_planes<B: LayerBackend>(
     network: &Network<B>,
     standardisation: Option<&Standardisation>,
     weights: &Path,
     channels: &[&str],
     (rows, cols): (usize, usize),
-) -> Result<()> {
+) -> Result<Vec<usize>> {
     let name = weights.display();
     let arch = network.architecture();
-    if arch.input_channels != channels.len() {
+    let planes = match standardisation.filter(|s| !s.channels.is_empty()) {
+        Some(s) => match channel_indices(channels, &s.channels) {
+            Ok(planes) => planes,
+            Err(_) => input_bail!(
+                "{name}: trained on channels {:?}; maps from a log have {channels:?}",
+                s.channels
+            ),
+        },
+        None => (0..channels.len()).collect(),
+    };
+    if arch.input_channels != planes.len() {
         input_bail!(
             "{name}: the network (architecture {:?}) takes {} input channels; maps from a log \
              have the {} of {channels:?}",
             arch.name,
             arch.input_channels,
-            channels.len()
+            planes.len()
         );
-    }
-    if let Some(s) = standardisation.filter(|s| !s.channels.is_empty()) {
-        if s.channels != channels {
-            input_bail!(
-                "{name}: trained on channels {:?}; maps from a log have {channels:?}",
-                s.channels
-            );
-        }
     }
     let min = min_map_size(network.graph());
     if rows < min || cols < min {
@@ -105,7 +110,7 @@ fn check_network_fits<B: LayerBackend>(
             arch.name
         );
     }
-    Ok(())
+    Ok(planes)
 }
 
 /// Runs `infer --log` with a network already read from `paths.weights`.
@@ -139,7 +144,7 @@ pub fn infer_log<B: LayerBackend<Scalar = f32> + Backend>(
     map.intensity = trained_with_intensity(network, standardisation);
     let (rows, cols) = (map.rows, map.cols);
     let channels = map.channel_names();
-    check_network_fits(
+    let planes = network_input_planes(
         network,
         standardisation,
         paths.weights,
@@ -188,9 +193,9 @@ pub fn infer_log<B: LayerBackend<Scalar = f32> + Backend>(
     );
     let started = Instant::now();
     let mut warnings = found.warnings.clone();
-    let shape = Shape4::new(1, channels.len(), rows, cols);
+    let shape = Shape4::new(1, planes.len(), rows, cols);
     let counts = for_each_online_map(&log, &found, &selection, &config, &mut warnings, |m| {
-        let mut features = m.map.channels;
+        let mut features = select_planes(&m.map.channels, channels.len(), rows * cols, &planes);
         if let Some(s) = standardisation {
             if out.maps() == 0 {
                 warn_on_unfamiliar_channels(&features, shape, s);

@@ -152,7 +152,10 @@ struct Prepared {
     train: Dataset,
     /// Raw features: the evaluation standardises what the network sees.
     test: Dataset,
+    /// The held-out split's channels.
     channel_names: Vec<String>,
+    /// The channels the network reads (the training split's).
+    trained_channels: Vec<String>,
     cell_size_m: f64,
     standardisation: Option<Standardisation>,
     truth: Vec<OwnedTruth>,
@@ -189,6 +192,13 @@ struct Summary<'a> {
 }
 
 fn synthetic(file: &TrainFile, name: &str) -> Result<Prepared> {
+    if let Some(names) = &file.training.channels {
+        return Err(InputError(format!(
+            "{name}: training.channels = {names:?} picks channels of a dataset (--dataset); \
+             the synthetic world's maps are used whole"
+        ))
+        .into());
+    }
     let config = file.synthetic.clone().unwrap_or_default();
     let held_out = file.held_out_maps.unwrap_or((config.maps / 5).max(1));
     if held_out == 0 || held_out >= config.maps {
@@ -214,11 +224,12 @@ fn synthetic(file: &TrainFile, name: &str) -> Result<Prepared> {
             ))
         })
         .collect();
-    let channel_names = (0..train.channels).map(|k| format!("kind_{k}")).collect();
+    let channel_names: Vec<String> = (0..train.channels).map(|k| format!("kind_{k}")).collect();
     Ok(Prepared {
         source: "synthetic".into(),
         train,
         test,
+        trained_channels: channel_names.clone(),
         channel_names,
         cell_size_m: 1.0,
         standardisation: None,
@@ -287,6 +298,16 @@ fn shards(dir: &Path, file: &TrainFile, name: &str) -> Result<Prepared> {
         ))
         .into());
     }
+    // The network trains on the channels the file names; the held-out split keeps all of
+    // them (the evaluation picks the network's, the handcrafted map reads its own).
+    if let Some(names) = &file.training.channels {
+        train.select_channels(names).map_err(|e| {
+            InputError(format!(
+                "{name}: training.channels: {}/train.shard has {e}",
+                dir.display()
+            ))
+        })?;
+    }
     // Features in metres, counts and 0/1 flags differ by orders of magnitude: each channel
     // is standardised with the training split's statistics, recorded in the weights.
     // The test split stays raw: the evaluation applies the same standardisation.
@@ -307,6 +328,7 @@ fn shards(dir: &Path, file: &TrainFile, name: &str) -> Result<Prepared> {
         train: train.dataset,
         test: test.dataset,
         channel_names: test.channel_names,
+        trained_channels: train.channel_names,
         cell_size_m: f64::from(test.cell_size_m),
         standardisation: Some(standardisation),
         truth,
@@ -334,7 +356,11 @@ pub fn run(args: TrainArgs) -> Result<()> {
         }
         None => synthetic(&source.file, &source.name)?,
     };
-    let trained_on = TrainedOn::of(&data.channel_names, &data.train, data.train.fingerprint());
+    let trained_on = TrainedOn::of(
+        &data.trained_channels,
+        &data.train,
+        data.train.fingerprint(),
+    );
     if let Start::Resume { run, info, .. } = &start {
         resume::check(run, info, &source, &trained_on)?;
     }
@@ -697,4 +723,26 @@ fn score_held_out<B: TrainingBackend>(
         .map_err(|e| blame_evaluation(e, name))?;
     bar.finish_and_clear();
     Ok(evaluation.report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_shipped_training_file_reads_and_passes_its_checks() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets");
+        let mut read = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            let name = path.file_name().unwrap().to_string_lossy().to_string();
+            if name.starts_with("train-") && name.ends_with(".toml") {
+                if let Err(e) = read_training_file(&path) {
+                    panic!("{e:#}");
+                }
+                read += 1;
+            }
+        }
+        assert!(read >= 3, "{read} training files in {}", dir.display());
+    }
 }

@@ -5,6 +5,7 @@
 use crate::demonstration::cut_at_first_goal_visit;
 use crate::ground_truth::{SampleTruth, UNKNOWN};
 use crate::shard::{ShardError, ShardReader};
+use medirl_core::train::dataset::channel_indices;
 use medirl_core::train::{Dataset, Sample};
 use medirl_core::{Demonstration, GridShape};
 use std::path::Path;
@@ -27,6 +28,20 @@ pub struct TrainingSet {
 }
 
 impl TrainingSet {
+    /// Keeps the feature channels `names`, in that order; the error names the first one
+    /// the set lacks and the ones it has.
+    pub fn select_channels<S: AsRef<str>>(&mut self, names: &[S]) -> Result<(), String> {
+        let indices = channel_indices(&self.channel_names, names).map_err(|missing| {
+            format!("no channel {missing:?} (it has {:?})", self.channel_names)
+        })?;
+        self.dataset.select_channels(&indices);
+        self.channel_names = indices
+            .iter()
+            .map(|&i| self.channel_names[i].clone())
+            .collect();
+        Ok(())
+    }
+
     /// Keeps the first `n` samples (and their maps and ground truth).
     pub fn keep_first(&mut self, n: usize) {
         let n = n.min(self.dataset.samples.len());
@@ -190,6 +205,16 @@ mod tests {
             "{mean:?}"
         );
         assert!(std[0] > 49.0 && std[0] < 51.0, "{std:?}");
+        // Channels picked by name: b alone holds b's values.
+        let mut picked = set.clone();
+        picked.select_channels(&["b"]).unwrap();
+        assert_eq!(
+            (picked.dataset.channels, &picked.channel_names[..]),
+            (1, &["b".to_string()][..])
+        );
+        assert_eq!(picked.dataset.maps[1][0], 115.0);
+        let missing = picked.clone().select_channels(&["a"]).unwrap_err();
+        assert_eq!(missing, "no channel \"a\" (it has [\"b\"])");
 
         // A path through its goal ends at the first visit; one back to its start goes.
         let looped = dir.path().join("looped.shard");

@@ -28,6 +28,7 @@ use crate::metrics::{
 use crate::nn::weights::Standardisation;
 use crate::nn::{LayerBackend, Network, NnError, Shape4};
 use crate::problem::{MapTask, ProblemError, ProblemSpec};
+use crate::train::dataset::{channel_indices, select_planes};
 use crate::train::{Dataset, TrainingBackend};
 use serde::{Deserialize, Serialize};
 
@@ -390,12 +391,26 @@ pub fn evaluate<B: TrainingBackend>(
             }
         }
     }
+    // The planes the network reads: those its weights were trained on when they name them
+    // (a network may read some of the data's channels; the handcrafted map needs others).
+    let mut planes = None;
     if let Some(l) = &learned {
+        if let Some(s) = l.standardisation.filter(|s| !s.channels.is_empty()) {
+            if s.channels[..] != data.channel_names[..] {
+                let picked = channel_indices(data.channel_names, &s.channels).map_err(|m| {
+                    EvaluationError::Data(format!(
+                        "the network was trained on channel {m:?}; the data have {:?}",
+                        data.channel_names
+                    ))
+                })?;
+                planes = Some(picked);
+            }
+        }
         let expected = l.network.architecture().input_channels;
-        if expected != set.channels {
+        let read = planes.as_ref().map_or(set.channels, Vec::len);
+        if expected != read {
             return Err(EvaluationError::Data(format!(
-                "the data have {} feature channels, the network expects {expected}",
-                set.channels
+                "the data have {read} feature channels, the network expects {expected}"
             )));
         }
     }
@@ -517,22 +532,26 @@ pub fn evaluate<B: TrainingBackend>(
                     done: k,
                     total: chunks.len(),
                 });
-                let mut features: Vec<f32> = chunk
+                let all: Vec<f32> = chunk
                     .iter()
                     .flat_map(|&i| set.maps[set.samples[i].map].iter().copied())
                     .collect();
+                let mut features = match &planes {
+                    Some(p) => select_planes(&all, set.channels, plane, p),
+                    None => all,
+                };
+                let channels = planes.as_ref().map_or(set.channels, Vec::len);
                 if let Some(s) = l.standardisation {
-                    if s.mean.len() != set.channels || s.std.len() != set.channels {
+                    if s.mean.len() != channels || s.std.len() != channels {
                         return Err(EvaluationError::Data(format!(
-                            "the standardisation has {} channels, the data {}",
+                            "the standardisation has {} channels, the data {channels}",
                             s.mean.len(),
-                            set.channels
                         )));
                     }
                     s.apply(&mut features, plane);
                 }
                 let input = backend.tensor(
-                    Shape4::new(chunk.len(), set.channels, shape.height, shape.width),
+                    Shape4::new(chunk.len(), channels, shape.height, shape.width),
                     &features,
                 )?;
                 let cost = backend.to_host(&l.network.cost(backend, input)?)?;

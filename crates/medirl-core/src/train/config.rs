@@ -111,6 +111,11 @@ pub struct TrainConfig {
     /// Each training sample enters each step under a random symmetry of the grid (map and
     /// demonstration together; `train::augment`): of eight on square grids, four otherwise.
     pub augment: bool,
+    /// The feature channels the network reads, by name and in this order (with
+    /// `--dataset`; the weights record them, and `evaluate` and `infer` pick them out of
+    /// their maps); unset: every channel of the dataset.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub channels: Option<Vec<String>>,
     pub optimizer: OptimizerConfig,
     pub network: NetworkConfig,
 }
@@ -129,6 +134,7 @@ impl Default for TrainConfig {
             patience: 0,
             learning_rate_decay: 1.0,
             augment: false,
+            channels: None,
             optimizer: OptimizerConfig::default(),
             network: NetworkConfig::default(),
         }
@@ -249,6 +255,21 @@ impl TrainConfig {
                 "must be > 0",
             );
         }
+        if let Some(names) = &self.channels {
+            if names.is_empty() {
+                return fail("channels", "[]".into(), "must name at least one channel");
+            }
+            if let Some(n) = names.iter().find(|n| n.is_empty()) {
+                return fail("channels", format!("{n:?}"), "a channel name is empty");
+            }
+            let twice = names
+                .iter()
+                .enumerate()
+                .find(|(i, n)| names[..*i].contains(n));
+            if let Some((_, n)) = twice {
+                return fail("channels", format!("{n:?}"), "names a channel twice");
+            }
+        }
         // The architecture is checked with a placeholder channel count; the data sets it.
         self.network.architecture(1)?;
         Ok(())
@@ -288,5 +309,20 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(arch.contains("unet"), "{arch}");
+        for (text, says) in [
+            ("channels = []\n", "channels = []"),
+            (
+                "channels = [\"visibility\", \"visibility\"]\n",
+                "channels = \"visibility\": names a channel twice",
+            ),
+        ] {
+            let e = TrainConfig::from_toml(text).unwrap_err().to_string();
+            assert!(e.contains(says), "{e}");
+        }
+        let picked = TrainConfig::from_toml("channels = [\"visibility\", \"mean_height\"]\n");
+        assert_eq!(
+            picked.unwrap().channels.as_deref(),
+            Some(&["visibility".to_string(), "mean_height".to_string()][..])
+        );
     }
 }

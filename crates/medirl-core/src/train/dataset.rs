@@ -153,6 +153,17 @@ impl Dataset {
         )
     }
 
+    /// Keeps the feature planes `indices` of every map, in that order (`channel_indices`
+    /// finds them by name): a network trained on some of a dataset's channels reads only
+    /// those.
+    pub fn select_channels(&mut self, indices: &[usize]) {
+        let plane = self.shape.cells();
+        for map in &mut self.maps {
+            *map = select_planes(map, self.channels, plane, indices);
+        }
+        self.channels = indices.len();
+    }
+
     /// Checks lengths, finiteness and map indices.
     pub fn check(&self) -> Result<(), TrainError> {
         let len = self.channels * self.shape.cells();
@@ -234,5 +245,87 @@ impl Dataset {
         );
         let spec = ProblemSpec::new(self.shape, tasks, iterations)?;
         Ok((backend.tensor(shape, &features)?, spec))
+    }
+}
+
+/// Where each of the channels `wanted` stands among `available`, in `wanted`'s order; the
+/// error names the first one `available` lacks.
+pub fn channel_indices<A: AsRef<str>, W: AsRef<str>>(
+    available: &[A],
+    wanted: &[W],
+) -> Result<Vec<usize>, String> {
+    wanted
+        .iter()
+        .map(|w| {
+            available
+                .iter()
+                .position(|a| a.as_ref() == w.as_ref())
+                .ok_or_else(|| w.as_ref().to_string())
+        })
+        .collect()
+}
+
+/// The planes `indices`, in that order, of every map in `features` (maps of `channels`
+/// planes of `plane` cells each, one after another).
+pub fn select_planes(
+    features: &[f32],
+    channels: usize,
+    plane: usize,
+    indices: &[usize],
+) -> Vec<f32> {
+    assert!(
+        indices.iter().all(|&i| i < channels) && features.len().is_multiple_of(channels * plane),
+        "planes {indices:?} of maps of {channels} × {plane} values"
+    );
+    features
+        .chunks(channels * plane)
+        .flat_map(|map| {
+            indices
+                .iter()
+                .flat_map(move |&i| &map[i * plane..(i + 1) * plane])
+        })
+        .copied()
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn channels_are_selected_by_name_in_the_order_asked() {
+        let names = ["height", "variance", "seen", "count"];
+        assert_eq!(channel_indices(&names, &["seen", "height"]), Ok(vec![2, 0]));
+        assert_eq!(
+            channel_indices(&names, &["height", "intensity"]),
+            Err("intensity".to_string())
+        );
+        // Two maps of 4 channels of 2 × 3 cells: value = 100·map + 10·channel + cell.
+        let shape = GridShape::new(2, 3);
+        let map = |m: usize| -> Vec<f32> {
+            (0..4)
+                .flat_map(|c| (0..6).map(move |i| (100 * m + 10 * c + i) as f32))
+                .collect()
+        };
+        let mut dataset = Dataset {
+            shape,
+            channels: 4,
+            maps: vec![map(0), map(1)],
+            samples: Vec::new(),
+        };
+        dataset.select_channels(&[2, 0]);
+        assert_eq!(dataset.channels, 2);
+        let expect = |m: usize| -> Vec<f32> {
+            [2usize, 0]
+                .iter()
+                .flat_map(|&c| (0..6).map(move |i| (100 * m + 10 * c + i) as f32))
+                .collect()
+        };
+        assert_eq!(dataset.maps, vec![expect(0), expect(1)]);
+        dataset.check().unwrap();
+        assert_eq!(
+            select_planes(&[map(0), map(1)].concat(), 4, 6, &[2, 0]),
+            [expect(0), expect(1)].concat()
+        );
     }
 }
