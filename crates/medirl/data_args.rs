@@ -136,12 +136,14 @@ pub struct GridArgs {
 pub struct MapArgs {
     #[command(flatten)]
     grid: GridArgs,
-    /// Scans from this long before the sample start go into its map (s): at walking to
-    /// cycling speeds the poses of the last 2–4 m fill the ring the lidars cannot see from
-    /// the start.
+    /// Scans from this long before the sample start go into its map (s): the poses behind
+    /// the start see the ground the lidars cannot see from it. A second is not enough for
+    /// the simulated cart at 1.8–3.6 m/s (`dataset inspect`'s demo_cells_seen 86 %); 3 s
+    /// fill that ring (98 %; docs/data.md).
     #[arg(long, default_value_t = 1.0)]
     window_before: f64,
-    /// ... and from this long after (s).
+    /// ... and from this long after (s): the far end of the path, seen as the cart drives
+    /// on.
     #[arg(long, default_value_t = 1.0)]
     window_after: f64,
     /// Add a fifth channel, `mean_intensity`: the mean intensity of each cell's returns, as

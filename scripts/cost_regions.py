@@ -1,0 +1,80 @@
+#!/usr/bin/env python3
+"""Where a dataset's demonstrations run over cells no lidar saw, and what a cost map charges
+for unseen cells and near the start.
+
+usage: cost_regions.py TEST.npz [COST.npy] [--cell-size 0.25]
+
+TEST.npz is `medirl dataset export --npz D`'s test.npz (features, cells, cell_offsets,
+traversable, hidden_cost); COST.npy is `medirl infer --shard D/test.shard`'s cost.npy
+([N][H][W]). Prints the share of demonstration cells with visibility 0 in each tenth of the
+demonstrations (the first tenth leaves the start); with ground truth, how many in-world
+cells are unseen and how many of those are not traversable; with COST.npy, the mean cost
+on unseen in-world cells beside the mean on seen traversable and seen non-traversable
+ones, and the mean cost on seen traversable cells by their distance from the sample's
+start (a map that charges the ground near the start more than the ground further on has
+learned where the demonstration starts, not what the ground is). Needs numpy.
+"""
+import sys
+
+import numpy as np
+
+
+def main():
+    args = sys.argv[1:]
+    cell_m = 0.25
+    if "--cell-size" in args:
+        i = args.index("--cell-size")
+        cell_m = float(args[i + 1])
+        del args[i : i + 2]
+    if len(args) not in (1, 2):
+        sys.exit(__doc__)
+    z = np.load(args[0])
+    visibility = z["features"][:, 2]
+    offsets, cells = z["cell_offsets"], z["cells"]
+    tenths, unseen = np.zeros(10), np.zeros(10)
+    for i in range(len(visibility)):
+        path = cells[offsets[i] : offsets[i + 1]]
+        seen = visibility[i][path[:, 0], path[:, 1]] > 0
+        for j, s in enumerate(seen):
+            k = min(9, 10 * j // len(path))
+            tenths[k] += 1
+            unseen[k] += not s
+    share = " ".join(f"{u / max(t, 1):.3f}" for u, t in zip(unseen, tenths))
+    print(f"demonstration cells unseen, by tenth of the path: {share}")
+    print(f"demonstration cells unseen, all: {unseen.sum() / tenths.sum():.3f}")
+    traversable, hidden = z["traversable"], z["hidden_cost"]
+    known = (traversable < 2) & np.isfinite(hidden)
+    if not known.any():
+        return
+    dark = known & (visibility <= 0)
+    lit = known & (visibility > 0)
+    print(
+        f"in-world cells unseen: {dark.sum()} of {known.sum()}, "
+        f"{(traversable[dark] == 0).mean():.3f} of them not traversable"
+    )
+    if len(args) == 2:
+        cost = np.load(args[1])
+        if cost.shape != traversable.shape:
+            sys.exit(f"{args[1]}: shape {cost.shape}, the maps are {traversable.shape}")
+        print(
+            f"mean cost: unseen {cost[dark].mean():.3f}, seen traversable "
+            f"{cost[lit & (traversable == 1)].mean():.3f}, seen not traversable "
+            f"{cost[lit & (traversable == 0)].mean():.3f}"
+        )
+        rows, cols = np.indices(traversable.shape[1:])
+        starts = z["starts"]
+        distance = cell_m * np.hypot(
+            rows[None] - starts[:, 0, None, None], cols[None] - starts[:, 1, None, None]
+        )
+        ground = lit & (traversable == 1)
+        bands = [(0, 2), (2, 4), (4, 6), (6, 10), (10, np.inf)]
+        line = ", ".join(
+            ("≥ %g m" % lo if np.isinf(hi) else "%g–%g m" % (lo, hi))
+            + f" {cost[ground & (distance >= lo) & (distance < hi)].mean():.2f}"
+            for lo, hi in bands
+        )
+        print(f"mean cost on seen traversable cells by distance from the start: {line}")
+
+
+if __name__ == "__main__":
+    main()
