@@ -380,17 +380,30 @@ fn logs_without_clouds_or_poses_and_weights_that_do_not_fit_exit_2() {
         dir.path(),
         &[s(&no_clouds), "no point-cloud channel", "/odom"],
     );
-    // Weights of three input channels.
+    // Weights of three input channels that do not name them: the maps' four do not fit.
     let good = dir.path().join("drive.mcap");
     d.write(&good, &CloudEncoding::Ros2(CloudLayout::default()))
         .unwrap();
-    let three = untrained_weights(dir.path(), 3);
+    let three = dir.path().join("unnamed-3.safetensors");
+    {
+        use medirl_core::nn::{weights, Architecture, Network};
+        let cpu = medirl_core::CpuBackend::new();
+        let net = Network::initialise(&cpu, Architecture::preset("fcn", 3).unwrap(), 11).unwrap();
+        std::fs::write(&three, weights::to_safetensors(&cpu, &net).unwrap()).unwrap();
+    }
     refused(
         &good,
         &three,
         dir.path(),
         &[s(&three), "takes 3 input channels"],
     );
+    // Weights that name three of the four channels read those.
+    let named = untrained_weights(dir.path(), 3);
+    ok(&infer_log(
+        &good,
+        &named,
+        &dir.path().join("three-channels.mcap"),
+    ));
     // An existing output is kept without --force.
     let taken = dir.path().join("taken.mcap");
     std::fs::write(&taken, b"mine").unwrap();

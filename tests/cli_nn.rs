@@ -624,14 +624,14 @@ fn train_on_shards_records_the_standardisation_infer_applies_and_scores_the_hidd
         let msg = run_input_error(&mut train_on(&config, &data, &never));
         assert!(msg.contains(key), "{msg}");
     }
-    // infer --shard refuses a shard whose channels are not the ones trained on.
+    // infer --shard refuses a shard that lacks a channel the network was trained on.
     let other = dir.path().join("other");
     write_dataset(&other, 1);
     let mut reader = medirl_data::shard::ShardReader::open(&other.join("test.shard")).unwrap();
     let mut header = reader.header.clone();
     let first = reader.get(0).unwrap();
-    header.channel_names = vec!["count".into(), "small".into()];
-    let swapped = other.join("swapped.shard");
+    header.channel_names = vec!["count".into(), "tiny".into()];
+    let swapped = other.join("renamed.shard");
     let mut w = medirl_data::shard::ShardWriter::create(&swapped, header).unwrap();
     w.push(&first).unwrap();
     w.finish().unwrap();

@@ -371,17 +371,22 @@ fn write_shards(dir: &Path, shift: f32) {
     }
 }
 
+/// `TRAINING` without the synthetic world: its `[training]` table, for runs on shards.
+fn shard_training() -> String {
+    TRAINING
+        .replace("held_out_maps = 2\n", "")
+        .split("[synthetic]")
+        .next()
+        .unwrap()
+        .to_string()
+}
+
 #[test]
 fn a_run_on_shards_resumes_only_on_the_same_data() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
     write_shards(&data, 0.0);
-    let shard_training = TRAINING
-        .replace("held_out_maps = 2\n", "")
-        .split("[synthetic]")
-        .next()
-        .unwrap()
-        .to_string();
+    let shard_training = shard_training();
     let config = write(dir.path(), "t.toml", &shard_training);
     let run = dir.path().join("run");
     exits(
@@ -435,12 +440,7 @@ fn a_run_on_some_channels_records_them_and_infer_reads_those() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
     write_shards(&data, 0.0);
-    let shard_training = TRAINING
-        .replace("held_out_maps = 2\n", "")
-        .split("[synthetic]")
-        .next()
-        .unwrap()
-        .to_string();
+    let shard_training = shard_training();
     let picked = shard_training.replace("[training]\n", "[training]\nchannels = [\"count\"]\n");
     let config = write(dir.path(), "t.toml", &picked);
     let run = dir.path().join("run");
