@@ -3,7 +3,7 @@
 //! truth, the oracle. The evaluation itself is `medirl_core::evaluation::evaluate`; this
 //! command reads the files, runs it, writes the pictures and serialises its report.
 
-use crate::infer::{cost_figure, read_network, trained_channels, write_figure};
+use crate::infer::{cost_figure, read_network, trained_planes, write_figure};
 use crate::input_error::input;
 use crate::output::StagedDir;
 use crate::select::NetworkBackendArgs;
@@ -137,7 +137,7 @@ fn evaluate_on<B: TrainingBackend>(
         input_bail!("{shard}: the shard holds no samples");
     }
     // The network reads these; the handcrafted map the shard's own.
-    let read = trained_channels(&args.shard, &set.channel_names, standardisation.as_ref())?;
+    let read = trained_planes(&args.shard, &set.channel_names, standardisation.as_ref())?;
     if read.len() != network.architecture().input_channels {
         input_bail!(
             "{shard}: {} feature channels, but {} expects {}",

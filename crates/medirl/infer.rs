@@ -4,7 +4,7 @@
 
 use crate::data_args::user_error;
 use crate::infer_log::{infer_log, LogInferArgs, LogInferPaths};
-use crate::input_error::{input, InputError};
+use crate::input_error::input;
 use crate::npy::read_float_array;
 use crate::output::StagedDir;
 use crate::select::NetworkBackendArgs;
@@ -15,7 +15,7 @@ use medirl_core::figure::{ColourScale, MapFigure};
 use medirl_core::nn::architecture::{Graph, Op};
 use medirl_core::nn::weights::{self, Standardisation};
 use medirl_core::nn::{LayerBackend, Network, Shape4};
-use medirl_core::train::dataset::channel_indices;
+use medirl_core::train::dataset::input_planes;
 use medirl_core::Backend;
 use std::path::{Path, PathBuf};
 
@@ -165,26 +165,22 @@ pub fn warn_on_unfamiliar_channels(features: &[f32], shape: Shape4, s: &Standard
 /// Cells of a demonstration, to draw.
 type Drawn = Vec<(usize, usize)>;
 
-/// The shard's channels the network reads: those its weights were trained on when they
-/// name them (in the weights' order), else all of them. Refuses a shard that lacks one.
-pub fn trained_channels(
+/// The planes of a shard (channels `channels`) the network reads: those its weights were
+/// trained on when they name them (in the weights' order), else all of them. Refuses a
+/// shard that lacks one.
+pub fn trained_planes(
     path: &Path,
     channels: &[String],
     standardisation: Option<&Standardisation>,
-) -> Result<Vec<String>> {
-    match standardisation.filter(|s| !s.channels.is_empty()) {
-        Some(s) => {
-            if let Err(missing) = channel_indices(channels, &s.channels) {
-                input_bail!(
-                    "{}: channels {channels:?}, but the network was trained on {:?} ({missing:?} \
-                     is missing)",
-                    path.display(),
-                    s.channels
-                );
-            }
-            Ok(s.channels.clone())
-        }
-        None => Ok(channels.to_vec()),
+) -> Result<Vec<usize>> {
+    match input_planes(standardisation, channels) {
+        Ok(planes) => Ok(planes),
+        Err(missing) => input_bail!(
+            "{}: channels {channels:?}, but the network was trained on {:?} ({missing:?} is \
+             missing)",
+            path.display(),
+            standardisation.map_or(&[][..], |s| &s.channels[..])
+        ),
     }
 }
 
@@ -226,10 +222,8 @@ fn read_shard_features(
     if let Some(notice) = medirl_data::shard::unchecked_notice(path, set.format_version) {
         eprintln!("{notice}");
     }
-    let read = trained_channels(path, &set.channel_names, standardisation)?;
-    if read != set.channel_names {
-        set.select_channels(&read).map_err(InputError)?;
-    }
+    let planes = trained_planes(path, &set.channel_names, standardisation)?;
+    set.dataset.select_channels(&planes);
     let d = &set.dataset;
     if d.maps.is_empty() {
         input_bail!("{}: the shard holds no samples", path.display());

@@ -11,7 +11,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use medirl_core::nn::weights::Standardisation;
 use medirl_core::nn::{LayerBackend, Network, Shape4};
-use medirl_core::train::dataset::{channel_indices, select_planes};
+use medirl_core::train::dataset::{input_planes, select_planes};
 use medirl_core::Backend;
 use medirl_data::cost_log::{CostLogError, CostLogWriter, CostMap, Frames};
 use medirl_data::dataset::check_scans_placeable;
@@ -83,15 +83,11 @@ fn network_input_planes<B: LayerBackend>(
 ) -> Result<Vec<usize>> {
     let name = weights.display();
     let arch = network.architecture();
-    let planes = match standardisation.filter(|s| !s.channels.is_empty()) {
-        Some(s) => match channel_indices(channels, &s.channels) {
-            Ok(planes) => planes,
-            Err(_) => input_bail!(
-                "{name}: trained on channels {:?}; maps from a log have {channels:?}",
-                s.channels
-            ),
-        },
-        None => (0..channels.len()).collect(),
+    let Ok(planes) = input_planes(standardisation, channels) else {
+        input_bail!(
+            "{name}: trained on channels {:?}; maps from a log have {channels:?}",
+            standardisation.map_or(&[][..], |s| &s.channels[..])
+        );
     };
     if arch.input_channels != planes.len() {
         input_bail!(

@@ -152,10 +152,8 @@ struct Prepared {
     train: Dataset,
     /// Raw features: the evaluation standardises what the network sees.
     test: Dataset,
-    /// The held-out split's channels.
+    /// The held-out split's channels (the network reads those `standardisation` names).
     channel_names: Vec<String>,
-    /// The channels the network reads (the training split's).
-    trained_channels: Vec<String>,
     cell_size_m: f64,
     standardisation: Option<Standardisation>,
     truth: Vec<OwnedTruth>,
@@ -224,12 +222,11 @@ fn synthetic(file: &TrainFile, name: &str) -> Result<Prepared> {
             ))
         })
         .collect();
-    let channel_names: Vec<String> = (0..train.channels).map(|k| format!("kind_{k}")).collect();
+    let channel_names = (0..train.channels).map(|k| format!("kind_{k}")).collect();
     Ok(Prepared {
         source: "synthetic".into(),
         train,
         test,
-        trained_channels: channel_names.clone(),
         channel_names,
         cell_size_m: 1.0,
         standardisation: None,
@@ -328,7 +325,6 @@ fn shards(dir: &Path, file: &TrainFile, name: &str) -> Result<Prepared> {
         train: train.dataset,
         test: test.dataset,
         channel_names: test.channel_names,
-        trained_channels: train.channel_names,
         cell_size_m: f64::from(test.cell_size_m),
         standardisation: Some(standardisation),
         truth,
@@ -356,11 +352,12 @@ pub fn run(args: TrainArgs) -> Result<()> {
         }
         None => synthetic(&source.file, &source.name)?,
     };
-    let trained_on = TrainedOn::of(
-        &data.trained_channels,
-        &data.train,
-        data.train.fingerprint(),
-    );
+    // The channels the network reads: the training split's.
+    let trained_channels = data
+        .standardisation
+        .as_ref()
+        .map_or(&data.channel_names, |s| &s.channels);
+    let trained_on = TrainedOn::of(trained_channels, &data.train, data.train.fingerprint());
     if let Start::Resume { run, info, .. } = &start {
         resume::check(run, info, &source, &trained_on)?;
     }

@@ -28,7 +28,7 @@ use crate::metrics::{
 use crate::nn::weights::Standardisation;
 use crate::nn::{LayerBackend, Network, NnError, Shape4};
 use crate::problem::{MapTask, ProblemError, ProblemSpec};
-use crate::train::dataset::{channel_indices, select_planes};
+use crate::train::dataset::{input_planes, select_planes};
 use crate::train::{Dataset, TrainingBackend};
 use serde::{Deserialize, Serialize};
 
@@ -393,24 +393,19 @@ pub fn evaluate<B: TrainingBackend>(
     }
     // The planes the network reads: those its weights were trained on when they name them
     // (a network may read some of the data's channels; the handcrafted map needs others).
-    let mut planes = None;
+    let mut planes = Vec::new();
     if let Some(l) = &learned {
-        if let Some(s) = l.standardisation.filter(|s| !s.channels.is_empty()) {
-            if s.channels[..] != data.channel_names[..] {
-                let picked = channel_indices(data.channel_names, &s.channels).map_err(|m| {
-                    EvaluationError::Data(format!(
-                        "the network was trained on channel {m:?}; the data have {:?}",
-                        data.channel_names
-                    ))
-                })?;
-                planes = Some(picked);
-            }
-        }
+        planes = input_planes(l.standardisation, data.channel_names).map_err(|m| {
+            EvaluationError::Data(format!(
+                "the network was trained on channel {m:?}; the data have {:?}",
+                data.channel_names
+            ))
+        })?;
         let expected = l.network.architecture().input_channels;
-        let read = planes.as_ref().map_or(set.channels, Vec::len);
-        if expected != read {
+        if expected != planes.len() {
             return Err(EvaluationError::Data(format!(
-                "the data have {read} feature channels, the network expects {expected}"
+                "the data have {} feature channels, the network expects {expected}",
+                planes.len()
             )));
         }
     }
@@ -532,15 +527,13 @@ pub fn evaluate<B: TrainingBackend>(
                     done: k,
                     total: chunks.len(),
                 });
-                let all: Vec<f32> = chunk
+                let mut features: Vec<f32> = chunk
                     .iter()
-                    .flat_map(|&i| set.maps[set.samples[i].map].iter().copied())
+                    .flat_map(|&i| {
+                        select_planes(&set.maps[set.samples[i].map], set.channels, plane, &planes)
+                    })
                     .collect();
-                let mut features = match &planes {
-                    Some(p) => select_planes(&all, set.channels, plane, p),
-                    None => all,
-                };
-                let channels = planes.as_ref().map_or(set.channels, Vec::len);
+                let channels = planes.len();
                 if let Some(s) = l.standardisation {
                     if s.mean.len() != channels || s.std.len() != channels {
                         return Err(EvaluationError::Data(format!(

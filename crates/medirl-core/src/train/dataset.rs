@@ -265,6 +265,19 @@ pub fn channel_indices<A: AsRef<str>, W: AsRef<str>>(
         .collect()
 }
 
+/// The planes of maps with the channels `available` that a network reads, in its order:
+/// the channels its weights' standardisation names when it names them, else all of them.
+/// The error names the first one `available` lacks.
+pub fn input_planes<S: AsRef<str>>(
+    standardisation: Option<&Standardisation>,
+    available: &[S],
+) -> Result<Vec<usize>, String> {
+    match standardisation.filter(|s| !s.channels.is_empty()) {
+        Some(s) => channel_indices(available, &s.channels),
+        None => Ok((0..available.len()).collect()),
+    }
+}
+
 /// The planes `indices`, in that order, of every map in `features` (maps of `channels`
 /// planes of `plane` cells each, one after another).
 pub fn select_planes(
@@ -326,6 +339,23 @@ mod tests {
         assert_eq!(
             select_planes(&[map(0), map(1)].concat(), 4, 6, &[2, 0]),
             [expect(0), expect(1)].concat()
+        );
+        // Weights that name their channels read those; unnamed ones read all.
+        let named = Standardisation {
+            channels: vec!["count".into(), "height".into()],
+            mean: vec![0.0; 2],
+            std: vec![1.0; 2],
+        };
+        assert_eq!(input_planes(Some(&named), &names), Ok(vec![3, 0]));
+        let unnamed = Standardisation {
+            channels: Vec::new(),
+            ..named.clone()
+        };
+        assert_eq!(input_planes(Some(&unnamed), &names), Ok(vec![0, 1, 2, 3]));
+        assert_eq!(input_planes(None, &names[..2]), Ok(vec![0, 1]));
+        assert_eq!(
+            input_planes(Some(&named), &names[..3]),
+            Err("count".to_string())
         );
     }
 }
