@@ -6,7 +6,8 @@ usage: cost_regions.py TEST.npz [COST.npy] [--cell-size 0.25]
 
 TEST.npz is `medirl dataset export --npz D`'s test.npz (features, cells, cell_offsets,
 traversable, hidden_cost); COST.npy is `medirl infer --shard D/test.shard`'s cost.npy
-([N][H][W]). Prints the share of demonstration cells with visibility 0 in each tenth of the
+([N][H][W]). Prints the share of demonstration cells with visibility 0 (channel 2, as `dataset
+build` writes them) in each tenth of the
 demonstrations (the first tenth leaves the start); with ground truth, how many in-world
 cells are unseen and how many of those are not traversable; with COST.npy, the mean cost
 on unseen in-world cells beside the mean on seen traversable and seen non-traversable
