@@ -199,12 +199,16 @@ impl VoxelIndexer {
     /// Same cells as [`MapConfig::cell_of`], same slices as `MapConfig::slice_of`.
     #[inline]
     fn voxel(&self, x: f64, y: f64, z: f64) -> Option<usize> {
-        let row = (self.row0 - x * self.per_cell).floor();
-        let col = (self.col0 - y * self.per_cell).floor();
+        let row = self.row0 - x * self.per_cell;
+        let col = self.col0 - y * self.per_cell;
+        // `floor(r)` lies in [0, n) exactly when `r` does, and on non-negative values the
+        // truncating casts below are the floor: the same voxels as `floor`, without the
+        // libm call baseline x86-64 makes for it (a fifth of `dataset build`'s time).
         if !(row >= 0.0 && col >= 0.0 && row < self.rows as f64 && col < self.cols as f64) {
             return None;
         }
-        let slice = ((z - self.z_min) * self.per_slice).floor().max(0.0) as usize;
+        // Negative and NaN heights go to slice 0, as `floor().max(0.0)` sends them.
+        let slice = ((z - self.z_min) * self.per_slice).max(0.0) as usize;
         let cell = row as usize * self.cols + col as usize;
         Some(cell * self.slices + slice.min(self.slices - 1))
     }
@@ -358,9 +362,9 @@ impl StaticMapBuilder {
         let mut t = t0;
         while t < t1 {
             let z = origin[2] + t * d[2];
-            if let Some(v) = self.voxel(origin[0] + t * d[0], origin[1] + t * d[1], z) {
-                // Clipping keeps z in range; the indexer clamps slices at the edges.
-                if z >= self.config.z_min_m && z < self.config.z_max_m {
+            // Clipping keeps z in range up to rounding; the indexer clamps slices at the edges.
+            if z >= self.config.z_min_m && z < self.config.z_max_m {
+                if let Some(v) = self.voxel(origin[0] + t * d[0], origin[1] + t * d[1], z) {
                     self.last_free[v].store(scan, Ordering::Relaxed);
                 }
             }
@@ -474,6 +478,22 @@ mod tests {
                 .cell_of(x, y)
                 .map(|(r, col)| (r * c.cols + col) * c.slices() + c.slice_of(z));
             assert_eq!(fast.voxel(x, y, z), slow, "({x}, {y}, {z})");
+        }
+        // Either side of the grid's edges and of the height range (within a cell, where a
+        // truncation and a floor part), and NaN heights.
+        let (cs, e) = (c.cell_size_m, 1e-9);
+        let x_edges = [fast.row0 * cs, (fast.row0 - c.rows as f64) * cs];
+        let y_edges = [fast.col0 * cs, (fast.col0 - c.cols as f64) * cs];
+        for (x, y) in x_edges.iter().flat_map(|&x| y_edges.iter().map(move |&y| (x, y))) {
+            for (dx, dy) in [(-e, -e), (e, e), (-e, e), (e, -e), (0.1, 0.0), (0.0, -0.1)] {
+                for z in [c.z_min_m - 0.05, c.z_min_m, c.z_max_m, c.z_max_m + 1.0, f64::NAN] {
+                    let (x, y) = (x + dx, y + dy);
+                    let slow = c
+                        .cell_of(x, y)
+                        .map(|(r, col)| (r * c.cols + col) * c.slices() + c.slice_of(z));
+                    assert_eq!(fast.voxel(x, y, z), slow, "({x}, {y}, {z})");
+                }
+            }
         }
     }
 
