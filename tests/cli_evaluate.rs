@@ -239,6 +239,20 @@ fn evaluate_scores_the_learned_and_the_handcrafted_map_as_the_library_does() {
         summary["oracle"]["nll"].as_f64().unwrap() <= constant + 1e-6 * constant.max(1.0),
         "{summary}"
     );
+    // The oracle is scored like every map: at a fit with s > 0 it ranks the in-world cells
+    // as the hidden cost does (a rank correlation of 1 up to f32 ties), and it classifies
+    // the same collision trajectories.
+    let oracle = &summary["oracle"];
+    if oracle["s"].as_f64().unwrap() > 0.0 {
+        let r = oracle["rank_correlation"].as_f64().unwrap();
+        assert!(r > 0.999, "{summary}");
+    }
+    let fnr = oracle["fnr"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&fnr), "{summary}");
+    assert_eq!(
+        oracle["classification"]["collisions"],
+        hand["classification"]["collisions"]
+    );
     assert_eq!(hand["fnr_at_fpr_5"], 0.0, "{summary}");
     for who in ["learned", "handcrafted"] {
         let mhd = summary[who]["mhd_m"].as_f64().unwrap();

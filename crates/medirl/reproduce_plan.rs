@@ -725,7 +725,8 @@ mod tests {
         }
         assert_eq!(
             plan.stages[2].shown(),
-            "medirl dataset build --logs out/sim/*.mcap --out out/data --test-percent 20 --seed 0"
+            "medirl dataset build --logs out/sim/*.mcap --out out/data --test-percent 20 --seed 0 \
+             --window-before 3 --window-after 3"
         );
         assert!(plan.stages[13]
             .shown()
@@ -733,10 +734,10 @@ mod tests {
         assert!(plan.stages[13].shown().ends_with("--backend cpu"));
     }
 
-    /// sim-small with the reproduction's calibration fault is the world of
-    /// datasets/sim-small-miscalibrated.toml.
+    /// The miscalibrated world is the calibrated one with the reproduction's calibration
+    /// fault and nothing else changed.
     #[test]
-    fn the_miscalibrated_world_is_sim_small_miscalibrated() {
+    fn the_miscalibrated_world_is_the_world_with_one_lidar_off() {
         let plan = Plan::read(
             &datasets().join("reproduce-small.toml"),
             Path::new("out"),
@@ -750,7 +751,11 @@ mod tests {
             .unwrap()
             .text;
         let ours = SimConfig::parse(generated, "generated").unwrap();
-        let theirs = SimConfig::load(&datasets().join("sim-small-miscalibrated.toml")).unwrap();
+        let fault = ours.calibration_fault.clone().unwrap();
+        assert_eq!((fault.lidar.as_str(), fault.pitch_error_deg), ("left", 1.0));
+        let mut theirs = SimConfig::load(&datasets().join("sim-blockages-dense.toml")).unwrap();
+        assert!(theirs.calibration_fault.is_none());
+        theirs.calibration_fault = Some(fault);
         assert_eq!(format!("{ours:?}"), format!("{theirs:?}"));
     }
 

@@ -484,9 +484,18 @@ mod tests {
         let (cs, e) = (c.cell_size_m, 1e-9);
         let x_edges = [fast.row0 * cs, (fast.row0 - c.rows as f64) * cs];
         let y_edges = [fast.col0 * cs, (fast.col0 - c.cols as f64) * cs];
-        for (x, y) in x_edges.iter().flat_map(|&x| y_edges.iter().map(move |&y| (x, y))) {
+        for (x, y) in x_edges
+            .iter()
+            .flat_map(|&x| y_edges.iter().map(move |&y| (x, y)))
+        {
             for (dx, dy) in [(-e, -e), (e, e), (-e, e), (e, -e), (0.1, 0.0), (0.0, -0.1)] {
-                for z in [c.z_min_m - 0.05, c.z_min_m, c.z_max_m, c.z_max_m + 1.0, f64::NAN] {
+                for z in [
+                    c.z_min_m - 0.05,
+                    c.z_min_m,
+                    c.z_max_m,
+                    c.z_max_m + 1.0,
+                    f64::NAN,
+                ] {
                     let (x, y) = (x + dx, y + dy);
                     let slow = c
                         .cell_of(x, y)

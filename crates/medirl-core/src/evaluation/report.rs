@@ -15,8 +15,8 @@
 //! correlation with the hidden cost over the in-world cells.
 
 use super::reference::{
-    best_constant_cost, handcrafted_costs, oracle, ConstantReference, HeldOut, ReferenceError,
-    SearchOptions,
+    best_constant_cost, handcrafted_costs, oracle, relative_hidden_cost, ConstantReference,
+    HeldOut, ReferenceError, SearchOptions,
 };
 use crate::backend::{score_demonstrations, solve, BackendError, BackendInfo};
 use crate::baseline::{costs, BaselineError, Handcrafted};
@@ -174,10 +174,13 @@ pub struct HandcraftedScores {
     pub settings: Handcrafted,
 }
 
-/// The hidden cost at its best affine fit `a + s·(H − min H)`.
+/// The hidden cost at its best affine fit `a + s·(H − min H)`: its NLL and, scored like
+/// every other map, its classification, AUC and rank correlation (what a map that priced
+/// every cell as the drivers do would reach on these figures; no MHD is sampled for it).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct OracleScores {
-    pub nll: f64,
+    #[serde(flatten)]
+    pub scores: CostMapScores,
     pub a: f64,
     pub s: f64,
     pub evaluations: usize,
@@ -672,8 +675,18 @@ pub fn evaluate<B: TrainingBackend>(
             })
             .collect();
         let fit = oracle(backend, &held_out, &hidden, constant.cost, &options.search)?;
+        let mut tally = Tally::default();
+        for (h, map) in hidden.iter().zip(&maps) {
+            // `oracle` has checked that every sample has a finite cell.
+            let relative = relative_hidden_cost(h).unwrap_or_else(|| h.clone());
+            let cost: Vec<f32> = relative
+                .iter()
+                .map(|&v| fit.a as f32 + fit.s as f32 * v)
+                .collect();
+            tally.add(&cost, shape, map);
+        }
         Some(OracleScores {
-            nll: fit.nll,
+            scores: tally.scores(fit.nll, None),
             a: fit.a,
             s: fit.s,
             evaluations: fit.evaluations,
@@ -737,8 +750,8 @@ pub fn evaluate<B: TrainingBackend>(
         collision_trajectories: maps.iter().map(|m| m.collisions.len()).sum(),
         learned_nll_minus_constant: learned_nll.map(|l| l - constant.nll),
         learned_share_of_oracle_margin: match (learned_nll, &oracle_scores) {
-            (Some(l), Some(o)) if constant.nll > o.nll => {
-                Some((constant.nll - l) / (constant.nll - o.nll))
+            (Some(l), Some(o)) if constant.nll > o.scores.nll => {
+                Some((constant.nll - l) / (constant.nll - o.scores.nll))
             }
             _ => None,
         },

@@ -144,7 +144,7 @@ fn prediction_table(out: &mut String, columns: &[Column], split: &SplitEvaluatio
         all.extend(cells);
         all
     };
-    let oracle_nll = references.oracle.as_ref().map(|o| o.nll);
+    let oracle_nll = references.oracle.as_ref().map(|o| o.scores.nll);
     row(out, &with_label("NLL, paper", paper(|p| p.nll, 2)));
     row(
         out,
@@ -291,6 +291,15 @@ fn ground_truth_rows(out: &mut String, label: &str, split: &SplitEvaluations) {
         let above = h.scores.nll - split.references().best_constant.nll;
         maps.push(("Manual CF".into(), &h.scores, Some(above), None));
     }
+    if let Some(o) = &split.references().oracle {
+        let above = o.scores.nll - split.references().best_constant.nll;
+        maps.push((
+            "oracle (the hidden cost)".into(),
+            &o.scores,
+            Some(above),
+            Some(1.0),
+        ));
+    }
     for (name, s, minus_constant, share) in maps {
         row(
             out,
@@ -335,7 +344,7 @@ fn ground_truth_section(out: &mut String, r: &Reproduction) {
         match &r.oracle {
             Some(o) => format!(
                 "NLL {:.2} against the best constant's {:.2} (margin {})",
-                o.nll,
+                o.scores.nll,
                 r.best_constant.nll,
                 percent(Some(o.margin))
             ),
@@ -348,7 +357,7 @@ fn ground_truth_section(out: &mut String, r: &Reproduction) {
          against those it calls traversable (0.5 is chance). Rank correlation: the mean over \
          samples of the Spearman correlation between the cost and the hidden cost on the \
          in-world cells. The handcrafted map's classification, AUC and rank correlation are \
-         taken at its rule's own costs. FNR at FPR ≤ 5 %: the threshold at the lowest score \
+         taken at its rule's own costs; the oracle's at its fit. FNR at FPR ≤ 5 %: the threshold at the lowest score \
          that calls at most 5 % of the demonstrations collisions. Share of the oracle margin: \
          (best constant NLL − NLL) / (best constant NLL − oracle NLL). Oracle, calibrated: {}; \
          miscalibrated: {}.",

@@ -246,6 +246,9 @@ pub struct SplitSummary {
     pub ms_fcn: MapSummary,
     pub handcrafted: Option<MapSummary>,
     pub best_constant: ConstantSummary,
+    /// The hidden cost at its best affine fit (no MHD); absent without ground truth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub oracle: Option<MapSummary>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -321,6 +324,11 @@ impl SplitSummary {
                 cost: references.best_constant.cost,
                 nll: references.best_constant.nll,
             },
+            oracle: references.oracle.as_ref().map(|o| MapSummary {
+                nll_minus_constant: Some(o.scores.nll - references.best_constant.nll),
+                share_of_oracle_margin: Some(1.0),
+                ..MapSummary::of(&o.scores, references.collision_trajectories)
+            }),
         }
     }
 }

@@ -65,7 +65,10 @@ fn report(learned_nll: f64) -> EvaluationReport {
             settings: Handcrafted::default(),
         }),
         oracle: Some(OracleScores {
-            nll: 63.5,
+            scores: CostMapScores {
+                mhd_m: None,
+                ..scores(63.5, 0.125)
+            },
             a: 4.25,
             s: 0.0625,
             evaluations: 70,
@@ -173,10 +176,17 @@ fn the_summary_holds_exactly_the_agreed_keys() {
         let s = &json[split];
         assert_eq!(
             keys(s),
-            ["best_constant", "fcn", "handcrafted", "ms-fcn", "pool-fcn"]
+            [
+                "best_constant",
+                "fcn",
+                "handcrafted",
+                "ms-fcn",
+                "oracle",
+                "pool-fcn"
+            ]
         );
         assert_eq!(keys(&s["best_constant"]), ["cost", "nll"]);
-        for map in ["fcn", "pool-fcn", "ms-fcn", "handcrafted"] {
+        for map in ["fcn", "pool-fcn", "ms-fcn", "handcrafted", "oracle"] {
             for key in [
                 "nll",
                 "mhd_m",
@@ -198,6 +208,9 @@ fn the_summary_holds_exactly_the_agreed_keys() {
     assert_eq!(c["handcrafted"]["free_cost"], 4.0);
     assert!(c["handcrafted"].get("share_of_oracle_margin").is_none());
     assert_eq!(c["best_constant"]["cost"], 4.125);
+    assert_eq!(c["oracle"]["fnr"], 0.125);
+    assert_eq!(c["oracle"]["nll"], 63.5);
+    assert!(c["oracle"]["mhd_m"].is_null());
     assert_eq!(json["miscalibrated"]["pool-fcn"]["nll"], 64.5);
     assert_eq!(json["wall_s"], 392.0);
     assert_eq!(json["backend"], "cpu");
@@ -244,6 +257,9 @@ fn the_tables_set_the_papers_figures_above_this_runs() {
     );
     assert!(truth
         .contains(&"| miscalibrated | Manual CF | 0.750 | 0.250 | 0.750 | 0.375 | -1.06 | — |"));
+    assert!(truth.contains(
+        &"| calibrated | oracle (the hidden cost) | 0.750 | 0.250 | 0.125 | 0.062 | -2.75 | 1.00 |"
+    ));
     let data = section(&md, "## The data");
     assert!(data.contains(&"| oracle margin | — |"));
     assert!(data.contains(&"| AUC not traversable vs traversable, `height_variance` | 0.625 |"));
