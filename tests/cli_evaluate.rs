@@ -239,16 +239,13 @@ fn evaluate_scores_the_learned_and_the_handcrafted_map_as_the_library_does() {
         summary["oracle"]["nll"].as_f64().unwrap() <= constant + 1e-6 * constant.max(1.0),
         "{summary}"
     );
-    // The oracle is scored like every map: at a fit with s > 0 it ranks the in-world cells
-    // as the hidden cost does (a rank correlation of 1 up to f32 ties), and it classifies
-    // the same collision trajectories.
+    // The oracle is scored like every map, on the same collision trajectories. This hidden
+    // cost is 1 on every cell, so at any fit the oracle is a constant map: no rank
+    // correlation, every collision scored as the demonstrations are (missed at FPR 0).
     let oracle = &summary["oracle"];
-    if oracle["s"].as_f64().unwrap() > 0.0 {
-        let r = oracle["rank_correlation"].as_f64().unwrap();
-        assert!(r > 0.999, "{summary}");
-    }
-    let fnr = oracle["fnr"].as_f64().unwrap();
-    assert!((0.0..=1.0).contains(&fnr), "{summary}");
+    assert!(oracle["rank_correlation"].is_null(), "{summary}");
+    assert_eq!(oracle["fnr"], 1.0, "{summary}");
+    assert_eq!(oracle["auc_not_traversable"], 0.5, "{summary}");
     assert_eq!(
         oracle["classification"]["collisions"],
         hand["classification"]["collisions"]
@@ -282,6 +279,101 @@ fn evaluate_scores_the_learned_and_the_handcrafted_map_as_the_library_does() {
         "{summary}"
     );
     assert!(out.join("learned_000.png").is_file() && out.join("handcrafted_001.png").is_file());
+}
+
+/// The evaluations of several networks on one split share its references: another
+/// network's evaluation with `--references` of the first one's summary.json writes the
+/// summary it writes without (the fits checked by one NLL evaluation each), and fits of
+/// other data — another K, another baseline rule, an NLL the split does not give — are
+/// refused naming the references' file.
+#[test]
+fn shared_references_give_the_same_report_and_other_data_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let (shard, first_weights, _) = wall_shard_and_weights(dir.path());
+    let cpu = CpuBackend::new();
+    let other = Network::initialise(&cpu, Architecture::preset("fcn", 4).unwrap(), 6).unwrap();
+    let weights_path = dir.path().join("other.safetensors");
+    std::fs::write(
+        &weights_path,
+        weights::to_safetensors(&cpu, &other).unwrap(),
+    )
+    .unwrap();
+    let baseline = dir.path().join("b.toml");
+    std::fs::write(&baseline, "inflation_radius_m = 0.25\n").unwrap();
+    let run = |weights: &Path, extra: &[&str], baseline: Option<&Path>, name: &str| {
+        let out = dir.path().join(name);
+        let result = evaluate(weights, &shard, extra, baseline, &out);
+        (result, out.join("summary.json"))
+    };
+    let (first, references) = run(
+        &first_weights,
+        &["--iterations", "40"],
+        Some(&baseline),
+        "a",
+    );
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    let shared = references.to_str().unwrap();
+    let (alone, alone_summary) = run(&weights_path, &["--iterations", "40"], Some(&baseline), "b");
+    assert!(alone.status.success());
+    let with = ["--iterations", "40", "--references", shared];
+    let (reused, reused_summary) = run(&weights_path, &with, Some(&baseline), "c");
+    assert!(
+        reused.status.success(),
+        "{}",
+        String::from_utf8_lossy(&reused.stderr)
+    );
+    let read = |p: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    assert_eq!(read(&alone_summary), read(&reused_summary));
+    assert_ne!(
+        read(&alone_summary)["learned"],
+        read(&references)["learned"],
+        "two networks"
+    );
+
+    let refused = |extra: &[&str], baseline: Option<&Path>, name: &str, file: &str| {
+        let (result, summary) = run(&weights_path, extra, baseline, name);
+        let stderr = String::from_utf8_lossy(&result.stderr);
+        assert_eq!(result.status.code(), Some(2), "{name}: {stderr}");
+        assert!(stderr.contains(file), "{name}: {stderr}");
+        assert!(!summary.exists(), "{name}");
+        stderr.to_string()
+    };
+    let k = refused(
+        &["--iterations", "30", "--references", shared],
+        Some(&baseline),
+        "d",
+        shared,
+    );
+    assert!(k.contains("γ, K"), "{k}");
+    let rule = refused(&with, None, "e", shared);
+    assert!(rule.contains("handcrafted"), "{rule}");
+    let mut moved = read(&references);
+    moved["best_constant"]["nll"] = (moved["best_constant"]["nll"].as_f64().unwrap() + 0.5).into();
+    let moved_path = dir.path().join("moved.json");
+    std::fs::write(&moved_path, moved.to_string()).unwrap();
+    let moved_name = moved_path.to_str().unwrap();
+    let nll = refused(
+        &["--iterations", "40", "--references", moved_name],
+        Some(&baseline),
+        "f",
+        moved_name,
+    );
+    assert!(nll.contains("best constant"), "{nll}");
+    let junk = dir.path().join("junk.json");
+    std::fs::write(&junk, "{\"weights\": 1}").unwrap();
+    let junk_name = junk.to_str().unwrap();
+    refused(
+        &["--iterations", "40", "--references", junk_name],
+        Some(&baseline),
+        "g",
+        junk_name,
+    );
 }
 
 #[test]

@@ -64,8 +64,23 @@ fn check_summary(summary: &Value) {
         let s = &summary[split];
         assert_eq!(
             keys(s),
-            ["best_constant", "fcn", "handcrafted", "ms-fcn", "pool-fcn"],
+            [
+                "best_constant",
+                "fcn",
+                "handcrafted",
+                "ms-fcn",
+                "oracle",
+                "pool-fcn"
+            ],
             "{split}"
+        );
+        // The oracle is scored like the maps (no MHD is sampled for it).
+        for key in ["nll", "fnr", "auc_not_traversable", "rank_correlation"] {
+            assert!(s["oracle"].get(key).is_some(), "{split}.oracle.{key}");
+        }
+        assert!(
+            s["oracle"]["nll"].as_f64().unwrap()
+                <= s["best_constant"]["nll"].as_f64().unwrap() + 1e-6
         );
         assert_eq!(keys(&s["best_constant"]), ["cost", "nll"]);
         assert!(s["best_constant"]["nll"].as_f64().unwrap() > 0.0);

@@ -13,15 +13,15 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use medirl_core::baseline::Handcrafted;
 use medirl_core::evaluation::{
-    evaluate, EvaluationData, EvaluationError, EvaluationOptions, EvaluationReport, Learned,
-    PictureMap, Progress, TruthView,
+    evaluate, EvaluationData, EvaluationError, EvaluationOptions, EvaluationReport,
+    FittedReferences, Learned, PictureMap, Progress, TruthView,
 };
 use medirl_core::figure::{ColourScale, MapFigure};
 use medirl_core::train::TrainingBackend;
 use medirl_core::BackendError;
 use medirl_data::training::read_training_set;
 use serde::Serialize;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Args, Debug)]
 pub struct EvaluateArgs {
@@ -58,6 +58,12 @@ pub struct EvaluateArgs {
     /// to compare the pictures of several evaluations (`medirl reproduce` does).
     #[arg(long, value_name = "LO,HI", value_parser = parse_colour_range, allow_hyphen_values = true)]
     colour_range: Option<ColourScale>,
+    /// Reuse the best constant, handcrafted costs and oracle fit of an earlier evaluation
+    /// of the same shard (its summary.json, or a `medirl train` run's): each is checked
+    /// by one NLL evaluation instead of searched again. Refused when they were fitted to
+    /// other demonstrations, another γ or K, or another baseline rule.
+    #[arg(long, value_name = "SUMMARY.json")]
+    references: Option<PathBuf>,
     #[command(flatten)]
     backend: NetworkBackendArgs,
     /// Replace a non-empty output directory.
@@ -111,6 +117,32 @@ pub fn stage_bar() -> (ProgressBar, impl FnMut(Progress)) {
     (bar, update)
 }
 
+/// `--references FILE`: the reference fits in a `medirl evaluate` summary.json (the
+/// report at its top level) or a `medirl train` one (under `evaluation`).
+pub fn read_references(path: &Path) -> Result<FittedReferences> {
+    let name = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(input(format!("{name}: cannot read")))?;
+    let value: serde_json::Value = serde_json::from_str(&text).map_err(input(&name))?;
+    let report = value.get("evaluation").unwrap_or(&value).clone();
+    let report: EvaluationReport = serde_json::from_value(report).map_err(input(format!(
+        "{name}: not the summary.json of `medirl evaluate` or `medirl train`"
+    )))?;
+    Ok(FittedReferences::of(&report))
+}
+
+/// An evaluation failure as an input error naming `file` (exit 2), or the references'
+/// file when they do not fit, unless the device failed.
+pub fn blame_evaluation_with(
+    e: EvaluationError,
+    file: &str,
+    references: Option<&Path>,
+) -> anyhow::Error {
+    match (e, references) {
+        (e @ EvaluationError::References(_), Some(path)) => input(path.display().to_string())(e),
+        (e, _) => blame_evaluation(e, file),
+    }
+}
+
 /// An evaluation failure as an input error naming `file` (exit 2), unless the device failed.
 pub fn blame_evaluation(e: EvaluationError, file: &str) -> anyhow::Error {
     match e {
@@ -150,6 +182,11 @@ fn evaluate_on<B: TrainingBackend>(
     if !(cell_m.is_finite() && cell_m > 0.0) {
         input_bail!("{shard}: cell_size_m {cell_m} is not a positive length");
     }
+    let references = args
+        .references
+        .as_deref()
+        .map(read_references)
+        .transpose()?;
     let out = StagedDir::new(&args.out, args.force)?;
     let data = EvaluationData {
         dataset: &set.dataset,
@@ -173,6 +210,7 @@ fn evaluate_on<B: TrainingBackend>(
         seed: args.seed,
         handcrafted: Some(baseline),
         pictures: args.pictures,
+        references,
         ..EvaluationOptions::default()
     };
     let learned = Learned {
@@ -181,7 +219,7 @@ fn evaluate_on<B: TrainingBackend>(
     };
     let (bar, progress) = stage_bar();
     let evaluation = evaluate(backend, Some(learned), &data, &options, progress)
-        .map_err(|e| blame_evaluation(e, &shard))?;
+        .map_err(|e| blame_evaluation_with(e, &shard, args.references.as_deref()))?;
     bar.finish_and_clear();
     let (h, w) = (set.dataset.shape.height, set.dataset.shape.width);
     let arch = network.architecture().name.clone();

@@ -587,8 +587,13 @@ impl Plan {
         });
         let weights = |a: PaperArchitecture| out.join("models").join(a.preset());
         let mut trained = Vec::new();
+        // The references (best constant, handcrafted costs, oracle fit) depend on the split,
+        // not the network: the first network's run or evaluation of a split fits them and
+        // the others reuse them (`--references`), which saves most of their scoring time.
+        let first = PaperArchitecture::ALL[0];
+        let first_run = weights(first).join("summary.json");
         for (a, config) in PaperArchitecture::ALL.iter().zip(&train_configs) {
-            let args = vec![
+            let mut args = vec![
                 os("train"),
                 os("--config"),
                 config.into(),
@@ -597,8 +602,13 @@ impl Plan {
                 os("--out"),
                 weights(*a).into(),
             ];
+            let mut needs = vec![built[0]];
+            if let Some(&fitted) = trained.first() {
+                args.extend([os("--references"), first_run.clone().into()]);
+                needs.push(fitted);
+            }
             trained.push(push(Stage {
-                needs: vec![built[0]],
+                needs,
                 backend: backend.clone(),
                 inputs: text_of(config),
                 ..Stage::new(
@@ -610,6 +620,7 @@ impl Plan {
             }));
         }
         for (world, &data_stage) in World::BOTH.iter().zip(&built) {
+            let mut first_evaluation = None;
             for (a, &train_stage) in PaperArchitecture::ALL.iter().zip(&trained) {
                 let output = out.join("eval").join(world.name()).join(a.preset());
                 let mut args = vec![
@@ -644,8 +655,23 @@ impl Plan {
                     args.extend([os("--baseline"), b.into()]);
                     inputs = text_of(b);
                 }
-                push(Stage {
-                    needs: vec![data_stage, train_stage],
+                let mut needs = vec![data_stage, train_stage];
+                match first_evaluation {
+                    Some((stage, ref summary)) => {
+                        args.extend([os("--references"), OsString::from(summary)]);
+                        needs.push(stage);
+                    }
+                    // The first network's run scored the calibrated split with the default
+                    // rule; with another rule its evaluation fits its own.
+                    None if *world == World::Calibrated && baseline.is_none() => {
+                        args.extend([os("--references"), first_run.clone().into()]);
+                        needs.push(trained[0]);
+                    }
+                    None => {}
+                }
+                let summary = output.join("summary.json");
+                let index = push(Stage {
+                    needs,
                     backend: backend.clone(),
                     inputs,
                     ..Stage::new(
@@ -655,6 +681,9 @@ impl Plan {
                         args,
                     )
                 });
+                if first_evaluation.is_none() {
+                    first_evaluation = Some((index, summary));
+                }
             }
         }
         // Every command must parse as the command line would (a bad flag value in the
@@ -732,6 +761,37 @@ mod tests {
             .shown()
             .starts_with("medirl evaluate --weights out/models/ms-fcn/weights.safetensors --shard out/data-miscalibrated/test.shard --out out/eval/miscalibrated/ms-fcn"));
         assert!(plan.stages[13].shown().ends_with("--backend cpu"));
+        // The first network's run fits the references of the calibrated split and its
+        // evaluation of the miscalibrated one; the others reuse them.
+        let references = |i: usize| {
+            let shown = plan.stages[i].shown();
+            shown
+                .split_once("--references ")
+                .map(|(_, rest)| rest.split(' ').next().unwrap().to_string())
+        };
+        assert_eq!(references(5), None);
+        for i in [6, 7, 8] {
+            assert_eq!(
+                references(i).as_deref(),
+                Some("out/models/fcn/summary.json")
+            );
+            assert!(plan.stages[i].needs.contains(&5), "{}", plan.stages[i].name);
+        }
+        for i in [9, 10] {
+            assert_eq!(
+                references(i).as_deref(),
+                Some("out/eval/calibrated/fcn/summary.json")
+            );
+            assert!(plan.stages[i].needs.contains(&8));
+        }
+        assert_eq!(references(11), None);
+        for i in [12, 13] {
+            assert_eq!(
+                references(i).as_deref(),
+                Some("out/eval/miscalibrated/fcn/summary.json")
+            );
+            assert!(plan.stages[i].needs.contains(&11));
+        }
     }
 
     /// The miscalibrated world is the calibrated one with the reproduction's calibration

@@ -4,7 +4,7 @@
 //! holds a checkpoint while it trains; `--resume RUN` continues it to the same weights
 //! (`crate::resume` checks it), and Ctrl-C stops it between two steps with a checkpoint.
 
-use crate::evaluate::{blame_evaluation, stage_bar};
+use crate::evaluate::{blame_evaluation_with, read_references, stage_bar};
 use crate::input_error::{input, InputError};
 use crate::interrupt::{Interrupt, Interrupted};
 use crate::output::StagedDir;
@@ -20,7 +20,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use medirl_core::baseline::Handcrafted;
 use medirl_core::evaluation::reference::{best_constant_of_split, SearchOptions};
 use medirl_core::evaluation::{
-    evaluate, EvaluationData, EvaluationOptions, EvaluationReport, Learned, TruthView,
+    evaluate, EvaluationData, EvaluationOptions, EvaluationReport, FittedReferences, Learned,
+    TruthView,
 };
 use medirl_core::nn::weights::{self, Standardisation};
 use medirl_core::nn::NnError;
@@ -76,6 +77,11 @@ pub struct TrainArgs {
     /// Stop as Ctrl-C does once this many steps are done (tests of resuming).
     #[arg(long, value_name = "STEPS", hide = true)]
     stop_after_steps: Option<u64>,
+    /// Score the held-out split against the reference fits of an earlier run or
+    /// evaluation on the same data (its summary.json; `medirl evaluate --references`):
+    /// checked by one NLL evaluation each instead of searched again.
+    #[arg(long, value_name = "SUMMARY.json")]
+    references: Option<PathBuf>,
     #[command(flatten)]
     backend: NetworkBackendArgs,
 }
@@ -140,6 +146,8 @@ enum Start {
 struct LoopOptions {
     checkpoint_every: u64,
     stop_after_steps: Option<u64>,
+    /// `--references`: the file and the fits it holds.
+    references: Option<(PathBuf, FittedReferences)>,
 }
 
 /// Ground truth of a held-out sample: traversability (0, 1, 255 outside) and hidden cost.
@@ -367,6 +375,11 @@ pub fn run(args: TrainArgs) -> Result<()> {
             .or(source.file.checkpoint_every)
             .unwrap_or(DEFAULT_CHECKPOINT_EVERY),
         stop_after_steps: args.stop_after_steps,
+        // Read before training, so that a bad file fails now rather than after it.
+        references: match &args.references {
+            Some(path) => Some((path.clone(), read_references(path)?)),
+            None => None,
+        },
     };
     let backend = args.backend.open()?;
     let (run, trained) = with_backend!(&backend, |b| train_on(
@@ -661,7 +674,14 @@ fn train_on<B: TrainingBackend>(
     interrupt.disarm();
     bar.finish_and_clear();
     trainer.finish(backend).map_err(|e| blame(e, name))?;
-    let report = score_held_out(backend, &mut trainer, data, config, name)?;
+    let report = score_held_out(
+        backend,
+        &mut trainer,
+        data,
+        config,
+        name,
+        options.references.as_ref(),
+    )?;
     let weights =
         weights::to_safetensors_with(backend, &trainer.network, data.standardisation.as_ref())?;
     let trained = Trained {
@@ -686,6 +706,7 @@ fn score_held_out<B: TrainingBackend>(
     data: &Prepared,
     config: &TrainConfig,
     name: &str,
+    references: Option<&(PathBuf, FittedReferences)>,
 ) -> Result<EvaluationReport> {
     let has = |c: &str| data.channel_names.iter().any(|n| n == c);
     let options = EvaluationOptions {
@@ -694,6 +715,7 @@ fn score_held_out<B: TrainingBackend>(
         mhd_samples: 0,
         chunk: config.batch_size,
         handcrafted: (has("height_variance") && has("visibility")).then(Handcrafted::default),
+        references: references.map(|(_, r)| r.clone()),
         ..EvaluationOptions::default()
     };
     let evaluation_data = EvaluationData {
@@ -717,7 +739,7 @@ fn score_held_out<B: TrainingBackend>(
     };
     let (bar, progress) = stage_bar();
     let evaluation = evaluate(backend, Some(learned), &evaluation_data, &options, progress)
-        .map_err(|e| blame_evaluation(e, name))?;
+        .map_err(|e| blame_evaluation_with(e, name, references.map(|(p, _)| p.as_path())))?;
     bar.finish_and_clear();
     Ok(evaluation.report)
 }

@@ -18,5 +18,5 @@ pub use reference::{
 };
 pub use report::{
     evaluate, CostMapScores, Evaluation, EvaluationData, EvaluationError, EvaluationOptions,
-    EvaluationReport, Learned, Picture, PictureMap, Progress, TruthView,
+    EvaluationReport, FittedReferences, Learned, Picture, PictureMap, Progress, TruthView,
 };

@@ -16,7 +16,7 @@
 
 use super::reference::{
     best_constant_cost, handcrafted_costs, oracle, relative_hidden_cost, ConstantReference,
-    HeldOut, ReferenceError, SearchOptions,
+    HandcraftedReference, HeldOut, OracleReference, ReferenceError, SearchOptions,
 };
 use crate::backend::{score_demonstrations, solve, BackendError, BackendInfo};
 use crate::baseline::{costs, BaselineError, Handcrafted};
@@ -82,6 +82,77 @@ pub struct EvaluationOptions {
     pub search: SearchOptions,
     /// Cost maps of this many samples come back as pictures.
     pub pictures: usize,
+    /// The reference fits of an earlier evaluation of the same split (another network's):
+    /// each is checked by one NLL evaluation instead of found again by its search.
+    #[serde(skip)]
+    pub references: Option<FittedReferences>,
+}
+
+/// The best constant cost, the handcrafted map's two costs and the oracle's fit as an
+/// evaluation of a split found them, with what they were fitted under. They depend on the
+/// split's demonstrations, the MDP and the handcrafted rule, not on the network: the
+/// evaluations of several networks on one split can share them (`medirl evaluate
+/// --references`), which saves the ~170 NLL evaluations of the three searches.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FittedReferences {
+    pub constant: ConstantReference,
+    pub handcrafted: Option<HandcraftedReference>,
+    pub oracle: Option<OracleReference>,
+    pub demonstrations: usize,
+    pub collision_trajectories: usize,
+    pub discount: f64,
+    pub iterations: usize,
+    /// The rule the handcrafted costs were fitted for.
+    pub rule: Option<Handcrafted>,
+}
+
+impl FittedReferences {
+    /// The references `report` holds.
+    pub fn of(report: &EvaluationReport) -> Self {
+        let c = &report.best_constant;
+        Self {
+            constant: ConstantReference {
+                cost: c.cost,
+                nll: c.nll,
+                evaluations: c.evaluations,
+                at_bound: c.at_bound,
+            },
+            handcrafted: report.handcrafted.as_ref().map(|h| HandcraftedReference {
+                nll: h.scores.nll,
+                free_cost: h.free_cost,
+                obstacle_cost: h.obstacle_cost,
+                evaluations: h.search_evaluations,
+                // Not reported; a shared fit is the search's result either way.
+                converged: true,
+            }),
+            oracle: report.oracle.as_ref().map(|o| OracleReference {
+                nll: o.scores.nll,
+                a: o.a,
+                s: o.s,
+                evaluations: o.evaluations,
+                converged: o.converged,
+            }),
+            demonstrations: report.demonstrations,
+            collision_trajectories: report.collision_trajectories,
+            discount: report.discount,
+            iterations: report.iterations,
+            rule: report.handcrafted.as_ref().map(|h| h.settings.clone()),
+        }
+    }
+}
+
+/// A shared reference's NLL as fitted against the NLL this evaluation computes at the same
+/// costs. The same split under the same MDP gives the same mean to rounding (f32 sums of
+/// another backend or chunking differ by ~1e-6 relative); one demonstration more, fewer or
+/// different moves a mean over tens of demonstrations of ~40 nats by far more than 1e-4.
+fn check_shared(what: &str, fitted: f64, here: f64) -> Result<(), EvaluationError> {
+    if (fitted - here).abs() <= 1e-4 * fitted.abs().max(1.0) {
+        Ok(())
+    } else {
+        Err(EvaluationError::References(format!(
+            "{what}: NLL {fitted} where it was fitted, {here} on this split"
+        )))
+    }
 }
 
 impl Default for EvaluationOptions {
@@ -96,6 +167,7 @@ impl Default for EvaluationOptions {
             oracle: true,
             search: SearchOptions::default(),
             pictures: 0,
+            references: None,
         }
     }
 }
@@ -120,6 +192,10 @@ pub enum EvaluationError {
     },
     #[error("{0}")]
     Data(String),
+    /// Shared references (`EvaluationOptions::references`) that another split, MDP or rule
+    /// gave.
+    #[error("the references were fitted to other data: {0}")]
+    References(String),
 }
 
 /// The scores of one cost map.
@@ -589,7 +665,37 @@ pub fn evaluate<B: TrainingBackend>(
         options.iterations,
         options.chunk,
     )?;
-    let constant: ConstantReference = best_constant_cost(backend, &held_out, &options.search)?;
+    let shared = options.references.as_ref();
+    if let Some(r) = shared {
+        let here = (
+            set.samples.len(),
+            maps.iter().map(|m| m.collisions.len()).sum::<usize>(),
+            options.discount,
+            options.iterations,
+        );
+        let there = (
+            r.demonstrations,
+            r.collision_trajectories,
+            r.discount,
+            r.iterations,
+        );
+        if here != there {
+            return Err(EvaluationError::References(format!(
+                "(demonstrations, collision trajectories, γ, K) {there:?}, here {here:?}"
+            )));
+        }
+    }
+    let constant: ConstantReference = match shared {
+        Some(r) => {
+            let c = r.constant.cost as f32;
+            let cells = plane;
+            let nll =
+                held_out.mean_nll(backend, |_, out| out.extend(std::iter::repeat_n(c, cells)))?;
+            check_shared("best constant", r.constant.nll, nll)?;
+            ConstantReference { nll, ..r.constant }
+        }
+        None => best_constant_cost(backend, &held_out, &options.search)?,
+    };
     let constant_mhd = if options.mhd_samples > 0 {
         let cost = vec![constant.cost as f32; options.chunk.max(1) * plane];
         let mut sum = 0.0;
@@ -609,8 +715,24 @@ pub fn evaluate<B: TrainingBackend>(
                 done: 0,
                 total: 1,
             });
-            let fit =
-                handcrafted_costs(backend, &held_out, blocked, constant.cost, &options.search)?;
+            let fit = match shared {
+                Some(r) => {
+                    let Some(fit) = r.handcrafted.filter(|_| r.rule.as_ref() == Some(rule)) else {
+                        return Err(EvaluationError::References(
+                            "no handcrafted fit for this rule".into(),
+                        ));
+                    };
+                    let (free, obstacle) = (fit.free_cost as f32, fit.obstacle_cost as f32);
+                    let nll = held_out.mean_nll(backend, |i, out| {
+                        out.extend(costs(&blocked[i], free, obstacle))
+                    })?;
+                    check_shared("handcrafted map", fit.nll, nll)?;
+                    HandcraftedReference { nll, ..fit }
+                }
+                None => {
+                    handcrafted_costs(backend, &held_out, blocked, constant.cost, &options.search)?
+                }
+            };
             let (free, obstacle) = (fit.free_cost as f32, fit.obstacle_cost as f32);
             let mut mhd = 0.0;
             let mut tally = Tally::default();
@@ -674,7 +796,22 @@ pub fn evaluate<B: TrainingBackend>(
                     .collect()
             })
             .collect();
-        let fit = oracle(backend, &held_out, &hidden, constant.cost, &options.search)?;
+        let fit = match shared {
+            Some(r) => {
+                let Some(fit) = r.oracle else {
+                    return Err(EvaluationError::References("no oracle fit".into()));
+                };
+                let (a, s) = (fit.a as f32, fit.s as f32);
+                let nll = held_out.mean_nll(backend, |i, out| {
+                    let h = &hidden[i];
+                    let relative = relative_hidden_cost(h).unwrap_or_else(|| h.clone());
+                    out.extend(relative.iter().map(|&v| a + s * v))
+                })?;
+                check_shared("oracle", fit.nll, nll)?;
+                OracleReference { nll, ..fit }
+            }
+            None => oracle(backend, &held_out, &hidden, constant.cost, &options.search)?,
+        };
         let mut tally = Tally::default();
         for (h, map) in hidden.iter().zip(&maps) {
             // `oracle` has checked that every sample has a finite cell.
@@ -691,7 +828,13 @@ pub fn evaluate<B: TrainingBackend>(
             s: fit.s,
             evaluations: fit.evaluations,
             converged: fit.converged,
-            margin: (constant.nll - fit.nll) / constant.nll,
+            // Demonstrations a constant explains exactly (NLL 0) leave no margin, where the
+            // ratio would be 0 / 0.
+            margin: if constant.nll > 0.0 {
+                (constant.nll - fit.nll) / constant.nll
+            } else {
+                0.0
+            },
         })
     } else {
         None
