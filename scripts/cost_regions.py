@@ -13,7 +13,10 @@ cells are unseen and how many of those are not traversable; with COST.npy, the m
 on unseen in-world cells beside the mean on seen traversable and seen non-traversable
 ones, and the mean cost on seen traversable cells by their distance from the sample's
 start (a map that charges the ground near the start more than the ground further on has
-learned where the demonstration starts, not what the ground is). Needs numpy.
+learned where the demonstration starts, not what the ground is), the mean cost on seen
+traversable cells by their distance from the nearest non-traversable cell, and the median
+and highest of the demonstrations' mean cost per cell (the highest is the trajectory
+classification's threshold at FPR 0). Needs numpy and, with COST.npy, scipy.
 """
 import sys
 
@@ -75,6 +78,34 @@ def main():
             for lo, hi in bands
         )
         print(f"mean cost on seen traversable cells by distance from the start: {line}")
+        # Traversable ground beside obstacles: what a demonstration squeezing past one pays.
+        from scipy.ndimage import distance_transform_edt
+
+        to_obstacle = np.stack(
+            [distance_transform_edt(t != 0) for t in traversable]
+        )
+        bands = [(0, 1.5), (1.5, 2.5), (2.5, 4.5), (4.5, 8.5), (8.5, np.inf)]
+        line = ", ".join(
+            ("≥ %g" % lo if np.isinf(hi) else "%g–%g" % (lo, hi))
+            + f" {cost[ground & (to_obstacle >= lo) & (to_obstacle < hi)].mean():.2f}"
+            for lo, hi in bands
+        )
+        print(
+            "mean cost on seen traversable cells by distance (cells) from the nearest "
+            f"non-traversable one: {line}"
+        )
+        # Each demonstration's mean cost per cell, as the trajectory classification scores
+        # it: the highest sets the threshold at FPR 0.
+        scores = np.array(
+            [
+                cost[i][cells[offsets[i] : offsets[i + 1], 0], cells[offsets[i] : offsets[i + 1], 1]].mean()
+                for i in range(len(cost))
+            ]
+        )
+        print(
+            f"demonstrations' mean cost per cell: median {np.median(scores):.2f}, "
+            f"highest {scores.max():.2f}"
+        )
 
 
 if __name__ == "__main__":
