@@ -190,6 +190,15 @@ pub struct OracleReference {
     pub converged: bool,
 }
 
+impl OracleReference {
+    /// The fitted cost `a + s·v` of each cell of `relative` (a sample's `H − min H`,
+    /// [`relative_hidden_cost`]).
+    pub fn cost<'a>(&self, relative: &'a [f32]) -> impl Iterator<Item = f32> + 'a {
+        let (a, s) = (self.a as f32, self.s as f32);
+        relative.iter().map(move |&v| a + s * v)
+    }
+}
+
 /// The handcrafted map at its best two costs.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct HandcraftedReference {
@@ -296,13 +305,12 @@ pub fn obstacle_ablated_nll<B: Backend>(
     obstacle: impl Fn(usize, usize) -> bool,
     free: impl Fn(usize, usize) -> bool,
 ) -> Result<f64, ReferenceError> {
-    let (a, s) = (fit.a as f32, fit.s as f32);
     held_out.mean_nll(backend, |i, out| {
         let h = &hidden[i];
         // `oracle` has already checked that every sample has a finite cell.
         let relative = relative_hidden_cost(h).unwrap_or_else(|| h.clone());
         let ablated = obstacles_at_median(&relative, |c| obstacle(i, c), |c| free(i, c));
-        out.extend(ablated.iter().map(|&v| a + s * v));
+        out.extend(fit.cost(&ablated));
     })
 }
 

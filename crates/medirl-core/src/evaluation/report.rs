@@ -801,11 +801,11 @@ pub fn evaluate<B: TrainingBackend>(
                 let Some(fit) = r.oracle else {
                     return Err(EvaluationError::References("no oracle fit".into()));
                 };
-                let (a, s) = (fit.a as f32, fit.s as f32);
                 let nll = held_out.mean_nll(backend, |i, out| {
+                    // A sample with no finite cell costs NaN: a NaN NLL the check refuses.
                     let h = &hidden[i];
                     let relative = relative_hidden_cost(h).unwrap_or_else(|| h.clone());
-                    out.extend(relative.iter().map(|&v| a + s * v))
+                    out.extend(fit.cost(&relative))
                 })?;
                 check_shared("oracle", fit.nll, nll)?;
                 OracleReference { nll, ..fit }
@@ -814,12 +814,9 @@ pub fn evaluate<B: TrainingBackend>(
         };
         let mut tally = Tally::default();
         for (h, map) in hidden.iter().zip(&maps) {
-            // `oracle` has checked that every sample has a finite cell.
+            // The fit above has checked that every sample has a finite cell.
             let relative = relative_hidden_cost(h).unwrap_or_else(|| h.clone());
-            let cost: Vec<f32> = relative
-                .iter()
-                .map(|&v| fit.a as f32 + fit.s as f32 * v)
-                .collect();
+            let cost: Vec<f32> = fit.cost(&relative).collect();
             tally.add(&cost, shape, map);
         }
         Some(OracleScores {
