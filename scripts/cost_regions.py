@@ -16,7 +16,9 @@ start (a map that charges the ground near the start more than the ground further
 learned where the demonstration starts, not what the ground is), the mean cost on seen
 traversable cells by their distance from the nearest non-traversable cell, and the median
 and highest of the demonstrations' mean cost per cell (the highest is the trajectory
-classification's threshold at FPR 0). Needs numpy and, with COST.npy, scipy.
+classification's threshold at FPR 0), what lies on and beside the five highest, and how
+far above its demonstration each shifted collision trajectory (the evaluation's shifts,
+without its straight line) scores. Needs numpy and, with COST.npy, scipy.
 """
 import sys
 
@@ -106,6 +108,44 @@ def main():
             f"demonstrations' mean cost per cell: median {np.median(scores):.2f}, "
             f"highest {scores.max():.2f}"
         )
+        # What sets the five highest: obstacles beside them, unseen cells on them, or the
+        # level of their map's ground.
+        for i in np.argsort(scores)[::-1][:5]:
+            path = cells[offsets[i] : offsets[i + 1]]
+            on = (path[:, 0], path[:, 1])
+            dark_on = visibility[i][on] <= 0
+            unseen_cost = ""
+            if dark_on.any():
+                unseen_cost = f" (cost {cost[i][on][dark_on].mean():.2f})"
+            print(
+                f"  demonstration {i}: {scores[i]:.2f} over {len(path)} cells, "
+                f"{(to_obstacle[i][on] <= 3).sum()} within 3 cells of a non-traversable one, "
+                f"{dark_on.sum()} unseen{unseen_cost}; its map's seen traversable cells "
+                f"{cost[i][ground[i]].mean():.2f}"
+            )
+        # The evaluation's shifted collision trajectories (metrics::COLLISION_SHIFTS, without
+        # its straight line to the goal): how far above its demonstration each one scores.
+        blocked = known & (traversable == 0)
+        entered, length, excess = [], [], []
+        height, width = traversable.shape[1:]
+        for i in range(len(cost)):
+            path = cells[offsets[i] : offsets[i + 1]]
+            for d in (-8, -6, -4, -2, 2, 4, 6, 8):
+                for shift in ((d, 0), (0, d)):
+                    moved = path + np.array(shift)
+                    if moved.min() < 0 or (moved >= (height, width)).any():
+                        continue
+                    on = (moved[:, 0], moved[:, 1])
+                    if blocked[i][on].any():
+                        entered.append(blocked[i][on].sum())
+                        length.append(len(moved))
+                        excess.append(cost[i][on].mean() - scores[i])
+        if entered:
+            print(
+                f"shifted collision trajectories: {len(entered)}, entering a median of "
+                f"{np.median(entered):g} non-traversable cells of {np.median(length):g}; "
+                f"mean cost per cell above their demonstration's: median {np.median(excess):.2f}"
+            )
 
 
 if __name__ == "__main__":
