@@ -4,8 +4,18 @@ labels (non-traversable vs traversable seen in-world cells) of the training spli
 scores them by AUC on the test split: what a map built from these channels could reach if
 it were told the answer, against which an IRL-learned cost's obstacle AUC is read.
 With a cost map it also gives that map's AUC by distance to the demonstration.
+With --collisions it asks the same of the trajectory classification: the CNN's probability
+of "not traversable" made a cost map (1 + 99·p, the drivers' ground and blocked costs),
+scored like `medirl evaluate` scores a map (each trajectory's mean cost per cell, the
+threshold at the highest demonstration's, so FPR 0) on the evaluation's collision
+trajectories (`metrics::collision_trajectories`: the demonstration shifted by ±2, 4, 6, 8
+cells along rows and columns, and the straight line from its start to its goal, where they
+enter a non-traversable cell), beside the drivers' hidden cost and the --cost map on the
+same trajectories: what FNR a map from these channels reaches when it is told which cells
+are obstacles.
 
 usage: feature_bound.py TRAIN.npz TEST.npz [--cost COST.npy] [--epochs 8] [--seed 0]
+                        [--collisions]
 
 TRAIN.npz / TEST.npz are `medirl dataset export D --npz`'s (a simulated dataset: they need
 `traversable` and `hidden_cost`); COST.npy is `medirl infer --shard D/test.shard`'s
@@ -40,6 +50,44 @@ def auc(score, positive):
     return (r[positive].sum() - n1 * (n1 + 1) / 2) / (n1 * n0)
 
 
+def collision_trajectories(z):
+    """Per demonstration, its cells and the collision trajectories `medirl evaluate`
+    scores (metrics::collision_trajectories with COLLISION_SHIFTS)."""
+    t, hidden = z["traversable"], z["hidden_cost"]
+    cells, offsets = z["cells"].astype(np.int64), z["cell_offsets"]
+    height, width = t.shape[1:]
+    out = []
+    for i in range(len(offsets) - 1):
+        path = cells[offsets[i] : offsets[i + 1]]
+        blocked = (t[i] == 0) & np.isfinite(hidden[i])
+        candidates = []
+        for d in (-8, -6, -4, -2, 2, 4, 6, 8):
+            for shift in ((d, 0), (0, d)):
+                moved = path + np.array(shift)
+                if moved.min() >= 0 and (moved < (height, width)).all():
+                    candidates.append(moved)
+        # Cell::line_to: rounding half away from zero, as Rust's f64::round.
+        (r0, c0), (r1, c1) = path[0], path[-1]
+        steps = max(abs(r1 - r0), abs(c1 - c0))
+        k = np.arange(steps + 1)
+        half_up = lambda x: np.sign(x) * np.floor(np.abs(x) + 0.5)
+        frac = k / max(steps, 1)
+        line = np.stack([r0 + half_up((r1 - r0) * frac), c0 + half_up((c1 - c0) * frac)], 1)
+        candidates.append(line.astype(np.int64))
+        hits = [q for q in candidates if blocked[q[:, 0], q[:, 1]].any()]
+        out.append((path, hits))
+    return out
+
+
+def fnr_at_fpr0(cost, trajectories):
+    """Share of collision trajectories whose mean cost per cell is at most the highest
+    demonstration's, and the number of collision trajectories."""
+    mean = lambda i, q: cost[i][q[:, 0], q[:, 1]].mean()
+    threshold = max(mean(i, path) for i, (path, _) in enumerate(trajectories))
+    scores = [mean(i, q) for i, (_, hits) in enumerate(trajectories) for q in hits]
+    return np.mean(np.array(scores) <= threshold), len(scores)
+
+
 def train_classifier(net, x, y, mask, epochs, lr, seed):
     torch.manual_seed(seed)
     opt = torch.optim.Adam(net.parameters(), lr)
@@ -63,6 +111,7 @@ def main():
     ap.add_argument("--cost")
     ap.add_argument("--epochs", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--collisions", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(2)
     ftr, ytr, mtr = scored(np.load(args.train))
@@ -99,6 +148,38 @@ def main():
         with torch.no_grad():
             s = net(xte)[:, 0].numpy()
         print(f"supervised {name}: test AUC {auc(s[mte], positive):.3f}")
+    if args.collisions:
+        trajectories = collision_trajectories(zte)
+        hidden = zte["hidden_cost"]
+        worst = np.nanmax(np.where(np.isfinite(hidden), hidden, np.nan))
+        maps = [
+            ("the drivers' hidden cost", np.where(np.isfinite(hidden), hidden, worst)),
+            ("the CNN's 1 + 99·p", 1 + 99 / (1 + np.exp(-s))),
+        ]
+        if args.cost:
+            c = np.load(args.cost)
+            maps.append(("the --cost map", c[:, 0] if c.ndim == 4 else c))
+        for name, cost in maps:
+            fnr, n = fnr_at_fpr0(cost, trajectories)
+            print(f"FNR at FPR 0 over {n} collision trajectories, {name}: {fnr:.3f}")
+        # Where the CNN's map hesitates: the obstacle cells the collision trajectories
+        # enter, and the cells of the demonstration that sets the threshold.
+        p = 1 / (1 + np.exp(-s))
+        blocked = (zte["traversable"] == 0) & np.isfinite(hidden)
+        entered = [
+            p[i][q[:, 0], q[:, 1]][blocked[i][q[:, 0], q[:, 1]]]
+            for i, (_, hits) in enumerate(trajectories)
+            for q in hits
+        ]
+        demo = [p[i][c[:, 0], c[:, 1]] for i, (c, _) in enumerate(trajectories)]
+        top = int(np.argmax([d.mean() for d in demo]))
+        if entered:
+            print(
+                "the CNN's p on the non-traversable cells the collision trajectories enter: "
+                f"median {np.median(np.concatenate(entered)):.2f}; on the highest-scoring "
+                f"demonstration ({top}): mean {demo[top].mean():.3f}, "
+                f"highest {demo[top].max():.2f}"
+            )
     if args.cost:
         cost = np.load(args.cost)
         cost = cost[:, 0] if cost.ndim == 4 else cost
