@@ -16,13 +16,18 @@ start (a map that charges the ground near the start more than the ground further
 learned where the demonstration starts, not what the ground is), the mean cost on seen
 traversable cells by their distance from the nearest non-traversable cell, and the median
 and highest of the demonstrations' mean cost per cell (the highest is the trajectory
-classification's threshold at FPR 0), what lies on and beside the five highest, and how
+classification's threshold at FPR 0), what lies on and beside the five highest (and the
+range of the mean-height channel along them), and how
 far above its demonstration each shifted collision trajectory (the evaluation's shifts,
 without its straight line) scores. Needs numpy and, with COST.npy, scipy.
 """
+import os
 import sys
 
 import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from collisions import collision_trajectories, mean_cost  # noqa: E402
 
 
 def main():
@@ -114,32 +119,26 @@ def main():
             path = cells[offsets[i] : offsets[i + 1]]
             on = (path[:, 0], path[:, 1])
             dark_on = visibility[i][on] <= 0
+            height_on = z["features"][i, 0][on]
             unseen_cost = ""
             if dark_on.any():
                 unseen_cost = f" (cost {cost[i][on][dark_on].mean():.2f})"
             print(
                 f"  demonstration {i}: {scores[i]:.2f} over {len(path)} cells, "
                 f"{(to_obstacle[i][on] <= 3).sum()} within 3 cells of a non-traversable one, "
-                f"{dark_on.sum()} unseen{unseen_cost}; its map's seen traversable cells "
-                f"{cost[i][ground[i]].mean():.2f}"
+                f"{dark_on.sum()} unseen{unseen_cost}, mean height along it "
+                f"{height_on.min():.2f} to {height_on.max():.2f} m; its map's seen "
+                f"traversable cells {cost[i][ground[i]].mean():.2f}"
             )
-        # The evaluation's shifted collision trajectories (metrics::COLLISION_SHIFTS, without
-        # its straight line to the goal): how far above its demonstration each one scores.
+        # The evaluation's shifted collision trajectories (without its straight line to
+        # the goal): how far above its demonstration each one scores.
         blocked = known & (traversable == 0)
         entered, length, excess = [], [], []
-        height, width = traversable.shape[1:]
-        for i in range(len(cost)):
-            path = cells[offsets[i] : offsets[i + 1]]
-            for d in (-8, -6, -4, -2, 2, 4, 6, 8):
-                for shift in ((d, 0), (0, d)):
-                    moved = path + np.array(shift)
-                    if moved.min() < 0 or (moved >= (height, width)).any():
-                        continue
-                    on = (moved[:, 0], moved[:, 1])
-                    if blocked[i][on].any():
-                        entered.append(blocked[i][on].sum())
-                        length.append(len(moved))
-                        excess.append(cost[i][on].mean() - scores[i])
+        for i, (_, hits) in enumerate(collision_trajectories(z, straight_line=False)):
+            for q in hits:
+                entered.append(blocked[i][q[:, 0], q[:, 1]].sum())
+                length.append(len(q))
+                excess.append(mean_cost(cost, i, q) - scores[i])
         if entered:
             print(
                 f"shifted collision trajectories: {len(entered)}, entering a median of "

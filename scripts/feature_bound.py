@@ -27,11 +27,16 @@ per-cell logistic regression (a 1 × 1 convolution) and a small CNN (three 5 × 
 entropy over the scored cells. Needs torch, numpy and scipy. Used by docs/evaluation.md.
 """
 import argparse
+import os
+import sys
 
 import numpy as np
 import torch
 from scipy.ndimage import distance_transform_edt
 from scipy.stats import rankdata
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from collisions import collision_trajectories, fnr_at_fpr0  # noqa: E402
 
 
 def scored(z):
@@ -48,44 +53,6 @@ def auc(score, positive):
     n1 = positive.sum()
     n0 = len(positive) - n1
     return (r[positive].sum() - n1 * (n1 + 1) / 2) / (n1 * n0)
-
-
-def collision_trajectories(z):
-    """Per demonstration, its cells and the collision trajectories `medirl evaluate`
-    scores (metrics::collision_trajectories with COLLISION_SHIFTS)."""
-    t, hidden = z["traversable"], z["hidden_cost"]
-    cells, offsets = z["cells"].astype(np.int64), z["cell_offsets"]
-    height, width = t.shape[1:]
-    out = []
-    for i in range(len(offsets) - 1):
-        path = cells[offsets[i] : offsets[i + 1]]
-        blocked = (t[i] == 0) & np.isfinite(hidden[i])
-        candidates = []
-        for d in (-8, -6, -4, -2, 2, 4, 6, 8):
-            for shift in ((d, 0), (0, d)):
-                moved = path + np.array(shift)
-                if moved.min() >= 0 and (moved < (height, width)).all():
-                    candidates.append(moved)
-        # Cell::line_to: rounding half away from zero, as Rust's f64::round.
-        (r0, c0), (r1, c1) = path[0], path[-1]
-        steps = max(abs(r1 - r0), abs(c1 - c0))
-        k = np.arange(steps + 1)
-        half_up = lambda x: np.sign(x) * np.floor(np.abs(x) + 0.5)
-        frac = k / max(steps, 1)
-        line = np.stack([r0 + half_up((r1 - r0) * frac), c0 + half_up((c1 - c0) * frac)], 1)
-        candidates.append(line.astype(np.int64))
-        hits = [q for q in candidates if blocked[q[:, 0], q[:, 1]].any()]
-        out.append((path, hits))
-    return out
-
-
-def fnr_at_fpr0(cost, trajectories):
-    """Share of collision trajectories whose mean cost per cell is at most the highest
-    demonstration's, and the number of collision trajectories."""
-    mean = lambda i, q: cost[i][q[:, 0], q[:, 1]].mean()
-    threshold = max(mean(i, path) for i, (path, _) in enumerate(trajectories))
-    scores = [mean(i, q) for i, (_, hits) in enumerate(trajectories) for q in hits]
-    return np.mean(np.array(scores) <= threshold), len(scores)
 
 
 def train_classifier(net, x, y, mask, epochs, lr, seed):
