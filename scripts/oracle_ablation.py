@@ -3,7 +3,7 @@
 own hidden cost at its affine fit) against the same map with its non-traversable cells
 re-priced, each scored by held-out NLL and by the obstacle AUC `medirl evaluate` reports.
 
-usage: oracle_ablation.py TEST.npz --fit A,B [--refit]
+usage: oracle_ablation.py TEST.npz --fit A,B [--refit] [--caps P,...] [--far R,...]
 
 TEST.npz is `medirl dataset export D --npz`'s test.npz of a simulated dataset (it needs
 `hidden_cost` and `traversable`); A and B are the oracle's fit `A + B·(H − min H)` from
@@ -18,13 +18,26 @@ TEST.npz is `medirl dataset export D --npz`'s test.npz of a simulated dataset (i
   about one half);
 - obstacles at the cheapest cell: as the cheapest path cell (obstacle AUC near zero);
 - traversable cells at their mean: obstacles kept, every traversable cell priced alike
-  (what the ordering among traversable cells, path against grass, is worth).
+  (what the ordering among traversable cells, path against grass, is worth);
+- with `--caps P,...`, obstacles capped at P: every non-traversable cell priced at most P
+  in the fitted map's units (A + B·(H − min H); the drivers' obstacles are at about
+  A + 100·B), everything else the oracle's. The NLL tells how high the demonstrations
+  price obstacles at all: from the price on at which it stops changing, a dearer obstacle
+  explains them no better;
+- with `--far R,...`, obstacles beyond R cells: the non-traversable cells more than R
+  cells from every cell of the sample's demonstration priced like its median traversable
+  cell (what the demonstrations say about obstacles away from their path).
+
+Each line gives the variant's obstacle AUC, NLL and FNR at FPR 0 on the evaluation's
+collision trajectories (`collisions.py`; the ordering of mean path costs, and so the FNR,
+does not depend on A and B).
 
 If a variant that prices obstacles no higher than grass scores an NLL within a fraction
 of a nat of the oracle, the demonstrations hold almost no information about obstacles
 beyond "not on the path", and no IRL objective on them can be expected to rank obstacles
 above grass. With `--refit` each variant's scale B is searched again (golden section over
-ln B, A fixed) so that no variant is judged at a scale fitted to another. The MDP and the
+ln B, A fixed) so that no variant is judged at a scale fitted to another. (A capped variant's
+cap is set at the given B, so refitted it moves with its B.) The MDP and the
 NLL are region_nll.py's (docs/mdp.md, γ 0.99, K 150, float64 PyTorch). Needs torch,
 numpy and scipy. Used by docs/evaluation.md.
 """
@@ -35,10 +48,12 @@ import sys
 
 import numpy as np
 import torch
+from scipy.ndimage import distance_transform_edt
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from feature_bound import auc  # noqa: E402
 from region_nll import mean_nll  # noqa: E402
+from collisions import collision_trajectories, fnr_at_fpr0  # noqa: E402
 
 
 def relative(hidden):
@@ -50,7 +65,7 @@ def relative(hidden):
     return out
 
 
-def variants(rel, traversable, finite):
+def variants(rel, traversable, finite, paths, fit, caps=(), far=()):
     obstacle = (traversable == 0) & finite
     free = (traversable == 1) & finite
     out = {"oracle": rel}
@@ -69,6 +84,22 @@ def variants(rel, traversable, finite):
         if free[i].any():
             v[i][free[i]] = rel[i][free[i]].mean()
     out["traversable cells at their mean"] = v
+    a, b = fit
+    for price in caps:
+        capped = np.minimum(rel, (price - a) / b)
+        out[f"obstacles capped at {price:g}"] = np.where(obstacle, capped, rel)
+    if far:
+        distance = np.empty(rel.shape)
+        for i, path in enumerate(paths):
+            off_path = np.ones(rel.shape[1:], bool)
+            off_path[path[:, 0], path[:, 1]] = False
+            distance[i] = distance_transform_edt(off_path)
+    for radius in far:
+        v = rel.copy()
+        for i in range(len(v)):
+            if free[i].any():
+                v[i][obstacle[i] & (distance[i] > radius)] = np.median(rel[i][free[i]])
+        out[f"obstacles beyond {radius:g} cells at the median traversable cell"] = v
     return out
 
 
@@ -95,6 +126,8 @@ def main():
     ap.add_argument("test")
     ap.add_argument("--fit", required=True, help="A,B of the oracle's fit A + B·(H − min H)")
     ap.add_argument("--refit", action="store_true")
+    ap.add_argument("--caps", default="", help="prices P,... for 'obstacles capped at P'")
+    ap.add_argument("--far", default="", help="radii R,... (cells) for 'obstacles beyond R cells'")
     args = ap.parse_args()
     torch.set_num_threads(2)
     try:
@@ -102,6 +135,13 @@ def main():
         hidden, traversable = z["hidden_cost"].astype(np.float64), z["traversable"]
         goals, cells, offsets, features = z["goals"], z["cells"], z["cell_offsets"], z["features"]
         a, b = (float(x) for x in args.fit.split(","))
+        caps = [float(x) for x in args.caps.split(",") if x]
+        far = [float(x) for x in args.far.split(",") if x]
+        if b <= 0 or any(p <= a for p in caps) or any(r < 0 for r in far):
+            raise ValueError(
+                f"need B > 0, every cap above A ({a}) and radii >= 0: "
+                f"--fit {args.fit} --caps {args.caps} --far {args.far}"
+            )
     except (OSError, KeyError, ValueError) as e:
         sys.exit(f"oracle_ablation.py: {e}")
     n = len(goals)
@@ -110,11 +150,14 @@ def main():
     rel = relative(hidden)
     scored = (features[:, 2] > 0) & finite & (traversable != 255)
     positive = traversable[scored] == 0
+    trajectories = collision_trajectories(z)
     print(f"{n} demonstrations; oracle fit {a} + {b}·(H − min H)")
-    for name, v in variants(rel, traversable, finite).items():
+    for name, v in variants(rel, traversable, finite, paths, (a, b), caps, far).items():
         area = auc(v[scored], positive)
         nll = mean_nll(a + b * v, goals, paths)
-        line = f"{name}: obstacle AUC {area:.3f}, NLL {nll:.3f} at B {b}"
+        fnr, count = fnr_at_fpr0(a + b * v, trajectories)
+        line = f"{name}: obstacle AUC {area:.3f}, NLL {nll:.4f} at B {b}"
+        line += f", FNR at FPR 0 {fnr:.3f} of {count}"
         if args.refit:
             lb, best = golden(lambda x: mean_nll(a + math.exp(x) * v, goals, paths), math.log(b) - 2.0, math.log(b) + 2.0, 12)
             line += f", {best:.3f} at B {math.exp(lb):.3f} refitted"

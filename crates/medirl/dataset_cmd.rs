@@ -433,6 +433,30 @@ fn print_learnability(test: &Path, l: &Option<Learnability>) {
             pct(Some(a.share_of_oracle_margin))
         );
     }
+    if let Some(p) = &l.obstacle_price {
+        let fnr = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{v:.3}"));
+        let ladder: Vec<String> = p
+            .caps
+            .iter()
+            .map(|c| format!("{:.1}: {:.4} / {}", c.price, c.nll, fnr(c.fnr)))
+            .collect();
+        println!(
+            "  oracle with obstacles capped at a price, NLL / FNR at FPR 0: {}; uncapped (obstacles at {:.1} on average): {:.4} / {}",
+            ladder.join(", "),
+            p.oracle_price,
+            p.oracle_nll,
+            fnr(p.oracle_fnr)
+        );
+        match p.determined_price {
+            Some(price) => println!(
+                "  obstacle price the demonstrations determine: {price:.1} (a dearer obstacle explains them no better); the oracle capped there misses {} of the collision trajectories at FPR 0",
+                fnr(p.fnr_at_determined_price)
+            ),
+            None => println!(
+                "  obstacle price the demonstrations determine: the drivers' own (no cap explains them as well)"
+            ),
+        }
+    }
     println!("  demonstration cells seen: {}", pct(l.demo_cells_seen));
     println!(
         "  not traversable among {} seen in-world cells: {}",

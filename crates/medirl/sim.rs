@@ -171,6 +171,22 @@ fn check_drivers(args: CheckArgs) -> Result<()> {
             p.moves_onto_costly_cells
         );
     }
+    for (name, p) in [("planned", &report.planned), ("driven", &report.driven)] {
+        let Some(price) = &p.obstacle_price else {
+            continue;
+        };
+        let fnr = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{v:.3}"));
+        let determined = price
+            .determined_price
+            .map_or("the drivers' own".to_string(), |v| format!("{v:.1}"));
+        println!(
+            "{name:>8}: obstacle price the paths determine {determined} (the drivers' {:.1}); \
+             the oracle capped there misses {} of the collision trajectories at FPR 0 ({} uncapped)",
+            price.oracle_price,
+            fnr(price.fnr_at_determined_price),
+            fnr(price.oracle_fnr)
+        );
+    }
     println!("plan deviation {:.3} m", report.plan_deviation_m);
     Ok(())
 }

@@ -6,16 +6,19 @@
 //! A dataset whose oracle margin is small carries nothing a cost map could learn; one
 //! whose obstacle margin (what the oracle loses when its obstacles are priced like a
 //! typical traversable cell) is not clearly positive says nothing about obstacles beyond
-//! "not on the path", so no IRL objective on it can rank obstacles above grass.
+//! "not on the path", so no IRL objective on it can rank obstacles above grass. The
+//! obstacle price ([`medirl_core::evaluation::obstacle_price`]) says how dear they say an
+//! obstacle is, and how many collision trajectories a map priced so misses at FPR 0.
 
 use crate::ground_truth::SampleTruth;
 use crate::training::{is_known, known_cells, TrainingSet};
+use medirl_core::evaluation::obstacle_price::{obstacle_price, ObstaclePrice};
 use medirl_core::evaluation::reference::{
     best_constant_cost, obstacle_ablated_nll, oracle, ConstantReference, HeldOut, OracleReference,
     ReferenceError, SearchOptions,
 };
 use medirl_core::metrics::{area_under_curve, collision_trajectories, COLLISION_SHIFTS};
-use medirl_core::Backend;
+use medirl_core::{Backend, Cell};
 use serde::Serialize;
 
 /// One input channel's AUC for non-traversable (positive) vs traversable seen cells:
@@ -58,6 +61,9 @@ pub struct Learnability {
     pub oracle_margin: Option<f64>,
     /// The oracle with obstacles priced as its median traversable cell.
     pub obstacle_ablation: Option<ObstacleAblation>,
+    /// The oracle with its obstacles capped at a ladder of prices: the price from which a
+    /// dearer obstacle explains the demonstrations no better, and the FNR at FPR 0 there.
+    pub obstacle_price: Option<ObstaclePrice>,
     /// Share of demonstration cells with a lidar return (visibility > 0).
     pub demo_cells_seen: Option<f64>,
     /// Share of seen in-world cells that are not traversable.
@@ -130,6 +136,7 @@ pub fn measure<B: Backend>(
             "oracle",
             "oracle_margin",
             "obstacle_ablation",
+            "obstacle_price",
             "not_traversable_share_seen",
             "channel_auc",
             "collision_trajectories",
@@ -143,6 +150,7 @@ pub fn measure<B: Backend>(
             oracle: None,
             oracle_margin: None,
             obstacle_ablation: None,
+            obstacle_price: None,
             demo_cells_seen,
             not_traversable_share_seen: None,
             seen_in_world_cells: 0,
@@ -172,17 +180,43 @@ pub fn measure<B: Backend>(
         share_of_oracle_margin: (ablated_nll - oracle.nll) / (best_constant.nll - oracle.nll),
     });
 
+    // Collision trajectories as the evaluation makes them, then the obstacle price.
+    let known: Vec<Vec<usize>> = truths.iter().map(|t| known_cells(t).collect()).collect();
+    let collisions: Vec<Vec<Vec<Cell>>> = data
+        .samples
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let mut blocked = vec![false; plane];
+            for &c in &known[i] {
+                blocked[c] = truths[i].traversable[c] == 0;
+            }
+            collision_trajectories(shape, s.demonstration.cells(), &blocked, &COLLISION_SHIFTS)
+        })
+        .collect();
+    progress("obstacle price");
+    let demonstrations: Vec<&[Cell]> = data
+        .samples
+        .iter()
+        .map(|s| s.demonstration.cells())
+        .collect();
+    let obstacle_price = obstacle_price(
+        backend,
+        &held_out,
+        &hidden,
+        &oracle,
+        |i, c| labelled(i, c, 0),
+        &demonstrations,
+        &collisions,
+    )?;
+
     // Seen in-world cells: traversability shares and per-channel separation.
     progress("ground-truth figures");
-    let known: Vec<Vec<usize>> = truths.iter().map(|t| known_cells(t).collect()).collect();
     let mut labels = Vec::new();
     let mut values: Vec<Vec<f32>> = vec![Vec::new(); data.channels];
-    let mut collisions = 0;
     for (i, s) in data.samples.iter().enumerate() {
         let t = truths[i];
-        let mut blocked = vec![false; plane];
         for &c in &known[i] {
-            blocked[c] = t.traversable[c] == 0;
             if seen(s.map, c) {
                 labels.push(t.traversable[c] == 0);
                 for (ch, v) in values.iter_mut().enumerate() {
@@ -190,9 +224,6 @@ pub fn measure<B: Backend>(
                 }
             }
         }
-        collisions +=
-            collision_trajectories(shape, s.demonstration.cells(), &blocked, &COLLISION_SHIFTS)
-                .len();
     }
     let positives = labels.iter().filter(|&&b| b).count();
     let channel_auc = set
@@ -222,12 +253,13 @@ pub fn measure<B: Backend>(
         oracle_margin: Some((best_constant.nll - oracle.nll) / best_constant.nll),
         oracle: Some(oracle),
         obstacle_ablation,
+        obstacle_price,
         demo_cells_seen,
         not_traversable_share_seen: (!labels.is_empty())
             .then(|| positives as f64 / labels.len() as f64),
         seen_in_world_cells: labels.len(),
         channel_auc,
-        collision_trajectories: Some(collisions),
+        collision_trajectories: Some(collisions.iter().map(Vec::len).sum()),
         needs_ground_truth,
     })
 }
@@ -367,13 +399,33 @@ mod tests {
     }
 
     #[test]
+    fn the_obstacle_price_of_a_detour_lies_below_the_drivers_price() {
+        let l = measure(&CpuBackend::new(), &blocked_path_set(), 0.99, 40, |_| {}).unwrap();
+        let p = l.obstacle_price.unwrap();
+        let fit = l.oracle.unwrap();
+        // The blockage costs 100 in the hidden cost, 99 above the path's cheapest cell.
+        assert!((p.oracle_price - (fit.a + 99.0 * fit.s)).abs() < 1e-3 * p.oracle_price);
+        assert!(!p.caps.is_empty() && p.caps.iter().all(|c| c.price < p.oracle_price));
+        assert!((p.oracle_nll - fit.nll).abs() < 1e-9, "{p:?} {fit:?}");
+        // The straight line from start to goal is the one collision trajectory; the
+        // oracle calls it one.
+        assert_eq!(l.collision_trajectories, Some(1));
+        assert_eq!(p.oracle_fnr, Some(0.0));
+        let price = p.determined_price.unwrap();
+        assert!(price < p.oracle_price, "{p:?}");
+        let at = p.caps.iter().find(|c| c.price == price).unwrap();
+        assert_eq!(p.fnr_at_determined_price, at.fnr);
+    }
+
+    #[test]
     fn without_ground_truth_only_the_constant_and_the_coverage_are_reported() {
         let l = measure(&CpuBackend::new(), &corridor_set(false), 0.99, 40, |_| {}).unwrap();
         assert!(l.best_constant.nll.is_finite() && l.best_constant.cost > 0.0);
         assert!(l.oracle.is_none() && l.oracle_margin.is_none());
         assert_eq!(l.demo_cells_seen, Some(1.0));
         assert!(l.needs_ground_truth.contains(&"oracle_margin"));
-        assert!(l.obstacle_ablation.is_none());
+        assert!(l.obstacle_ablation.is_none() && l.obstacle_price.is_none());
+        assert!(l.needs_ground_truth.contains(&"obstacle_price"));
         assert!(l.needs_ground_truth.contains(&"collision_trajectories"));
     }
 }

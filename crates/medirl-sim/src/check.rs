@@ -8,10 +8,12 @@ use crate::config::SimConfig;
 use crate::drivers;
 use crate::driving::{self, Driven, LogWorld};
 use crate::world::features::Features;
+use medirl_core::evaluation::obstacle_price::{obstacle_price, ObstaclePrice};
 use medirl_core::evaluation::reference::{
     best_constant_cost, obstacle_ablated_nll, oracle, ConstantReference, HeldOut, OracleReference,
     ReferenceError, SearchOptions,
 };
+use medirl_core::metrics::{collision_trajectories, COLLISION_SHIFTS};
 use medirl_core::{Cell, Demonstration, FastCpuBackend, GridShape};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -40,6 +42,10 @@ pub struct PathsScore {
     /// say about obstacles beyond "not on the path" (`dataset inspect`'s
     /// `obstacle_ablation.margin`).
     pub obstacle_margin: f64,
+    /// The oracle with its obstacles capped at a ladder of prices, scored by NLL and by the
+    /// FNR at FPR 0 on the paths' collision trajectories (`dataset inspect`'s
+    /// `obstacle_price`): how dear these paths say an obstacle is.
+    pub obstacle_price: Option<ObstaclePrice>,
     pub cells: usize,
     /// Cells of these paths the cart cannot occupy.
     pub not_traversable_cells: usize,
@@ -114,6 +120,7 @@ pub fn check_drivers(
     let score = |demos: Vec<Demonstration>| -> Result<PathsScore, ReferenceError> {
         let (cells, not_traversable_cells, moves_onto_costly_cells) =
             path_counts(&demos, &hidden, blocked);
+        let held_out_cells: Vec<Vec<Cell>> = demos.iter().map(|d| d.cells().to_vec()).collect();
         let held_out = HeldOut::new(shape, demos, options.discount, options.iterations, 8)?;
         let best_constant = best_constant_cost(&backend, &held_out, &options.search)?;
         let oracle = oracle(
@@ -131,8 +138,28 @@ pub fn check_drivers(
             |i, c| hidden[i][c] >= blocked,
             |i, c| hidden[i][c] < blocked,
         )?;
+        let is_blocked = |i: usize, c: usize| hidden[i][c] >= blocked;
+        let paths: Vec<&[Cell]> = held_out_cells.iter().map(Vec::as_slice).collect();
+        let collisions: Vec<Vec<Vec<Cell>>> = paths
+            .iter()
+            .enumerate()
+            .map(|(i, path)| {
+                let mask: Vec<bool> = (0..shape.cells()).map(|c| is_blocked(i, c)).collect();
+                collision_trajectories(shape, path, &mask, &COLLISION_SHIFTS)
+            })
+            .collect();
+        let obstacle_price = obstacle_price(
+            &backend,
+            &held_out,
+            &hidden,
+            &oracle,
+            is_blocked,
+            &paths,
+            &collisions,
+        )?;
         Ok(PathsScore {
             obstacle_margin: ablated_nll - oracle.nll,
+            obstacle_price,
             oracle_margin: (best_constant.nll - oracle.nll) / best_constant.nll,
             best_constant,
             oracle,

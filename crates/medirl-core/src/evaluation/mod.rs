@@ -1,9 +1,10 @@
 //! The evaluation of cost maps against held-out demonstrations: the paper's figures and
 //! the ground-truth ones as one typed report ([`report`]), the reference cost maps a
 //! learned one must beat, fitted by a proper search ([`reference`], on the minimisers of
-//! [`search`]), and the reproduction of the paper's Tables I–IV from such reports
-//! ([`reproduction`]).
+//! [`search`]), how dear the demonstrations say an obstacle is ([`obstacle_price`]), and
+//! the reproduction of the paper's Tables I–IV from such reports ([`reproduction`]).
 
+pub mod obstacle_price;
 pub mod reference;
 pub mod report;
 pub mod reproduction;

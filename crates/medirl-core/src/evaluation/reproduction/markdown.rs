@@ -416,6 +416,21 @@ fn learnability_section(out: &mut String, r: &Reproduction) {
         l.collision_trajectories
             .map_or(NONE.to_string(), |n| n.to_string()),
     );
+    if let Some(p) = &l.obstacle_price {
+        line(
+            "oracle, FNR at FPR 0 (obstacles at the drivers' price, on average)",
+            format!("{} ({:.1})", num(p.oracle_fnr, 3), p.oracle_price),
+        );
+        line(
+            "obstacle price the demonstrations determine (a dearer one explains them no better)",
+            p.determined_price
+                .map_or("the drivers' own".to_string(), |v| format!("{v:.1}")),
+        );
+        line(
+            "oracle capped at that price, FNR at FPR 0",
+            num(p.fnr_at_determined_price, 3),
+        );
+    }
 }
 
 fn training_section(out: &mut String, r: &Reproduction) {

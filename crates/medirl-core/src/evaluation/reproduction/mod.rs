@@ -10,6 +10,7 @@ mod tests;
 
 pub use markdown::duration;
 
+use super::obstacle_price::ObstaclePrice;
 use super::reference::{ConstantReference, OracleReference};
 use super::report::{CostMapScores, EvaluationReport, HandcraftedScores};
 use serde::{Deserialize, Serialize};
@@ -162,6 +163,9 @@ pub struct DataFigures {
     pub seen_in_world_cells: usize,
     pub channel_auc: Vec<ChannelFigure>,
     pub collision_trajectories: Option<usize>,
+    /// How dear the demonstrations say an obstacle is (absent from older inspections).
+    #[serde(default)]
+    pub obstacle_price: Option<ObstaclePrice>,
 }
 
 /// One input channel's AUC for non-traversable against traversable seen cells.

@@ -4,6 +4,7 @@
 use super::markdown::duration;
 use super::*;
 use crate::baseline::Handcrafted;
+use crate::evaluation::obstacle_price::ObstaclePrice;
 use crate::evaluation::report::{
     ConstantScores, CostMapScores, EvaluationReport, GroundTruthFigures, HandcraftedScores,
     OracleScores,
@@ -130,6 +131,14 @@ fn reproduction() -> Reproduction {
                 auc: Some(0.625),
             }],
             collision_trajectories: Some(20),
+            obstacle_price: Some(ObstaclePrice {
+                oracle_price: 40.0,
+                oracle_nll: 63.5,
+                oracle_fnr: Some(0.125),
+                caps: Vec::new(),
+                determined_price: Some(12.5),
+                fnr_at_determined_price: Some(0.375),
+            }),
         }),
         stages: vec![
             StageRecord {
@@ -263,6 +272,13 @@ fn the_tables_set_the_papers_figures_above_this_runs() {
     let data = section(&md, "## The data");
     assert!(data.contains(&"| oracle margin | — |"));
     assert!(data.contains(&"| AUC not traversable vs traversable, `height_variance` | 0.625 |"));
+    assert!(data.contains(
+        &"| oracle, FNR at FPR 0 (obstacles at the drivers' price, on average) | 0.125 (40.0) |"
+    ));
+    assert!(data.contains(
+        &"| obstacle price the demonstrations determine (a dearer one explains them no better) | 12.5 |"
+    ));
+    assert!(data.contains(&"| oracle capped at that price, FNR at FPR 0 | 0.375 |"));
     let pictures = section(&md, "## Pictures");
     assert!(pictures.contains(&"![training samples](inspect/inspect.png)"));
     assert!(pictures.contains(&"| ![MS FCN](eval/calibrated/ms-fcn/learned_000.png) |"));
