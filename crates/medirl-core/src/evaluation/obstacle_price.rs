@@ -175,41 +175,43 @@ mod tests {
         (shape, route, hidden, blocked)
     }
 
-    fn fit() -> OracleReference {
-        OracleReference {
+    /// The ladder for the one demonstration `route`, the oracle's fit `1 + 1·(H − min H)`.
+    fn price_of(
+        shape: GridShape,
+        route: &[Cell],
+        hidden: Vec<f32>,
+        blocked: &[bool],
+        collisions: &[Vec<Vec<Cell>>],
+    ) -> Result<Option<ObstaclePrice>, ReferenceError> {
+        let demonstration = Demonstration::from_cells(shape, route.to_vec()).unwrap();
+        let held_out = HeldOut::new(shape, vec![demonstration], 0.99, 60, 8).unwrap();
+        let fit = OracleReference {
             nll: 0.0,
             a: 1.0,
             s: 1.0,
             evaluations: 0,
             converged: true,
-        }
+        };
+        obstacle_price(
+            &CpuBackend::new(),
+            &held_out,
+            &[hidden],
+            &fit,
+            |_, c| blocked[c],
+            &[route],
+            collisions,
+        )
     }
 
     #[test]
     fn the_price_is_where_a_dearer_obstacle_stops_explaining_the_detour() {
         let (shape, route, hidden, blocked) = detour();
-        let held_out = HeldOut::new(
-            shape,
-            vec![Demonstration::from_cells(shape, route.clone()).unwrap()],
-            0.99,
-            60,
-            8,
-        )
-        .unwrap();
         let collisions = collision_trajectories(shape, &route, &blocked, &COLLISION_SHIFTS);
         // Every shift leaves the grid or misses the blockage: only the straight line is left.
         assert_eq!(collisions, vec![Cell::new(3, 0).line_to(Cell::new(3, 10))]);
-        let p = obstacle_price(
-            &CpuBackend::new(),
-            &held_out,
-            &[hidden],
-            &fit(),
-            |_, c| blocked[c],
-            &[&route],
-            &[collisions],
-        )
-        .unwrap()
-        .unwrap();
+        let p = price_of(shape, &route, hidden, &blocked, &[collisions])
+            .unwrap()
+            .unwrap();
         assert_eq!(p.oracle_price, 100.0);
         let prices: Vec<f64> = p.caps.iter().map(|c| c.price).collect();
         assert_eq!(prices, [1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0, 6.0, 8.0, 12.0]);
@@ -239,24 +241,7 @@ mod tests {
     #[test]
     fn lists_that_do_not_fit_the_demonstrations_are_refused() {
         let (shape, route, hidden, blocked) = detour();
-        let held_out = HeldOut::new(
-            shape,
-            vec![Demonstration::from_cells(shape, route.clone()).unwrap()],
-            0.99,
-            60,
-            8,
-        )
-        .unwrap();
-        let e = obstacle_price(
-            &CpuBackend::new(),
-            &held_out,
-            &[hidden],
-            &fit(),
-            |_, c| blocked[c],
-            &[&route],
-            &[],
-        )
-        .unwrap_err();
+        let e = price_of(shape, &route, hidden, &blocked, &[]).unwrap_err();
         assert!(
             matches!(
                 e,
