@@ -30,7 +30,9 @@ TEST.npz is `medirl dataset export D --npz`'s test.npz of a simulated dataset (i
 
 Each line gives the variant's obstacle AUC, NLL and FNR at FPR 0 on the evaluation's
 collision trajectories (`collisions.py`; the ordering of mean path costs, and so the FNR,
-does not depend on A and B).
+does not depend on A and B), and how many demonstrations it explains more than 0.1 nats
+worse than the oracle does, with the largest such loss: which few demonstrations a
+figure rests on.
 
 If a variant that prices obstacles no higher than grass scores an NLL within a fraction
 of a nat of the oracle, the demonstrations hold almost no information about obstacles
@@ -52,7 +54,7 @@ from scipy.ndimage import distance_transform_edt
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from feature_bound import auc  # noqa: E402
-from region_nll import mean_nll  # noqa: E402
+from region_nll import mean_nll, nll_per_demonstration  # noqa: E402
 from collisions import collision_trajectories, fnr_at_fpr0  # noqa: E402
 
 
@@ -152,12 +154,19 @@ def main():
     positive = traversable[scored] == 0
     trajectories = collision_trajectories(z)
     print(f"{n} demonstrations; oracle fit {a} + {b}·(H − min H)")
+    oracle_nll = None
     for name, v in variants(rel, traversable, finite, paths, (a, b), caps, far).items():
         area = auc(v[scored], positive)
-        nll = mean_nll(a + b * v, goals, paths)
+        per = nll_per_demonstration(a + b * v, goals, paths)
+        nll = per.mean()
         fnr, count = fnr_at_fpr0(a + b * v, trajectories)
         line = f"{name}: obstacle AUC {area:.3f}, NLL {nll:.4f} at B {b}"
         line += f", FNR at FPR 0 {fnr:.3f} of {count}"
+        if oracle_nll is None:
+            oracle_nll = per
+        else:
+            loss = per - oracle_nll
+            line += f"; {(loss > 0.1).sum()} demonstrations lose > 0.1 nats, one at most {loss.max():.2f}"
         if args.refit:
             lb, best = golden(lambda x: mean_nll(a + math.exp(x) * v, goals, paths), math.log(b) - 2.0, math.log(b) + 2.0, 12)
             line += f", {best:.3f} at B {math.exp(lb):.3f} refitted"

@@ -30,15 +30,22 @@ def log_policy(reward, goal, k, gamma):
     return torch.log_softmax(soft_q(reward, goal, gamma, k)[0], dim=1)
 
 
-def mean_nll(cost, goals, paths, k=150, gamma=0.99, chunk=16):
-    total = 0.0
+def nll_per_demonstration(cost, goals, paths, k=150, gamma=0.99, chunk=16):
+    """Each demonstration's NLL under its map of `cost`."""
+    out = []
     for s in range(0, len(cost), chunk):
         with torch.no_grad():
             lp = log_policy(-torch.from_numpy(cost[s : s + chunk]), torch.from_numpy(goals[s : s + chunk]).long(), k, gamma)
         for j, path in enumerate(paths[s : s + chunk]):
+            nll = 0.0
             for (r0, c0), (r1, c1) in zip(path[:-1], path[1:]):
-                total -= lp[j, MOVES.index((int(r1 - r0), int(c1 - c0))), r0, c0].item()
-    return total / len(cost)
+                nll -= lp[j, MOVES.index((int(r1 - r0), int(c1 - c0))), r0, c0].item()
+            out.append(nll)
+    return np.array(out)
+
+
+def mean_nll(cost, goals, paths, k=150, gamma=0.99, chunk=16):
+    return nll_per_demonstration(cost, goals, paths, k, gamma, chunk).mean()
 
 
 def main():
