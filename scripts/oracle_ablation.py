@@ -7,7 +7,7 @@ usage: oracle_ablation.py TEST.npz --fit A,B [--refit] [--caps P,...] [--far R,.
 
 TEST.npz is `medirl dataset export D --npz`'s test.npz of a simulated dataset (it needs
 `hidden_cost` and `traversable`); A and B are the oracle's fit `A + B·(H − min H)` from
-`medirl evaluate`'s summary.json (`oracle.offset`, `oracle.scale`) or the report's table.
+`medirl evaluate`'s summary.json (`oracle.a`, `oracle.s`) or the report's table.
 `H − min H` is taken per sample as `medirl_core::evaluation::relative_hidden_cost` does
 (cells outside the world at the sample's highest). The variants:
 
@@ -154,7 +154,7 @@ def main():
     positive = traversable[scored] == 0
     trajectories = collision_trajectories(z)
     print(f"{n} demonstrations; oracle fit {a} + {b}·(H − min H)")
-    oracle_nll = None
+    oracle_per = None
     for name, v in variants(rel, traversable, finite, paths, (a, b), caps, far).items():
         area = auc(v[scored], positive)
         per = nll_per_demonstration(a + b * v, goals, paths)
@@ -162,11 +162,13 @@ def main():
         fnr, count = fnr_at_fpr0(a + b * v, trajectories)
         line = f"{name}: obstacle AUC {area:.3f}, NLL {nll:.4f} at B {b}"
         line += f", FNR at FPR 0 {fnr:.3f} of {count}"
-        if oracle_nll is None:
-            oracle_nll = per
+        if oracle_per is None:
+            oracle_per = per
         else:
-            loss = per - oracle_nll
-            line += f"; {(loss > 0.1).sum()} demonstrations lose > 0.1 nats, one at most {loss.max():.2f}"
+            loss = per - oracle_per
+            line += f"; {(loss > 0.1).sum()} demonstrations lose > 0.1 nats"
+            if loss.max() > 0:
+                line += f", one at most {loss.max():.2f}"
         if args.refit:
             lb, best = golden(lambda x: mean_nll(a + math.exp(x) * v, goals, paths), math.log(b) - 2.0, math.log(b) + 2.0, 12)
             line += f", {best:.3f} at B {math.exp(lb):.3f} refitted"

@@ -441,19 +441,27 @@ fn print_learnability(test: &Path, l: &Option<Learnability>) {
             .map(|c| format!("{:.1}: {:.4} / {}", c.price, c.nll, fnr(c.fnr)))
             .collect();
         println!(
-            "  oracle with obstacles capped at a price, NLL / FNR at FPR 0: {}; uncapped (obstacles at {:.1} on average): {:.4} / {}",
-            ladder.join(", "),
+            "  oracle with obstacles capped at a price, NLL / FNR at FPR 0: {}; \
+             uncapped (obstacles at {:.1} on average): {:.4} / {}",
+            if ladder.is_empty() {
+                "no cap below the dearest obstacle".to_string()
+            } else {
+                ladder.join(", ")
+            },
             p.oracle_price,
             p.oracle_nll,
             fnr(p.oracle_fnr)
         );
         match p.determined_price {
             Some(price) => println!(
-                "  obstacle price the demonstrations determine: {price:.1} (a dearer obstacle explains them no better); the oracle capped there misses {} of the collision trajectories at FPR 0",
+                "  obstacle price the demonstrations determine: {price:.1} (a dearer obstacle \
+                 explains them no better); the oracle capped there misses {} of the collision \
+                 trajectories at FPR 0",
                 fnr(p.fnr_at_determined_price)
             ),
             None => println!(
-                "  obstacle price the demonstrations determine: the drivers' own (no cap explains them as well)"
+                "  obstacle price the demonstrations determine: the drivers' own (no cap \
+                 below it explains them as well)"
             ),
         }
     }

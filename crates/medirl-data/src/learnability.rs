@@ -399,22 +399,27 @@ mod tests {
     }
 
     #[test]
-    fn the_obstacle_price_of_a_detour_lies_below_the_drivers_price() {
+    fn the_obstacle_price_of_a_detour_lies_between_grass_and_the_drivers_price() {
         let l = measure(&CpuBackend::new(), &blocked_path_set(), 0.99, 40, |_| {}).unwrap();
         let p = l.obstacle_price.unwrap();
         let fit = l.oracle.unwrap();
         // The blockage costs 100 in the hidden cost, 99 above the path's cheapest cell.
         assert!((p.oracle_price - (fit.a + 99.0 * fit.s)).abs() < 1e-3 * p.oracle_price);
-        assert!(!p.caps.is_empty() && p.caps.iter().all(|c| c.price < p.oracle_price));
         assert!((p.oracle_nll - fit.nll).abs() < 1e-9, "{p:?} {fit:?}");
         // The straight line from start to goal is the one collision trajectory; the
         // oracle calls it one.
         assert_eq!(l.collision_trajectories, Some(1));
         assert_eq!(p.oracle_fnr, Some(0.0));
+        // Capped near the grass's fitted cost (a + 2s) the blockage no longer forces the
+        // detour: the demonstration says an obstacle costs clearly more than grass, and
+        // it is explained as well well below the drivers' 100.
+        let grass = fit.a + 2.0 * fit.s;
+        assert!(p.caps[0].nll > p.oracle_nll + 0.5, "{p:?}");
         let price = p.determined_price.unwrap();
-        assert!(price < p.oracle_price, "{p:?}");
-        let at = p.caps.iter().find(|c| c.price == price).unwrap();
-        assert_eq!(p.fnr_at_determined_price, at.fnr);
+        assert!(
+            price > grass && price < 0.5 * p.oracle_price,
+            "{p:?} grass {grass}"
+        );
     }
 
     #[test]

@@ -305,5 +305,11 @@ mod tests {
         );
         assert!(check.driven.oracle_margin > 0.05, "{check:?}");
         assert!(check.plan_deviation_m < 0.5, "{check:?}");
+        // The obstacle price is scored on the same paths and fit as the oracle above.
+        for p in [&check.planned, &check.driven] {
+            let price = p.obstacle_price.as_ref().expect("the world has obstacles");
+            assert!((price.oracle_nll - p.oracle.nll).abs() < 1e-9, "{p:?}");
+            assert!(price.oracle_price > p.oracle.a, "{p:?}");
+        }
     }
 }

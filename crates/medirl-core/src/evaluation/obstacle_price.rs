@@ -6,9 +6,10 @@
 //! FPR 0 (mean cost a cell, threshold at the highest demonstration,
 //! [`crate::metrics::classify_at_zero_false_positives`]) depends on exactly that price: a
 //! few blocked cells among a shifted path's fifty must outweigh how much the
-//! demonstrations' own means spread. So each cap is also scored there, and the FNR at the
-//! price the demonstrations determine is the fewest misses a map that knows every cell,
-//! priced as the data say, makes.
+//! demonstrations' own means spread. So each cap is also scored there: the FNR at the
+//! price the demonstrations determine is what a map that knows every cell misses when it
+//! prices obstacles as high as the data ask and no higher (a dearer map, which the data
+//! do not ask for, may miss fewer).
 
 use super::reference::{relative_hidden_cost, HeldOut, OracleReference, ReferenceError};
 use crate::backend::Backend;
@@ -51,14 +52,16 @@ pub struct ObstaclePrice {
     /// better. None when only the uncapped oracle does.
     pub determined_price: Option<f64>,
     /// The FNR at FPR 0 of the oracle capped at `determined_price` (the oracle's own when
-    /// that is None).
+    /// that is None): what a map that knows every cell misses when it prices obstacles as
+    /// high as the demonstrations ask.
     pub fnr_at_determined_price: Option<f64>,
 }
 
 /// The ladder for `held_out`'s demonstrations, `demonstrations[i]` sample `i`'s cells,
 /// `hidden[i]` its hidden cost, `obstacle(i, c)` whether its cell `c` is a known
 /// non-traversable one and `collisions[i]` its collision trajectories. None when no cell is
-/// an obstacle or the fit's scale is not positive (then the price says nothing).
+/// an obstacle or the fit's scale is not positive (then the price says nothing); no caps
+/// when even the lowest lies above the dearest obstacle.
 pub fn obstacle_price<B: Backend>(
     backend: &B,
     held_out: &HeldOut,
@@ -98,7 +101,7 @@ pub fn obstacle_price<B: Backend>(
             }
         }
     }
-    if count == 0 || fit.s <= 0.0 {
+    if count == 0 || !(fit.s > 0.0) {
         return Ok(None);
     }
     // Sample `i`'s fitted map with its obstacles at most `price` (None: uncapped).
@@ -113,15 +116,15 @@ pub fn obstacle_price<B: Backend>(
             .collect()
     };
     let score = |price: Option<f64>| -> Result<(f64, Option<f64>), ReferenceError> {
-        let nll = held_out.mean_nll(backend, |i, out| out.extend(map(i, price)))?;
+        let maps: Vec<Vec<f32>> = (0..n).map(|i| map(i, price)).collect();
+        let nll = held_out.mean_nll(backend, |i, out| out.extend_from_slice(&maps[i]))?;
         let (mut normal, mut colliding) = (Vec::with_capacity(n), Vec::new());
-        for i in 0..n {
-            let cost = map(i, price);
-            normal.push(path_cost(&cost, held_out.shape(), demonstrations[i]));
+        for (i, cost) in maps.iter().enumerate() {
+            normal.push(path_cost(cost, held_out.shape(), demonstrations[i]));
             colliding.extend(
                 collisions[i]
                     .iter()
-                    .map(|t| path_cost(&cost, held_out.shape(), t)),
+                    .map(|t| path_cost(cost, held_out.shape(), t)),
             );
         }
         let fnr =
