@@ -105,6 +105,22 @@ fn log_to_dataset_to_npz() {
         assert!(json.get(key).is_some(), "{key}: {json}");
     }
     assert!(inspect.join("inspect.png").is_file());
+    assert_eq!(json["learnability_split"], "test", "{json}");
+    // The learnability of the training split: the demonstrations a map learns from.
+    let train: serde_json::Value = serde_json::from_str(&ok(&[
+        "dataset",
+        "inspect",
+        s(&data),
+        "--json",
+        "--learnability-split",
+        "train",
+    ]))
+    .unwrap();
+    assert_eq!(train["learnability_split"], "train", "{train}");
+    assert_eq!(
+        train["learnability"]["samples"], manifest["train_samples"],
+        "{train}"
+    );
     let again = medirl(&["dataset", "inspect", s(&data), "--out", s(&inspect)]);
     assert_eq!(
         again.status.code(),

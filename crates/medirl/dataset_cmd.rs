@@ -3,7 +3,7 @@
 use crate::data_args::{user_error, InputArgs, MapArgs};
 use crate::output::StagedDir;
 use anyhow::{Context, Result};
-use clap::{Args, Subcommand};
+use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use medirl_core::picture::Image;
 use medirl_core::FastCpuBackend;
@@ -73,7 +73,7 @@ pub struct InspectArgs {
     /// Samples in the grid.
     #[arg(long, default_value_t = 6)]
     samples: u64,
-    /// Print the statistics and the test split's learnability as one JSON object.
+    /// Print the statistics and the learnability as one JSON object.
     #[arg(long)]
     json: bool,
     /// γ of the MDP the learnability figures score the demonstrations under.
@@ -82,10 +82,14 @@ pub struct InspectArgs {
     /// K of that MDP: soft value iteration sweeps.
     #[arg(long, default_value_t = 150)]
     iterations: usize,
-    /// Score only the first N test samples for the learnability figures: a quicker,
+    /// Score only the first N samples for the learnability figures: a quicker,
     /// noisier look; default all.
     #[arg(long, value_name = "N")]
     learnability_samples: Option<usize>,
+    /// The split the learnability figures are measured on: the held-out demonstrations a
+    /// map is scored on, or the training ones it learns from.
+    #[arg(long, value_enum, default_value_t = LearnabilitySplit::Test)]
+    learnability_split: LearnabilitySplit,
     /// Write the --json object to DIR/inspect.json and the sample grid to DIR/inspect.png
     /// (the directory whole or not at all), printing the statistics as text.
     #[arg(long, value_name = "DIR", conflicts_with_all = ["png", "json"])]
@@ -93,6 +97,12 @@ pub struct InspectArgs {
     /// Replace a non-empty --out directory.
     #[arg(long, requires = "out")]
     force: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum LearnabilitySplit {
+    Test,
+    Train,
 }
 
 #[derive(Args, Debug)]
@@ -218,7 +228,11 @@ fn inspect(args: InspectArgs) -> Result<()> {
         Some(dir) => Some(StagedDir::new(dir, args.force)?),
         None => None,
     };
-    let learnability = learnability_of(&args, &paths[1])?;
+    let learnability_shard = match args.learnability_split {
+        LearnabilitySplit::Test => &paths[1],
+        LearnabilitySplit::Train => &paths[0],
+    };
+    let learnability = learnability_of(&args, learnability_shard)?;
     let json = || -> Result<serde_json::Value> {
         let stats: Vec<_> = paths
             .iter()
@@ -228,6 +242,10 @@ fn inspect(args: InspectArgs) -> Result<()> {
             "train": stats[0],
             "test": stats[1],
             "learnability": learnability,
+            "learnability_split": match args.learnability_split {
+                LearnabilitySplit::Test => "test",
+                LearnabilitySplit::Train => "train",
+            },
             "mechanisms": mechanism_totals(&args.dir).map_err(user_error)?,
         }))
     };
@@ -264,7 +282,7 @@ fn inspect(args: InspectArgs) -> Result<()> {
             );
         }
     }
-    print_learnability(&paths[1], &learnability);
+    print_learnability(learnability_shard, &learnability);
     match mechanism_totals(&args.dir).map_err(user_error)? {
         Some(m) => println!(
             "demonstration cells under each mechanism of the simulated world (whole drive): {}",
@@ -377,9 +395,9 @@ fn export(args: ExportArgs) -> Result<()> {
     Ok(())
 }
 
-/// The test split's learnability (`medirl_data::learnability`), on the fast CPU path.
-fn learnability_of(args: &InspectArgs, test: &Path) -> Result<Option<Learnability>> {
-    let mut set = read_training_set(test).map_err(user_error)?;
+/// A split's learnability (`medirl_data::learnability`), on the fast CPU path.
+fn learnability_of(args: &InspectArgs, shard: &Path) -> Result<Option<Learnability>> {
+    let mut set = read_training_set(shard).map_err(user_error)?;
     if let Some(n) = args.learnability_samples {
         set.keep_first(n);
     }
@@ -399,15 +417,15 @@ fn learnability_of(args: &InspectArgs, test: &Path) -> Result<Option<Learnabilit
     Ok(Some(report))
 }
 
-fn print_learnability(test: &Path, l: &Option<Learnability>) {
+fn print_learnability(shard: &Path, l: &Option<Learnability>) {
     let Some(l) = l else {
-        println!("{}: no samples, no learnability figures", test.display());
+        println!("{}: no samples, no learnability figures", shard.display());
         return;
     };
     let pct = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{:.1} %", 100.0 * v));
     println!(
         "learnability of {} ({} samples, γ {}, K {}):",
-        test.display(),
+        shard.display(),
         l.samples,
         l.discount,
         l.iterations
