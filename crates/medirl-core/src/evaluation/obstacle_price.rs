@@ -101,7 +101,7 @@ pub fn obstacle_price<B: Backend>(
             }
         }
     }
-    if count == 0 || !(fit.s > 0.0) {
+    if count == 0 || fit.s.is_nan() || fit.s <= 0.0 {
         return Ok(None);
     }
     // Sample `i`'s fitted map with its obstacles at most `price` (None: uncapped).
