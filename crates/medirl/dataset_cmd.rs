@@ -99,7 +99,8 @@ pub struct InspectArgs {
     force: bool,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
 enum LearnabilitySplit {
     Test,
     Train,
@@ -242,10 +243,7 @@ fn inspect(args: InspectArgs) -> Result<()> {
             "train": stats[0],
             "test": stats[1],
             "learnability": learnability,
-            "learnability_split": match args.learnability_split {
-                LearnabilitySplit::Test => "test",
-                LearnabilitySplit::Train => "train",
-            },
+            "learnability_split": args.learnability_split,
             "mechanisms": mechanism_totals(&args.dir).map_err(user_error)?,
         }))
     };
