@@ -48,9 +48,41 @@ def mean_cost(cost, i, cells):
     return cost[i][cells[:, 0], cells[:, 1]].mean()
 
 
+def scores(cost, trajectories):
+    """The demonstrations' and the collision trajectories' mean costs per cell."""
+    demos = np.array([mean_cost(cost, i, path) for i, (path, _) in enumerate(trajectories)])
+    hits = np.array(
+        [mean_cost(cost, i, q) for i, (_, qs) in enumerate(trajectories) for q in qs]
+    )
+    return demos, hits
+
+
+def classification(cost, trajectories):
+    """`metrics::TrajectoryFigures`, the paper's reading: the demonstrations are the
+    positives, a path at or above the threshold is refused. `fnr`: the share of
+    demonstrations at or above the cheapest collision trajectory (FPR 0; ties refused);
+    `fnr_at_fpr5`: at the threshold up to 5 % of the collision trajectories pass;
+    `trajectory_auc`: P(collision score > demonstration score), ties one half;
+    `collision_miss_rate`: the share of collision trajectories at or below the dearest
+    demonstration; `collisions`: how many there are."""
+    demos, hits = scores(cost, trajectories)
+    if len(demos) == 0 or len(hits) == 0:
+        return None
+    ordered = np.sort(hits)
+    allowed = min(int(np.floor(0.05 * len(ordered))), len(ordered) - 1)
+    greater = (hits[:, None] > demos[None, :]).sum()
+    ties = (hits[:, None] == demos[None, :]).sum()
+    return {
+        "fnr": float(np.mean(demos >= ordered[0])),
+        "fnr_at_fpr5": float(np.mean(demos >= ordered[allowed])),
+        "trajectory_auc": float((greater + 0.5 * ties) / (len(hits) * len(demos))),
+        "collision_miss_rate": float(np.mean(hits <= demos.max())),
+        "collisions": len(hits),
+    }
+
+
 def fnr_at_fpr0(cost, trajectories):
-    """Share of the collision trajectories scoring at most the highest demonstration (the
-    threshold at FPR 0), and how many there are."""
-    threshold = max(mean_cost(cost, i, path) for i, (path, _) in enumerate(trajectories))
-    scores = [mean_cost(cost, i, q) for i, (_, hits) in enumerate(trajectories) for q in hits]
-    return np.mean(np.array(scores) <= threshold), len(scores)
+    """The paper's FNR at FPR 0 (the share of demonstrations refused by the threshold no
+    collision trajectory passes), and how many collision trajectories there are."""
+    c = classification(cost, trajectories)
+    return c["fnr"], c["collisions"]

@@ -146,9 +146,14 @@ fn evaluate_scores_the_learned_and_the_handcrafted_map_as_the_library_does() {
     // grid, ±2 rows and every column shift stay clear, the straight line is the demo.
     assert_eq!(summary["collision_trajectories"], 3, "{summary}");
     let hand = &summary["handcrafted"];
-    // The demonstrations cost 1 a cell, the shifted paths 20: all three are caught.
-    assert_eq!(hand["classification"]["threshold"], 1.0, "{summary}");
+    // The demonstrations cost 1 a cell, the shifted paths 20: at the threshold no collision
+    // trajectory passes (the cheapest, 20) every demonstration passes.
+    assert_eq!(hand["classification"]["threshold"], 20.0, "{summary}");
     assert_eq!(hand["classification"]["false_negative_rate"], 0.0);
+    assert_eq!(hand["classification"]["false_positive_rate"], 0.0);
+    assert_eq!(hand["fnr"], 0.0, "{summary}");
+    assert_eq!(hand["trajectory_auc"], 1.0, "{summary}");
+    assert_eq!(hand["collision_miss_rate"], 0.0, "{summary}");
 
     // The library's NLLs for the same maps.
     let shape = GridShape::new(ROWS, COLS);
@@ -241,16 +246,23 @@ fn evaluate_scores_the_learned_and_the_handcrafted_map_as_the_library_does() {
     );
     // The oracle is scored like every map, on the same collision trajectories. This hidden
     // cost is 1 on every cell, so at any fit the oracle is a constant map: no rank
-    // correlation, every collision scored as the demonstrations are (missed at FPR 0).
+    // correlation, every path scored alike, so every demonstration is refused (ties are)
+    // and every collision trajectory passes at the dearest demonstration.
     let oracle = &summary["oracle"];
     assert!(oracle["rank_correlation"].is_null(), "{summary}");
     assert_eq!(oracle["fnr"], 1.0, "{summary}");
+    assert_eq!(oracle["trajectory_auc"], 0.5, "{summary}");
+    assert_eq!(oracle["collision_miss_rate"], 1.0, "{summary}");
+    // So does the best constant.
+    assert_eq!(summary["best_constant"]["fnr"], 1.0, "{summary}");
+    assert_eq!(summary["best_constant"]["trajectory_auc"], 0.5, "{summary}");
     assert_eq!(oracle["auc_not_traversable"], 0.5, "{summary}");
     assert_eq!(
         oracle["classification"]["collisions"],
         hand["classification"]["collisions"]
     );
-    assert_eq!(hand["fnr_at_fpr_5"], 0.0, "{summary}");
+    assert_eq!(hand["fnr_at_fpr5"], 0.0, "{summary}");
+    assert!(hand.get("fnr_at_fpr_5").is_none(), "{summary}");
     for who in ["learned", "handcrafted"] {
         let mhd = summary[who]["mhd_m"].as_f64().unwrap();
         assert!(mhd.is_finite() && mhd >= 0.0, "{who}: {summary}");

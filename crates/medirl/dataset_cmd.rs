@@ -471,8 +471,8 @@ fn print_learnability(shard: &Path, l: &Option<Learnability>) {
         match p.determined_price {
             Some(price) => println!(
                 "  obstacle price the demonstrations determine: {price:.1} (a dearer obstacle \
-                 explains them no better); the oracle capped there misses {} of the collision \
-                 trajectories at FPR 0",
+                 explains them no better); the oracle capped there refuses {} of the \
+                 demonstrations at FPR 0",
                 fnr(p.fnr_at_determined_price)
             ),
             None => println!(

@@ -181,7 +181,7 @@ fn check_drivers(args: CheckArgs) -> Result<()> {
             .map_or("the drivers' own".to_string(), |v| format!("{v:.1}"));
         println!(
             "{name:>8}: obstacle price the paths determine {determined} (the drivers' {:.1}); \
-             the oracle capped there misses {} of the collision trajectories at FPR 0 ({} uncapped)",
+             the oracle capped there refuses {} of the paths at FPR 0 ({} uncapped)",
             price.oracle_price,
             fnr(price.fnr_at_determined_price),
             fnr(price.oracle_fnr)

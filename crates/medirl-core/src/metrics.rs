@@ -77,67 +77,135 @@ pub fn rank_correlation(a: &[f32], b: &[f32]) -> Option<f64> {
 /// trajectory "collides" when this passes a threshold. The mean, not the highest cell, so
 /// that one expensive cell a demonstration grazes does not set the threshold for every
 /// trajectory; not the sum, so that long demonstrations do not set it either.
+///
+/// Summed in f64, so that paths on a constant map score exactly that constant (n copies of
+/// an f32 sum exactly in f64, and the quotient rounds back to it) and tie as they should.
 pub fn path_cost(cost: &[f32], shape: GridShape, path: &[Cell]) -> f32 {
-    let on_grid: Vec<f32> = path
+    let (sum, n) = path
         .iter()
         .filter(|c| shape.contains(**c))
-        .map(|&c| cost[shape.state(c)])
-        .collect();
-    if on_grid.is_empty() {
+        .fold((0f64, 0usize), |(s, n), &c| {
+            (s + f64::from(cost[shape.state(c)]), n + 1)
+        });
+    if n == 0 {
         return 0.0;
     }
-    on_grid.iter().sum::<f32>() / on_grid.len() as f32
+    (sum / n as f64) as f32
 }
 
-/// The paper's trajectory classification at an operating point: trajectories scoring
-/// above `threshold` are called collisions.
+/// The paper's trajectory classification at an operating point. The positives are the
+/// traversable paths (the demonstrations), the negatives the artificial collision
+/// trajectories; a trajectory whose score (e.g. [`path_cost`]) is at or above `threshold`
+/// is classified untraversable ("a FNR of 100 % represents that none of the paths are
+/// classified as traversable").
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Classification {
-    /// The lowest threshold that calls at most the allowed share of normal trajectories a
-    /// collision (at a false-positive rate of 0: the highest normal score).
+    /// Trajectories scoring below it are classified traversable. At FPR 0 it is the
+    /// cheapest collision trajectory's score, so that none passes.
     pub threshold: f32,
-    /// Share of the collision trajectories scoring at or below the threshold (missed).
+    /// Share of the demonstrations refused: scoring at or above the threshold (ties are
+    /// refused, so a constant map scores 1).
     pub false_negative_rate: f64,
-    /// Share of the normal trajectories scoring above it.
+    /// Share of the collision trajectories classified traversable: scoring below it.
     pub false_positive_rate: f64,
-    pub normal: usize,
+    pub demonstrations: usize,
     pub collisions: usize,
 }
 
-/// Classifies by score (e.g. [`path_cost`]) with the threshold set so that no normal
-/// trajectory is a collision. None without trajectories of both kinds.
+/// Classifies by score with the threshold at which no collision trajectory is classified
+/// traversable (the paper's operating point). None without trajectories of both kinds.
 pub fn classify_at_zero_false_positives(
-    normal: &[f32],
+    demonstrations: &[f32],
     collisions: &[f32],
 ) -> Option<Classification> {
-    classify_at_false_positive_rate(normal, collisions, 0.0)
+    classify_at_false_positive_rate(demonstrations, collisions, 0.0)
 }
 
-/// Classifies by score with the lowest threshold at which at most `max_rate` of the
-/// normal trajectories score above it: with `n` normal scores sorted ascending, the
-/// `(n − ⌊max_rate·n⌋)`-th. None without trajectories of both kinds.
+/// Classifies by score with the highest threshold at which at most `max_rate` of the
+/// collision trajectories score below it: with `m` collision scores sorted ascending, the
+/// `(⌊max_rate·m⌋ + 1)`-th (fewer pass where scores tie at it). None without trajectories
+/// of both kinds.
 pub fn classify_at_false_positive_rate(
-    normal: &[f32],
+    demonstrations: &[f32],
     collisions: &[f32],
     max_rate: f64,
 ) -> Option<Classification> {
-    if normal.is_empty() || collisions.is_empty() {
+    if demonstrations.is_empty() || collisions.is_empty() {
         return None;
     }
-    let mut sorted = normal.to_vec();
+    let mut sorted = collisions.to_vec();
     sorted.sort_by(f32::total_cmp);
     let allowed =
         ((max_rate.clamp(0.0, 1.0) * sorted.len() as f64).floor() as usize).min(sorted.len() - 1);
-    let threshold = sorted[sorted.len() - 1 - allowed];
-    let missed = collisions.iter().filter(|&&s| s <= threshold).count();
-    let false_positives = normal.iter().filter(|&&s| s > threshold).count();
+    let threshold = sorted[allowed];
+    let refused = demonstrations.iter().filter(|&&s| s >= threshold).count();
+    let passing = collisions.iter().filter(|&&s| s < threshold).count();
     Some(Classification {
         threshold,
-        false_negative_rate: missed as f64 / collisions.len() as f64,
-        false_positive_rate: false_positives as f64 / normal.len() as f64,
-        normal: normal.len(),
+        false_negative_rate: refused as f64 / demonstrations.len() as f64,
+        false_positive_rate: passing as f64 / collisions.len() as f64,
+        demonstrations: demonstrations.len(),
         collisions: collisions.len(),
     })
+}
+
+/// The ROC AUC of the trajectory classification: the probability that a random collision
+/// trajectory scores above a random demonstration, ties counting one half (1: every
+/// demonstration cheaper than every collision trajectory; a constant map 0.5). None
+/// without trajectories of both kinds.
+pub fn trajectory_auc(demonstrations: &[f32], collisions: &[f32]) -> Option<f64> {
+    area_under_curve(collisions, demonstrations)
+}
+
+/// Share of the collision trajectories scoring at or below the dearest demonstration:
+/// those a threshold that refuses no demonstration lets pass (the classification read the
+/// other way round, with the collisions as positives; not the paper's FNR). None without
+/// trajectories of both kinds.
+pub fn collision_miss_rate(demonstrations: &[f32], collisions: &[f32]) -> Option<f64> {
+    let dearest = demonstrations.iter().copied().max_by(f32::total_cmp)?;
+    if collisions.is_empty() {
+        return None;
+    }
+    let missed = collisions.iter().filter(|&&s| s <= dearest).count();
+    Some(missed as f64 / collisions.len() as f64)
+}
+
+/// Every trajectory-classification figure of one cost map.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrajectoryFigures {
+    /// FNR at FPR 0 (the paper's Table II): the share of demonstrations refused when no
+    /// collision trajectory passes.
+    pub fnr: Option<f64>,
+    /// FNR with up to 5 % of the collision trajectories passing.
+    pub fnr_at_fpr5: Option<f64>,
+    pub trajectory_auc: Option<f64>,
+    pub collision_miss_rate: Option<f64>,
+    pub classification: Option<Classification>,
+    pub classification_at_fpr5: Option<Classification>,
+}
+
+/// The second operating point of the classification: up to 5 % of the collision
+/// trajectories classified traversable.
+pub const TOLERATED_FALSE_POSITIVE_RATE: f64 = 0.05;
+
+impl TrajectoryFigures {
+    /// The figures of demonstration and collision scores.
+    pub fn of(demonstrations: &[f32], collisions: &[f32]) -> Self {
+        let zero = classify_at_zero_false_positives(demonstrations, collisions);
+        let five = classify_at_false_positive_rate(
+            demonstrations,
+            collisions,
+            TOLERATED_FALSE_POSITIVE_RATE,
+        );
+        Self {
+            fnr: zero.map(|c| c.false_negative_rate),
+            fnr_at_fpr5: five.map(|c| c.false_negative_rate),
+            trajectory_auc: trajectory_auc(demonstrations, collisions),
+            collision_miss_rate: collision_miss_rate(demonstrations, collisions),
+            classification: zero,
+            classification_at_fpr5: five,
+        }
+    }
 }
 
 /// Sideways shifts of a demonstration, in cells, that make collision candidates (0.5, 1,
@@ -218,24 +286,80 @@ mod tests {
     use super::*;
 
     #[test]
-    fn classification_sets_the_threshold_at_the_highest_normal_score() {
-        let c = classify_at_zero_false_positives(&[1.0, 3.0, 2.0], &[2.5, 3.0, 4.0, 9.0]).unwrap();
-        assert_eq!(c.threshold, 3.0);
-        // 2.5 and 3.0 are missed: at or below the threshold.
-        assert_eq!(c.false_negative_rate, 0.5);
-        assert_eq!((c.normal, c.collisions), (3, 4));
+    fn classification_refuses_demonstrations_at_or_above_the_cheapest_collision() {
+        // Collisions 2.5, 3, 4, 9: at FPR 0 the threshold is 2.5; of the demonstrations
+        // 1, 2.5 (a tie: refused) and 3, two are refused.
+        let c = classify_at_zero_false_positives(&[1.0, 2.5, 3.0], &[3.0, 2.5, 4.0, 9.0]).unwrap();
+        assert_eq!(c.threshold, 2.5);
+        assert_eq!(c.false_negative_rate, 2.0 / 3.0);
+        assert_eq!(c.false_positive_rate, 0.0);
+        assert_eq!((c.demonstrations, c.collisions), (3, 4));
         assert!(classify_at_zero_false_positives(&[], &[1.0]).is_none());
-        // 20 normal scores 1..=20: at most 5 % (one) may score above the threshold, 19.
-        let normal: Vec<f32> = (1..=20).map(|v| v as f32).collect();
-        let c = classify_at_false_positive_rate(&normal, &[18.5, 19.0, 19.5, 25.0], 0.05).unwrap();
-        assert_eq!((c.threshold, c.false_positive_rate), (19.0, 0.05));
+        assert!(classify_at_zero_false_positives(&[1.0], &[]).is_none());
+        // 20 collision scores 1..=20: at most 5 % (one) may pass, so the threshold is the
+        // second cheapest, 2; demonstrations 0.5 and 1.5 pass, 2 and 7 are refused.
+        let collisions: Vec<f32> = (1..=20).map(|v| v as f32).collect();
+        let c = classify_at_false_positive_rate(&[0.5, 1.5, 2.0, 7.0], &collisions, 0.05).unwrap();
+        assert_eq!((c.threshold, c.false_positive_rate), (2.0, 0.05));
         assert_eq!(c.false_negative_rate, 0.5);
-        // Below one allowed false positive the operating point is FPR 0.
-        let c = classify_at_false_positive_rate(&normal[..10], &[9.5, 11.0], 0.05).unwrap();
+        // Below one allowed pass the operating point is FPR 0.
+        let c = classify_at_false_positive_rate(&[0.5, 1.5], &collisions[..10], 0.05).unwrap();
         assert_eq!(
             (c.threshold, c.false_positive_rate, c.false_negative_rate),
-            (10.0, 0.0, 0.5)
+            (1.0, 0.0, 0.5)
         );
+        // Ties at the threshold: the two cheapest collisions tie at 1, so none may pass.
+        let c = classify_at_false_positive_rate(&[0.5], &[1.0, 1.0, 3.0], 0.5).unwrap();
+        assert_eq!((c.threshold, c.false_positive_rate), (1.0, 0.0));
+    }
+
+    #[test]
+    fn paths_on_a_constant_map_tie_exactly() {
+        let shape = GridShape::new(3, 60);
+        let cost = vec![6.180_916_3f32; shape.cells()];
+        let long: Vec<Cell> = (0..60).map(|c| Cell::new(1, c)).collect();
+        let short: Vec<Cell> = (0..7).map(|c| Cell::new(2, c)).collect();
+        assert_eq!(path_cost(&cost, shape, &long), cost[0]);
+        assert_eq!(path_cost(&cost, shape, &short), cost[0]);
+    }
+
+    #[test]
+    fn a_constant_map_refuses_every_demonstration_and_a_perfect_one_none() {
+        let constant = TrajectoryFigures::of(&[4.0; 5], &[4.0; 7]);
+        assert_eq!(constant.fnr, Some(1.0));
+        assert_eq!(constant.fnr_at_fpr5, Some(1.0));
+        assert_eq!(constant.trajectory_auc, Some(0.5));
+        assert_eq!(constant.collision_miss_rate, Some(1.0));
+        // Every demonstration cheaper than every collision trajectory.
+        let perfect = TrajectoryFigures::of(&[1.0, 2.0, 2.9], &[3.0, 5.0, 8.0]);
+        assert_eq!(perfect.fnr, Some(0.0));
+        assert_eq!(perfect.fnr_at_fpr5, Some(0.0));
+        assert_eq!(perfect.trajectory_auc, Some(1.0));
+        assert_eq!(perfect.collision_miss_rate, Some(0.0));
+        assert_eq!(perfect.classification.unwrap().threshold, 3.0);
+        // Without collision trajectories nothing is classified.
+        assert_eq!(
+            TrajectoryFigures::of(&[1.0], &[]),
+            TrajectoryFigures::default()
+        );
+    }
+
+    #[test]
+    fn the_two_readings_differ_on_one_dear_demonstration() {
+        // One demonstration (9) dearer than every collision trajectory: the paper's FNR
+        // refuses only it (1 of 4), while the collision miss rate (threshold at the
+        // dearest demonstration) lets every collision trajectory pass.
+        let demonstrations = [1.0, 1.5, 2.0, 9.0];
+        let collisions = [3.0, 4.0, 5.0];
+        let f = TrajectoryFigures::of(&demonstrations, &collisions);
+        assert_eq!(f.fnr, Some(0.25));
+        assert_eq!(f.collision_miss_rate, Some(1.0));
+        // Pairs (collision above demonstration): 3 of 4 demonstrations below all three.
+        assert_eq!(f.trajectory_auc, Some(0.75));
+        // A collision tying the dearest demonstration is missed; one tying the cheapest
+        // collision refuses the demonstration.
+        assert_eq!(collision_miss_rate(&[2.0], &[2.0, 3.0]), Some(0.5));
+        assert_eq!(trajectory_auc(&[2.0], &[2.0, 3.0]), Some(0.75));
     }
 
     #[test]

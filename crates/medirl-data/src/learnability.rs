@@ -8,7 +8,7 @@
 //! typical traversable cell) is not clearly positive says nothing about obstacles beyond
 //! "not on the path", so no IRL objective on it can rank obstacles above grass. The
 //! obstacle price ([`medirl_core::evaluation::obstacle_price`]) says how dear they say an
-//! obstacle is, and how many collision trajectories a map priced so misses at FPR 0.
+//! obstacle is, and how many demonstrations a map priced so refuses at FPR 0.
 
 use crate::ground_truth::SampleTruth;
 use crate::training::{is_known, known_cells, TrainingSet};
@@ -298,6 +298,7 @@ mod tests {
             .map(|i| Sample {
                 map: i,
                 demonstration: Demonstration::from_cells(shape, route.clone()).unwrap(),
+                negatives: Vec::new(),
             })
             .collect();
         TrainingSet {
@@ -369,6 +370,7 @@ mod tests {
                 samples: vec![Sample {
                     map: 0,
                     demonstration: Demonstration::from_cells(shape, route).unwrap(),
+                    negatives: Vec::new(),
                 }],
             },
             channel_names: vec!["mean_height".into(), "visibility".into()],

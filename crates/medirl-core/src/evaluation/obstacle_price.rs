@@ -2,19 +2,20 @@
 //! its fit `a + s·(H − min H)`, [`super::reference::oracle`]) with every non-traversable
 //! cell capped at a price `P`, for a ladder of prices: where raising `P` no longer lowers
 //! the held-out NLL, a dearer obstacle explains the demonstrations no better, and no
-//! MaxEnt objective on them can ask a cost map for more. The trajectory classification at
-//! FPR 0 (mean cost a cell, threshold at the highest demonstration,
-//! [`crate::metrics::classify_at_zero_false_positives`]) depends on exactly that price: a
-//! few blocked cells among a shifted path's fifty must outweigh how much the
-//! demonstrations' own means spread. So each cap is also scored there: the FNR at the
-//! price the demonstrations determine is what a map that knows every cell misses when it
-//! prices obstacles as high as the data ask and no higher (a dearer map, which the data
-//! do not ask for, may miss fewer).
+//! MaxEnt objective on them can ask a cost map for more. The paper's trajectory
+//! classification (mean cost a cell; FNR at FPR 0: the share of demonstrations refused by
+//! a threshold that no collision trajectory passes,
+//! [`crate::metrics::classify_at_zero_false_positives`]) depends on that price: a few
+//! blocked cells among a shifted path's fifty must lift it above every demonstration's
+//! mean. So each cap is also scored there: the FNR at the price the demonstrations
+//! determine is what a map that knows every cell scores when it prices obstacles as high
+//! as the data ask and no higher (a dearer map, which the data do not ask for, may score
+//! better).
 
 use super::reference::{relative_hidden_cost, HeldOut, OracleReference, ReferenceError};
 use crate::backend::Backend;
 use crate::grid::Cell;
-use crate::metrics::{classify_at_zero_false_positives, path_cost};
+use crate::metrics::{path_cost, TrajectoryFigures};
 use serde::{Deserialize, Serialize};
 
 /// The caps tried, as multiples of the oracle's `a` (the fitted cost of a sample's
@@ -34,8 +35,12 @@ pub struct CappedOracle {
     pub price: f64,
     /// Held-out NLL of the capped oracle.
     pub nll: f64,
-    /// Its FNR at FPR 0 on the collision trajectories; None without trajectories.
+    /// Its FNR at FPR 0 (the paper's reading) on the collision trajectories; None without
+    /// trajectories.
     pub fnr: Option<f64>,
+    /// Its ROC AUC of collision against demonstration scores.
+    #[serde(default)]
+    pub trajectory_auc: Option<f64>,
 }
 
 /// The ladder and what it says.
@@ -52,8 +57,8 @@ pub struct ObstaclePrice {
     /// better. None when only the uncapped oracle does.
     pub determined_price: Option<f64>,
     /// The FNR at FPR 0 of the oracle capped at `determined_price` (the oracle's own when
-    /// that is None): what a map that knows every cell misses when it prices obstacles as
-    /// high as the demonstrations ask.
+    /// that is None): the share of demonstrations a map that knows every cell refuses when
+    /// it prices obstacles as high as the demonstrations ask.
     pub fnr_at_determined_price: Option<f64>,
 }
 
@@ -104,18 +109,9 @@ pub fn obstacle_price<B: Backend>(
     if count == 0 || fit.s.is_nan() || fit.s <= 0.0 {
         return Ok(None);
     }
-    // Sample `i`'s fitted map with its obstacles at most `price` (None: uncapped).
-    let map = |i: usize, price: Option<f64>| -> Vec<f32> {
-        relative[i]
-            .iter()
-            .enumerate()
-            .map(|(c, &v)| match price {
-                Some(p) if obstacle(i, c) => fitted(v).min(p as f32),
-                _ => fitted(v),
-            })
-            .collect()
-    };
-    let score = |price: Option<f64>| -> Result<(f64, Option<f64>), ReferenceError> {
+    let map =
+        |i: usize, price: Option<f64>| capped_cost(fit, &relative[i], |c| obstacle(i, c), price);
+    let score = |price: Option<f64>| -> Result<(f64, TrajectoryFigures), ReferenceError> {
         let maps: Vec<Vec<f32>> = (0..n).map(|i| map(i, price)).collect();
         let nll = held_out.mean_nll(backend, |i, out| out.extend_from_slice(&maps[i]))?;
         let (mut normal, mut colliding) = (Vec::with_capacity(n), Vec::new());
@@ -127,19 +123,23 @@ pub fn obstacle_price<B: Backend>(
                     .map(|t| path_cost(cost, held_out.shape(), t)),
             );
         }
-        let fnr =
-            classify_at_zero_false_positives(&normal, &colliding).map(|c| c.false_negative_rate);
-        Ok((nll, fnr))
+        Ok((nll, TrajectoryFigures::of(&normal, &colliding)))
     };
-    let (oracle_nll, oracle_fnr) = score(None)?;
+    let (oracle_nll, oracle_figures) = score(None)?;
+    let oracle_fnr = oracle_figures.fnr;
     let mut caps = Vec::new();
     for m in PRICE_MULTIPLES {
         let price = m * fit.a;
         if price >= f64::from(dearest) {
             break;
         }
-        let (nll, fnr) = score(Some(price))?;
-        caps.push(CappedOracle { price, nll, fnr });
+        let (nll, figures) = score(Some(price))?;
+        caps.push(CappedOracle {
+            price,
+            nll,
+            fnr: figures.fnr,
+            trajectory_auc: figures.trajectory_auc,
+        });
     }
     let best = caps.iter().map(|c| c.nll).fold(oracle_nll, f64::min);
     let determined = caps.iter().find(|c| c.nll <= best + NLL_TOLERANCE);
@@ -151,6 +151,23 @@ pub fn obstacle_price<B: Backend>(
         fnr_at_determined_price: determined.map_or(oracle_fnr, |c| c.fnr),
         caps,
     }))
+}
+
+/// One sample's oracle map, `fit` applied to its `relative` hidden cost (`H − min H`),
+/// with the cells `obstacle` marks capped at `price` (None: uncapped).
+pub fn capped_cost(
+    fit: &OracleReference,
+    relative: &[f32],
+    obstacle: impl Fn(usize) -> bool,
+    price: Option<f64>,
+) -> Vec<f32> {
+    fit.cost(relative)
+        .enumerate()
+        .map(|(c, v)| match price {
+            Some(p) if obstacle(c) => v.min(p as f32),
+            _ => v,
+        })
+        .collect()
 }
 
 #[cfg(test)]

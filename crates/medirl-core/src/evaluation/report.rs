@@ -5,15 +5,21 @@
 //!
 //! Per cost map ([`CostMapScores`]): the demonstrations' mean NLL; the Modified Hausdorff
 //! Distance between each demonstration and paths sampled from the map's policy; the
-//! paper's trajectory classification — the demonstrations against artificial collision
-//! trajectories (the demonstration shifted by [`COLLISION_SHIFTS`] cells along rows and
-//! along columns, and the straight line to its goal, wherever the ground truth says they
-//! enter a non-traversable cell), scored by the mean cost along them
-//! ([`path_cost`]) — as the false-negative rate at a false-positive rate of 0 and of at
-//! most 5 %; and, beyond the paper, the AUC of the cost for non-traversable against
-//! traversable cells among the seen in-world cells, and the mean per-sample Spearman rank
-//! correlation with the hidden cost over the in-world cells.
+//! paper's trajectory classification — the demonstrations (the positives: traversable)
+//! against artificial collision trajectories (the negatives: the demonstration shifted by
+//! [`COLLISION_SHIFTS`] cells along rows and along columns, and the straight line to its
+//! goal, wherever the ground truth says they enter a non-traversable cell), scored by the
+//! mean cost along them ([`path_cost`]) — as the share of demonstrations refused when no
+//! collision trajectory passes (FNR at FPR 0) or up to 5 % pass, and the ROC AUC of the two
+//! scores ([`TrajectoryFigures`]); and, beyond the paper, the AUC of the cost for
+//! non-traversable against traversable cells among the seen in-world cells, and the mean
+//! per-sample Spearman rank correlation with the hidden cost over the in-world cells.
+//!
+//! Every learned figure stands beside its references: the best constant cost, the
+//! handcrafted map, and with ground truth the oracle at its fitted price and capped at the
+//! obstacle price the demonstrations determine ([`super::obstacle_price`]).
 
+use super::obstacle_price::{capped_cost, obstacle_price, ObstaclePrice};
 use super::reference::{
     best_constant_cost, handcrafted_costs, oracle, relative_hidden_cost, ConstantReference,
     HandcraftedReference, HeldOut, OracleReference, ReferenceError, SearchOptions,
@@ -22,8 +28,8 @@ use crate::backend::{score_demonstrations, solve, BackendError, BackendInfo};
 use crate::baseline::{costs, BaselineError, Handcrafted};
 use crate::grid::{Cell, GridShape};
 use crate::metrics::{
-    area_under_curve, classify_at_false_positive_rate, collision_trajectories, mean_sampled_mhd,
-    path_cost, rank_correlation, Classification,
+    area_under_curve, collision_trajectories, mean_sampled_mhd, path_cost, rank_correlation,
+    TrajectoryFigures,
 };
 use crate::nn::weights::Standardisation;
 use crate::nn::{LayerBackend, Network, NnError, Shape4};
@@ -34,9 +40,7 @@ use serde::{Deserialize, Serialize};
 
 /// Traversability of a cell outside the world (inside: 0 or 1), as the shards store it.
 pub const UNKNOWN_TRAVERSABILITY: u8 = 255;
-pub use crate::metrics::COLLISION_SHIFTS;
-/// The second operating point of the classification.
-pub const TOLERATED_FALSE_POSITIVE_RATE: f64 = 0.05;
+pub use crate::metrics::{COLLISION_SHIFTS, TOLERATED_FALSE_POSITIVE_RATE};
 
 /// One sample's ground truth: per cell `[row][col]`, traversability (0, 1 or
 /// [`UNKNOWN_TRAVERSABILITY`]) and the hidden cost (non-finite outside the world).
@@ -206,13 +210,11 @@ pub struct CostMapScores {
     /// Mean over demonstrations of the mean MHD to the sampled paths (metres); null when
     /// no paths were sampled.
     pub mhd_m: Option<f64>,
-    /// False-negative rate at a false-positive rate of 0 (the paper's figure); null
-    /// without ground truth or collision trajectories.
-    pub fnr: Option<f64>,
-    /// False-negative rate at a false-positive rate of at most 5 %.
-    pub fnr_at_fpr_5: Option<f64>,
-    pub classification: Option<Classification>,
-    pub classification_at_fpr_5: Option<Classification>,
+    /// The trajectory classification (`fnr`, `fnr_at_fpr5`, `trajectory_auc`,
+    /// `collision_miss_rate` and the two operating points); null without ground truth or
+    /// collision trajectories.
+    #[serde(flatten)]
+    pub trajectories: TrajectoryFigures,
     /// AUC of the cost for non-traversable (positive) against traversable cells, pooled
     /// over the seen in-world cells of every sample with ground truth; 0.5 is chance.
     pub auc_not_traversable: Option<f64>,
@@ -231,6 +233,10 @@ pub struct ConstantScores {
     pub cost: f64,
     pub nll: f64,
     pub mhd_m: Option<f64>,
+    /// Its trajectory classification: every path scores alike, so every demonstration is
+    /// refused (FNR 1) and the AUC is 0.5; the floor a learned map must clear.
+    #[serde(flatten, default)]
+    pub trajectories: TrajectoryFigures,
     /// NLL evaluations of the 1-D search.
     pub evaluations: usize,
     /// The best cost lies at an end of the searched bracket.
@@ -264,6 +270,21 @@ pub struct OracleScores {
     /// `(best-constant NLL − oracle NLL) / best-constant NLL`: how much the drivers' own
     /// cost explains beyond distance.
     pub margin: f64,
+}
+
+/// The oracle with every known non-traversable cell capped at the obstacle price the
+/// held-out demonstrations determine (the cheapest cap from which a dearer one explains
+/// them no better): what a map that knows every cell reaches when it prices obstacles as
+/// high as these demonstrations ask and no higher.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CappedOracleScores {
+    /// The cap, in the oracle's fitted units; None when only the uncapped oracle explains
+    /// the demonstrations best (then these are the oracle's own figures).
+    pub price: Option<f64>,
+    #[serde(flatten)]
+    pub scores: CostMapScores,
+    /// The whole ladder of caps.
+    pub ladder: ObstaclePrice,
 }
 
 /// Figures of the data's ground truth, independent of any cost map.
@@ -305,6 +326,10 @@ pub struct EvaluationReport {
     pub handcrafted: Option<HandcraftedScores>,
     /// Null unless every sample carries ground truth.
     pub oracle: Option<OracleScores>,
+    /// The oracle capped at the determined obstacle price; null without an oracle or
+    /// without obstacle cells.
+    #[serde(default)]
+    pub oracle_capped: Option<CappedOracleScores>,
     pub ground_truth: Option<GroundTruthFigures>,
 }
 
@@ -354,7 +379,7 @@ pub struct Progress {
 /// The costs the classification and the ground-truth figures look at, gathered per map.
 #[derive(Default)]
 struct Tally {
-    normal: Vec<f32>,
+    demonstrations: Vec<f32>,
     collisions: Vec<f32>,
     not_traversable: Vec<f32>,
     traversable: Vec<f32>,
@@ -368,7 +393,8 @@ impl Tally {
     fn add(&mut self, cost: &[f32], shape: GridShape, map: &MapTruth) {
         let Some(truth) = &map.truth else { return };
         let demonstration = &map.demonstration;
-        self.normal.push(path_cost(cost, shape, demonstration));
+        self.demonstrations
+            .push(path_cost(cost, shape, demonstration));
         for path in &map.collisions {
             self.collisions.push(path_cost(cost, shape, path));
         }
@@ -399,19 +425,10 @@ impl Tally {
 
     fn scores(&self, nll: f64, mhd_m: Option<f64>) -> CostMapScores {
         let mean = |(sum, n): (f64, usize)| (n > 0).then(|| sum / n as f64);
-        let zero = classify_at_false_positive_rate(&self.normal, &self.collisions, 0.0);
-        let five = classify_at_false_positive_rate(
-            &self.normal,
-            &self.collisions,
-            TOLERATED_FALSE_POSITIVE_RATE,
-        );
         CostMapScores {
             nll,
             mhd_m,
-            fnr: zero.map(|c| c.false_negative_rate),
-            fnr_at_fpr_5: five.map(|c| c.false_negative_rate),
-            classification: zero,
-            classification_at_fpr_5: five,
+            trajectories: TrajectoryFigures::of(&self.demonstrations, &self.collisions),
             auc_not_traversable: area_under_curve(&self.not_traversable, &self.traversable),
             rank_correlation: (self.correlation_count > 0)
                 .then(|| self.correlation_sum / self.correlation_count as f64),
@@ -696,6 +713,16 @@ pub fn evaluate<B: TrainingBackend>(
         }
         None => best_constant_cost(backend, &held_out, &options.search)?,
     };
+    // Every path costs the same under a constant: each demonstration ties the cheapest
+    // collision trajectory and is refused.
+    let constant_trajectories = {
+        let cost = vec![constant.cost as f32; plane];
+        let mut tally = Tally::default();
+        for map in &maps {
+            tally.add(&cost, shape, map);
+        }
+        TrajectoryFigures::of(&tally.demonstrations, &tally.collisions)
+    };
     let constant_mhd = if options.mhd_samples > 0 {
         let cost = vec![constant.cost as f32; options.chunk.max(1) * plane];
         let mut sum = 0.0;
@@ -774,7 +801,8 @@ pub fn evaluate<B: TrainingBackend>(
         _ => None,
     };
 
-    // The oracle.
+    // The oracle, and the oracle at the obstacle price the demonstrations determine.
+    let mut oracle_capped = None;
     let oracle_scores = if options.oracle && with_truth == maps.len() {
         progress(Progress {
             stage: "oracle",
@@ -813,12 +841,66 @@ pub fn evaluate<B: TrainingBackend>(
             None => oracle(backend, &held_out, &hidden, constant.cost, &options.search)?,
         };
         let mut tally = Tally::default();
-        for (h, map) in hidden.iter().zip(&maps) {
-            // The fit above has checked that every sample has a finite cell.
-            let relative = relative_hidden_cost(h).unwrap_or_else(|| h.clone());
-            let cost: Vec<f32> = fit.cost(&relative).collect();
+        // The fit above has checked that every sample has a finite cell.
+        let relative: Vec<Vec<f32>> = hidden
+            .iter()
+            .map(|h| relative_hidden_cost(h).unwrap_or_else(|| h.clone()))
+            .collect();
+        for (r, map) in relative.iter().zip(&maps) {
+            let cost: Vec<f32> = fit.cost(r).collect();
             tally.add(&cost, shape, map);
         }
+        // The same cost with its obstacles capped at the price the demonstrations
+        // determine.
+        progress(Progress {
+            stage: "oracle, obstacle price",
+            done: 0,
+            total: 1,
+        });
+        let obstacle = |i: usize, c: usize| {
+            let t = maps[i].truth.expect("every sample has ground truth");
+            t.known(c) && t.traversable[c] == 0
+        };
+        let demonstrations: Vec<&[Cell]> =
+            maps.iter().map(|m| m.demonstration.as_slice()).collect();
+        let collisions: Vec<Vec<Vec<Cell>>> = maps.iter().map(|m| m.collisions.clone()).collect();
+        let ladder = obstacle_price(
+            backend,
+            &held_out,
+            &hidden,
+            &fit,
+            obstacle,
+            &demonstrations,
+            &collisions,
+        )?;
+        oracle_capped = match ladder {
+            Some(ladder) => {
+                let price = ladder.determined_price;
+                let mut capped = Tally::default();
+                let costs: Vec<Vec<f32>> = relative
+                    .iter()
+                    .enumerate()
+                    .map(|(i, r)| capped_cost(&fit, r, |c| obstacle(i, c), price))
+                    .collect();
+                for (cost, map) in costs.iter().zip(&maps) {
+                    capped.add(cost, shape, map);
+                }
+                let nll = match price {
+                    Some(p) => ladder
+                        .caps
+                        .iter()
+                        .find(|c| c.price == p)
+                        .map_or(fit.nll, |c| c.nll),
+                    None => fit.nll,
+                };
+                Some(CappedOracleScores {
+                    price,
+                    scores: capped.scores(nll, None),
+                    ladder,
+                })
+            }
+            None => None,
+        };
         Some(OracleScores {
             scores: tally.scores(fit.nll, None),
             a: fit.a,
@@ -900,11 +982,13 @@ pub fn evaluate<B: TrainingBackend>(
             cost: constant.cost,
             nll: constant.nll,
             mhd_m: constant_mhd,
+            trajectories: constant_trajectories,
             evaluations: constant.evaluations,
             at_bound: constant.at_bound,
         },
         handcrafted,
         oracle: oracle_scores,
+        oracle_capped,
         ground_truth,
     };
     Ok(Evaluation { report, pictures })
