@@ -62,6 +62,7 @@ fn dataset() -> Dataset {
             Sample {
                 map: m,
                 demonstration: Demonstration::from_cells(shape, cells).unwrap(),
+                negatives: Vec::new(),
             }
         })
         .collect();

@@ -52,7 +52,7 @@ fn step<B: TrainingBackend>(backend: &B, preset: &str) -> Step {
         Network::initialise(backend, network.architecture(data.channels).unwrap(), 4).unwrap();
     net.set_initial_cost(backend, 3.0).unwrap();
     let (features, spec) = data.batch(backend, &[0, 1, 2], 0.99, 40).unwrap();
-    let outcome = maxent_step(backend, &mut net, features, &spec).unwrap();
+    let outcome = maxent_step(backend, &mut net, features, &spec, None).unwrap();
     Step {
         loss: outcome.loss,
         nll: outcome.nll,

@@ -115,6 +115,7 @@ fn random_dataset(args: &TrainStepArgs) -> Dataset {
                 map,
                 demonstration: Demonstration::from_cells(shape, cells)
                     .expect("adjacent cells by construction"),
+                negatives: Vec::new(),
             }
         })
         .collect();

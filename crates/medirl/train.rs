@@ -27,6 +27,7 @@ use medirl_core::nn::weights::{self, Standardisation};
 use medirl_core::nn::NnError;
 use medirl_core::train::config::describe_toml_error;
 use medirl_core::train::curve::{training_curve, HeldOutNll};
+use medirl_core::train::negatives::{attach_lidar_negatives, negatives_confirmed, NegativeSource};
 use medirl_core::train::synthetic::{generate, SyntheticConfig};
 use medirl_core::train::TrainError;
 use medirl_core::train::{
@@ -82,6 +83,19 @@ pub struct TrainArgs {
     /// checked by one NLL evaluation each instead of searched again.
     #[arg(long, value_name = "SUMMARY.json")]
     references: Option<PathBuf>,
+    /// Beyond the paper: add a ranking term beside MaxEnt that keeps every demonstration of
+    /// a mini-batch cheaper than every collision trajectory of it, the trajectories found
+    /// from the lidar features alone (shifted demonstrations entering rough cells; needs
+    /// the height_variance and visibility channels). Overrides the file's `negatives`.
+    #[arg(long, value_name = "SOURCE", value_parser = ["lidar"], conflicts_with = "resume")]
+    negatives: Option<String>,
+    /// The ranking term's weight (default 50). Overrides the file's `negative_weight`.
+    #[arg(long, value_name = "W", conflicts_with = "resume")]
+    negative_weight: Option<f64>,
+    /// Cost a cell by which a collision trajectory must exceed a demonstration (default
+    /// 1). Overrides the file's `negative_margin`.
+    #[arg(long, value_name = "M", conflicts_with = "resume")]
+    negative_margin: Option<f64>,
     #[command(flatten)]
     backend: NetworkBackendArgs,
 }
@@ -198,6 +212,13 @@ struct Summary<'a> {
 }
 
 fn synthetic(file: &TrainFile, name: &str) -> Result<Prepared> {
+    if file.training.negatives.is_some() {
+        return Err(InputError(format!(
+            "{name}: training.negatives finds collision trajectories from lidar features \
+             (a dataset's height_variance and visibility, --dataset); the synthetic world has none"
+        ))
+        .into());
+    }
     if let Some(names) = &file.training.channels {
         return Err(InputError(format!(
             "{name}: training.channels = {names:?} picks channels of a dataset (--dataset); \
@@ -270,6 +291,36 @@ fn shards(dir: &Path, file: &TrainFile, name: &str) -> Result<Prepared> {
     };
     let mut train = read("train")?;
     let test = read("test")?;
+    // Collision trajectories from the training split's own lidar features (never its
+    // ground truth), found before the channels are picked and standardised.
+    if file.training.negatives.is_some() {
+        let found = attach_lidar_negatives(
+            &mut train.dataset,
+            &train.channel_names,
+            &Handcrafted::default(),
+        )
+        .map_err(|e| {
+            InputError(format!(
+                "{name}: negatives: {}/train.shard: {e}",
+                dir.display()
+            ))
+        })?;
+        let truth = &train.truth;
+        let checked = truth.iter().all(Option::is_some).then(|| {
+            negatives_confirmed(&train.dataset, |i, c| {
+                truth[i].as_ref().is_some_and(|t| t.traversable[c] == 0)
+            })
+        });
+        eprintln!(
+            "negatives: {found} collision trajectories from the lidar features of {} training \
+             samples{}",
+            train.dataset.samples.len(),
+            checked.map_or(String::new(), |n| format!(
+                "; {n} of them enter a cell the ground truth calls not traversable (a check: \
+                 it chooses none)"
+            ))
+        );
+    }
     for (split, set) in [("train", &train), ("test", &test)] {
         if set.dropped_loops > 0 {
             eprintln!(
@@ -440,7 +491,37 @@ fn new_run(args: &TrainArgs) -> Result<(Source, Start)> {
     let (Some(config), Some(out)) = (&args.config, &args.out) else {
         crate::input_bail!("train needs --config and --out, or --resume RUN");
     };
-    let (text, file) = read_training_file(config)?;
+    let (mut text, mut file) = read_training_file(config)?;
+    let mut overridden = Vec::new();
+    if args.negatives.is_some() {
+        file.training.negatives = Some(NegativeSource::Lidar);
+        overridden.push("--negatives lidar".to_string());
+    }
+    if let Some(w) = args.negative_weight {
+        file.training.negative_weight = Some(w);
+        overridden.push(format!("--negative-weight {w}"));
+    }
+    if let Some(m) = args.negative_margin {
+        file.training.negative_margin = Some(m);
+        overridden.push(format!("--negative-margin {m}"));
+    }
+    if !overridden.is_empty() {
+        file.training.check().map_err(|e| {
+            InputError(format!(
+                "{} with {}: {e}",
+                config.display(),
+                overridden.join(" ")
+            ))
+        })?;
+        // The run keeps the settings it trained with, flags included, so that a resume
+        // finds them in RUN/train.toml.
+        text = format!(
+            "# {} with {} from the command line\n{}",
+            config.display(),
+            overridden.join(" "),
+            toml::to_string(&file).context("writing the training file")?
+        );
+    }
     if !args.force && out.join(CHECKPOINT).is_file() {
         crate::input_bail!(
             "{}: holds a training run ({CHECKPOINT}); pass --resume {} to continue it or \

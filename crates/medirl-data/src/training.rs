@@ -119,6 +119,7 @@ pub fn read_training_set(path: &Path) -> Result<TrainingSet, ShardError> {
         dataset.samples.push(Sample {
             map: dataset.maps.len(),
             demonstration,
+            negatives: Vec::new(),
         });
         dataset.maps.push(sample.features);
         truth.push(sample.ground_truth);
@@ -255,5 +256,75 @@ mod tests {
             err.contains("bad.shard") && err.contains("sample 0"),
             "{err}"
         );
+    }
+
+    /// The lidar negatives of a shard whose ground truth is `truth(cell)`.
+    fn negatives_with_truth(
+        dir: &std::path::Path,
+        name: &str,
+        truth: impl Fn(usize) -> (u8, f32),
+    ) -> Vec<Vec<Vec<Cell>>> {
+        use medirl_core::baseline::Handcrafted;
+        use medirl_core::train::negatives::attach_lidar_negatives;
+        let (rows, cols) = (9usize, 12usize);
+        let cells = rows * cols;
+        let header = ShardHeader {
+            rows: rows as u32,
+            cols: cols as u32,
+            cell_size_m: 0.25,
+            channel_names: vec!["height_variance".into(), "visibility".into()],
+        };
+        // A demonstration along row 4 and a rough cell two rows below it.
+        let mut features = vec![0.0f32; 2 * cells];
+        features[6 * cols + 5] = 0.01;
+        features[cells..].fill(1.0);
+        let (traversable, hidden_cost): (Vec<u8>, Vec<f32>) = (0..cells).map(&truth).unzip();
+        let path = dir.join(name);
+        let mut w = ShardWriter::create(&path, header).unwrap();
+        w.push(&ShardSample {
+            features,
+            cells: (0..cols).map(|c| Cell::new(4, c)).collect(),
+            ground_truth: Some(SampleTruth {
+                hidden_cost,
+                traversable,
+            }),
+            ..sample(Vec::new(), 0.0)
+        })
+        .unwrap();
+        w.finish().unwrap();
+        let mut set = read_training_set(&path).unwrap();
+        assert!(set.truth[0].is_some());
+        attach_lidar_negatives(
+            &mut set.dataset,
+            &set.channel_names,
+            &Handcrafted::default(),
+        )
+        .unwrap();
+        set.dataset
+            .samples
+            .iter()
+            .map(|s| s.negatives.clone())
+            .collect()
+    }
+
+    #[test]
+    fn lidar_negatives_do_not_change_when_the_ground_truth_is_scrambled() {
+        let dir = tempfile::tempdir().unwrap();
+        // The true world: the rough cell (6, 5) is the one obstacle.
+        let truth = negatives_with_truth(dir.path(), "true.shard", |c| {
+            if c == 6 * 12 + 5 {
+                (0, 100.0)
+            } else {
+                (1, 1.0 + (c % 7) as f32)
+            }
+        });
+        // Scrambled: labels and hidden cost from a hash of the cell, unrelated to it.
+        let scrambled = negatives_with_truth(dir.path(), "scrambled.shard", |c| {
+            let h = (c * 2_654_435_761) % 97;
+            (u8::from(h % 3 == 0), h as f32)
+        });
+        assert_eq!(truth[0].len(), 1, "{truth:?}");
+        assert!(truth[0][0].iter().all(|c| c.row == 6));
+        assert_eq!(scrambled, truth);
     }
 }

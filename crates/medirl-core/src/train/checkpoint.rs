@@ -66,6 +66,8 @@ struct SavedEpochUnderWay {
     batches_done: usize,
     loss_sum: Exact,
     nll_sum: Exact,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    ranking_sum: Option<Exact>,
     learning_rate: Exact,
 }
 
@@ -83,7 +85,11 @@ struct SavedEpoch {
     steps: u64,
     loss: Exact,
     train_nll: Exact,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    ranking: Option<Exact>,
     validation_nll: Option<Exact>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    validation_ranking: Option<Exact>,
     best_epoch: Option<usize>,
     learning_rate: Exact,
     samples_per_s: Exact,
@@ -96,6 +102,8 @@ struct SavedStep {
     step: u64,
     loss: Exact,
     nll: Exact,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    ranking: Option<Exact>,
 }
 
 /// An f64 that goes through JSON unchanged: a finite value as a number (which serde_json,
@@ -152,7 +160,9 @@ impl From<&EpochReport> for SavedEpoch {
             steps: r.steps,
             loss: Exact(r.loss),
             train_nll: Exact(r.train_nll),
+            ranking: r.ranking.map(Exact),
             validation_nll: r.validation_nll.map(Exact),
+            validation_ranking: r.validation_ranking.map(Exact),
             best_epoch: r.best_epoch,
             learning_rate: Exact(r.learning_rate),
             samples_per_s: Exact(r.samples_per_s),
@@ -167,7 +177,9 @@ impl From<&SavedEpoch> for EpochReport {
             steps: r.steps,
             loss: r.loss.0,
             train_nll: r.train_nll.0,
+            ranking: r.ranking.map(|v| v.0),
             validation_nll: r.validation_nll.map(|v| v.0),
+            validation_ranking: r.validation_ranking.map(|v| v.0),
             best_epoch: r.best_epoch,
             learning_rate: r.learning_rate.0,
             samples_per_s: r.samples_per_s.0,
@@ -182,6 +194,7 @@ impl From<&StepReport> for SavedStep {
             step: r.step,
             loss: Exact(r.loss),
             nll: Exact(r.nll),
+            ranking: r.ranking.map(Exact),
         }
     }
 }
@@ -193,6 +206,7 @@ impl From<&SavedStep> for StepReport {
             step: r.step,
             loss: r.loss.0,
             nll: r.nll.0,
+            ranking: r.ranking.map(|v| v.0),
         }
     }
 }
@@ -288,6 +302,7 @@ impl<B: TrainingBackend> Trainer<B> {
                 batches_done: c.batches_done,
                 loss_sum: Exact(c.loss_sum),
                 nll_sum: Exact(c.nll_sum),
+                ranking_sum: c.ranking_sum.map(Exact),
                 learning_rate: Exact(c.learning_rate),
             }),
             best: p.best.map(|b| SavedBest {
@@ -404,6 +419,7 @@ impl<B: TrainingBackend> Trainer<B> {
                 batches_done: c.batches_done,
                 loss_sum: c.loss_sum.0,
                 nll_sum: c.nll_sum.0,
+                ranking_sum: c.ranking_sum.map(|v| v.0),
                 learning_rate: c.learning_rate.0,
             }),
             best: state.best.map(|b| Best {

@@ -1,6 +1,7 @@
 //! The training configuration: every hyper-parameter named and defaulted, read from TOML
 //! with unknown fields rejected.
 
+use super::negatives::{NegativeSource, DEFAULT_NEGATIVE_MARGIN, DEFAULT_NEGATIVE_WEIGHT};
 use crate::nn::{Architecture, ArchitectureError, Layer};
 use serde::{Deserialize, Serialize};
 
@@ -116,6 +117,19 @@ pub struct TrainConfig {
     /// their maps); unset: every channel of the dataset.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub channels: Option<Vec<String>>,
+    /// Beyond the paper: a ranking term beside MaxEnt that keeps every demonstration of a
+    /// mini-batch cheaper (mean cost a cell) than every collision trajectory of it, the
+    /// trajectories found from the lidar features alone (`train::negatives`; needs
+    /// `height_variance` and `visibility` in the data). Unset: MaxEnt alone.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub negatives: Option<NegativeSource>,
+    /// The ranking term's weight (default `train::negatives::DEFAULT_NEGATIVE_WEIGHT`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub negative_weight: Option<f64>,
+    /// Cost a cell by which a collision trajectory must exceed a demonstration (default
+    /// `train::negatives::DEFAULT_NEGATIVE_MARGIN`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub negative_margin: Option<f64>,
     pub optimizer: OptimizerConfig,
     pub network: NetworkConfig,
 }
@@ -135,6 +149,9 @@ impl Default for TrainConfig {
             learning_rate_decay: 1.0,
             augment: false,
             channels: None,
+            negatives: None,
+            negative_weight: None,
+            negative_margin: None,
             optimizer: OptimizerConfig::default(),
             network: NetworkConfig::default(),
         }
@@ -172,6 +189,16 @@ pub fn describe_toml_error(text: &str, error: &toml::de::Error) -> String {
 }
 
 impl TrainConfig {
+    /// The ranking term's weight and margin, when the run has one.
+    pub fn ranking(&self) -> Option<(f64, f64)> {
+        self.negatives.map(|_| {
+            (
+                self.negative_weight.unwrap_or(DEFAULT_NEGATIVE_WEIGHT),
+                self.negative_margin.unwrap_or(DEFAULT_NEGATIVE_MARGIN),
+            )
+        })
+    }
+
     /// Parses TOML and checks every value's range.
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
         let config: Self =
@@ -270,6 +297,19 @@ impl TrainConfig {
                 return fail("channels", format!("{n:?}"), "names a channel twice");
             }
         }
+        for (field, v) in [
+            ("negative_weight", self.negative_weight),
+            ("negative_margin", self.negative_margin),
+        ] {
+            if let Some(v) = v {
+                if self.negatives.is_none() {
+                    return fail(field, v.to_string(), "needs negatives = \"lidar\"");
+                }
+                if !(v >= 0.0 && v.is_finite()) {
+                    return fail(field, v.to_string(), "must be finite and ≥ 0");
+                }
+            }
+        }
         // The architecture is checked with a placeholder channel count; the data sets it.
         self.network.architecture(1)?;
         Ok(())
@@ -319,6 +359,26 @@ mod tests {
             let e = TrainConfig::from_toml(text).unwrap_err().to_string();
             assert!(e.contains(says), "{e}");
         }
+        for (text, says) in [
+            ("negatives = \"camera\"\n", "negatives"),
+            (
+                "negative_weight = 3.0\n",
+                "negative_weight = 3: needs negatives",
+            ),
+            (
+                "negatives = \"lidar\"\nnegative_margin = -1.0\n",
+                "negative_margin = -1: must be finite",
+            ),
+        ] {
+            let e = TrainConfig::from_toml(text).unwrap_err().to_string();
+            assert!(e.contains(says), "{e}");
+        }
+        let ranked =
+            TrainConfig::from_toml("negatives = \"lidar\"\nnegative_weight = 30.0\n").unwrap();
+        assert_eq!(ranked.ranking(), Some((30.0, DEFAULT_NEGATIVE_MARGIN)));
+        assert_eq!(TrainConfig::default().ranking(), None);
+        let round = TrainConfig::from_toml(&toml::to_string(&ranked).unwrap()).unwrap();
+        assert_eq!(round, ranked);
         let picked = TrainConfig::from_toml("channels = [\"visibility\", \"mean_height\"]\n");
         assert_eq!(
             picked.unwrap().channels.as_deref(),

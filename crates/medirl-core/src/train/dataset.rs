@@ -3,7 +3,7 @@
 
 use super::augment::Dihedral;
 use super::TrainError;
-use crate::grid::GridShape;
+use crate::grid::{Cell, GridShape};
 use crate::nn::weights::Standardisation;
 use crate::nn::{LayerBackend, Shape4};
 use crate::problem::{Demonstration, MapTask, ProblemSpec};
@@ -13,6 +13,9 @@ use crate::problem::{Demonstration, MapTask, ProblemSpec};
 pub struct Sample {
     pub map: usize,
     pub demonstration: Demonstration,
+    /// Collision trajectories of this demonstration for the ranking term
+    /// (`train::negatives`); empty without one.
+    pub negatives: Vec<Vec<Cell>>,
 }
 
 /// Feature maps of one shape and the demonstrations recorded on them.
@@ -99,6 +102,12 @@ impl Dataset {
             let cells = s.demonstration.cells();
             let mut words = vec![s.map as u64, cells.len() as u64];
             words.extend(cells.iter().flat_map(|c| [c.row as u64, c.col as u64]));
+            // Negatives count only where there are some, so data without them keep the
+            // fingerprint they had.
+            for path in &s.negatives {
+                words.push(path.len() as u64);
+                words.extend(path.iter().flat_map(|c| [c.row as u64, c.col as u64]));
+            }
             let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
             hasher.update(&bytes);
         }
@@ -245,6 +254,36 @@ impl Dataset {
         );
         let spec = ProblemSpec::new(self.shape, tasks, iterations)?;
         Ok((backend.tensor(shape, &features)?, spec))
+    }
+}
+
+impl Dataset {
+    /// The demonstrations and collision trajectories of `samples`, each transformed by
+    /// `transforms[k]` as [`Dataset::batch_transformed`] transforms its map.
+    pub fn batch_paths(
+        &self,
+        samples: &[usize],
+        transforms: Option<&[Dihedral]>,
+    ) -> (Vec<Vec<Cell>>, Vec<Vec<Vec<Cell>>>) {
+        samples
+            .iter()
+            .enumerate()
+            .map(|(k, &i)| {
+                let sample = &self.samples[i];
+                let transform = transforms.map_or(Dihedral::IDENTITY, |t| t[k]);
+                let moved = |cells: &[Cell]| {
+                    if transform == Dihedral::IDENTITY {
+                        cells.to_vec()
+                    } else {
+                        transform.path(self.shape, cells)
+                    }
+                };
+                (
+                    moved(sample.demonstration.cells()),
+                    sample.negatives.iter().map(|p| moved(p)).collect(),
+                )
+            })
+            .unzip()
     }
 }
 

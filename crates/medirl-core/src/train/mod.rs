@@ -7,6 +7,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod curve;
 pub mod dataset;
+pub mod negatives;
 pub mod optimizer;
 pub mod step;
 pub mod synthetic;

@@ -6,6 +6,7 @@
 //! Every map stays on the backend's device; the host sees the per-map scores, and the
 //! reward once to check it unless the backend checks it on its device.
 
+use super::negatives::Ranking;
 use super::TrainError;
 use crate::backend::{Backend, BackendError};
 use crate::cpu::CpuBackend;
@@ -93,16 +94,20 @@ pub struct StepOutcome<T> {
     pub loss: f64,
     /// Mean undiscounted NLL of the demonstrations (nats).
     pub nll: f64,
+    /// The ranking term's value (`train::negatives`), already in `loss`; None without one.
+    pub ranking: Option<f64>,
     /// Gradients of `loss` in [`Network::parameters`] order.
     pub gradients: Vec<T>,
 }
 
-/// Computes the loss and its gradient for one mini-batch (training-mode BN).
+/// Computes the loss and its gradient for one mini-batch (training-mode BN): `−mean L`,
+/// plus the ranking term when one is given (its gradient in the cost added to MaxEnt's).
 pub fn maxent_step<B: TrainingBackend>(
     backend: &B,
     network: &mut Network<B>,
     features: <B as LayerBackend>::Tensor,
     spec: &ProblemSpec,
+    ranking: Option<&Ranking<'_>>,
 ) -> Result<StepOutcome<<B as LayerBackend>::Tensor>, TrainError> {
     let tape = network.forward(backend, features, Mode::Train)?;
     let z = tape.output();
@@ -120,17 +125,25 @@ pub fn maxent_step<B: TrainingBackend>(
     let gradient = backend.maxent_gradient(&demonstrated, &expected)?;
     let scores = backend.step_scores(&problem, &reward, &values)?;
     let shape = spec.shape();
-    let grad_cost = backend.layer_of_grid(
-        &gradient,
-        Shape4::new(spec.maps(), 1, shape.height, shape.width),
-        1.0 / spec.maps() as f32,
-    )?;
+    let layer = Shape4::new(spec.maps(), 1, shape.height, shape.width);
+    let mut grad_cost = backend.layer_of_grid(&gradient, layer, 1.0 / spec.maps() as f32)?;
+    let ranking = match ranking {
+        Some(r) => {
+            let host = LayerBackend::to_host(backend, &cost)?;
+            let outcome = r.evaluate(&host)?;
+            let extra = backend.tensor(layer, &outcome.gradient)?;
+            backend.add_assign(&mut grad_cost, &extra)?;
+            Some(outcome.loss)
+        }
+        None => None,
+    };
     let grad_z = backend.softplus_backward(z, &grad_cost)?;
     let gradients = network.backward(backend, &tape, &grad_z)?;
     let maps = scores.len() as f64;
     Ok(StepOutcome {
-        loss: -scores.iter().map(|s| s.log_likelihood).sum::<f64>() / maps,
+        loss: -scores.iter().map(|s| s.log_likelihood).sum::<f64>() / maps + ranking.unwrap_or(0.0),
         nll: scores.iter().map(|s| s.nll).sum::<f64>() / maps,
+        ranking,
         gradients: gradients.parameters,
     })
 }

@@ -142,6 +142,7 @@ pub fn generate(config: &SyntheticConfig) -> Result<SyntheticWorld, TrainError> 
                 samples.push(Sample {
                     map,
                     demonstration: demo,
+                    negatives: Vec::new(),
                 });
                 made += 1;
             }

@@ -60,10 +60,12 @@ fn tiny_dataset() -> Dataset {
             Sample {
                 map: 0,
                 demonstration: path(&[(0, 0), (1, 1), (1, 2), (2, 3), (3, 4), (4, 5)]),
+                negatives: Vec::new(),
             },
             Sample {
                 map: 1,
                 demonstration: path(&[(4, 0), (3, 0), (2, 1), (1, 2), (1, 3), (0, 4)]),
+                negatives: Vec::new(),
             },
         ],
     }
@@ -126,7 +128,7 @@ fn maxent_step_matches_finite_differences_of_the_log_likelihood() {
     let cpu = CpuBackend::new();
     let mut net = Network::initialise(&cpu, arch.clone(), 3).unwrap();
     let (features, spec) = data.batch(&cpu, &[0, 1], discount, iterations).unwrap();
-    let outcome = maxent_step(&cpu, &mut net, features, &spec).unwrap();
+    let outcome = maxent_step(&cpu, &mut net, features, &spec, None).unwrap();
 
     let f64b = CpuF64Backend;
     let mut reference = Network::initialise(&f64b, arch, 0).unwrap();
@@ -237,6 +239,7 @@ fn larger_dataset() -> Dataset {
             data.samples.push(Sample {
                 map: data.maps.len() - 1,
                 demonstration: Demonstration::from_cells(base.shape, cells).unwrap(),
+                negatives: Vec::new(),
             });
         }
     }
@@ -414,4 +417,62 @@ fn bad_checkpoints_are_errors() {
     let weights = crate::nn::weights::to_safetensors(&cpu, &trainer.network).unwrap();
     let message = read_info(&weights).unwrap_err().to_string();
     assert!(message.contains(STATE_KEY), "{message}");
+}
+
+#[test]
+fn the_ranking_term_adds_its_value_and_gradient_to_the_step() {
+    use crate::train::negatives::Ranking;
+    let data = tiny_dataset();
+    let arch = Architecture {
+        name: "tiny".into(),
+        input_channels: 2,
+        layers: tiny_layers(),
+    };
+    let cpu = CpuBackend::new();
+    let (demonstrations, _) = data.batch_paths(&[0, 1], None);
+    // Each map's collision: its demonstration moved one row (kept on the grid).
+    let negatives: Vec<Vec<Vec<Cell>>> = demonstrations
+        .iter()
+        .map(|d| {
+            vec![d
+                .iter()
+                .map(|c| Cell::new((c.row + 1) % data.shape.height, c.col))
+                .collect()]
+        })
+        .collect();
+    let step = |weight: f64| {
+        let mut net = Network::initialise(&cpu, arch.clone(), 3).unwrap();
+        let (features, spec) = data.batch(&cpu, &[0, 1], 0.9, 50).unwrap();
+        let ranking = Ranking {
+            shape: data.shape,
+            demonstrations: &demonstrations,
+            negatives: &negatives,
+            weight,
+            // A margin no fresh network meets: every pair is active.
+            margin: 100.0,
+        };
+        maxent_step(&cpu, &mut net, features, &spec, Some(&ranking)).unwrap()
+    };
+    let plain = {
+        let mut net = Network::initialise(&cpu, arch.clone(), 3).unwrap();
+        let (features, spec) = data.batch(&cpu, &[0, 1], 0.9, 50).unwrap();
+        maxent_step(&cpu, &mut net, features, &spec, None).unwrap()
+    };
+    let idle = step(0.0);
+    assert_eq!(idle.loss, plain.loss);
+    assert_eq!(idle.ranking, Some(0.0));
+    for (a, b) in idle.gradients.iter().zip(&plain.gradients) {
+        assert_eq!(a.data, b.data);
+    }
+    let ranked = step(2.0);
+    let term = ranked.ranking.unwrap();
+    // Every pair active: the term is 2 · (100 + mean demonstration − mean collision score).
+    assert!(term > 150.0, "{term}");
+    assert!((ranked.loss - plain.loss - term).abs() < 1e-9 * term);
+    assert_eq!(ranked.nll, plain.nll);
+    assert!(ranked
+        .gradients
+        .iter()
+        .zip(&plain.gradients)
+        .any(|(a, b)| a.data != b.data));
 }

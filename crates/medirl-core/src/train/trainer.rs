@@ -7,6 +7,7 @@
 use super::augment::Dihedral;
 use super::config::TrainConfig;
 use super::dataset::Dataset;
+use super::negatives::Ranking;
 use super::optimizer::Optimizer;
 use super::step::{maxent_step, TrainingBackend};
 use super::TrainError;
@@ -25,6 +26,9 @@ pub struct StepReport {
     pub step: u64,
     pub loss: f64,
     pub nll: f64,
+    /// The ranking term (in `loss`); None without one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ranking: Option<f64>,
 }
 
 /// What one epoch of [`Trainer::fit`] reports (one line of `RUN/log.jsonl`).
@@ -36,8 +40,17 @@ pub struct EpochReport {
     /// Mean training loss and NLL over the epoch's mini-batches (training-mode BN).
     pub loss: f64,
     pub train_nll: f64,
+    /// Mean ranking term over the epoch's mini-batches (`train::negatives`; in `loss`);
+    /// None without one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ranking: Option<f64>,
     /// Mean NLL of the validation split after the epoch (inference-mode BN).
     pub validation_nll: Option<f64>,
+    /// The ranking term over the whole validation split (every demonstration against
+    /// every collision trajectory of it); None without one. The best epoch is the one with
+    /// the lowest `validation_nll + validation_ranking`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub validation_ranking: Option<f64>,
     /// The epoch with the best validation NLL so far.
     pub best_epoch: Option<usize>,
     /// The learning rate the epoch ran with.
@@ -65,11 +78,14 @@ pub(crate) struct EpochUnderWay {
     pub batches_done: usize,
     pub loss_sum: f64,
     pub nll_sum: f64,
+    /// The ranking term's sum, when the run has one.
+    pub ranking_sum: Option<f64>,
     /// The learning rate the epoch runs with.
     pub learning_rate: f64,
 }
 
-/// The best validation NLL so far and the epoch that reached it.
+/// The best validation objective so far (the NLL, plus the ranking term when the run has
+/// one) and the epoch that reached it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct Best {
     pub validation_nll: f64,
@@ -184,6 +200,42 @@ impl<B: TrainingBackend> Trainer<B> {
 
     /// Mean NLL of every sample of `dataset` under the network (inference-mode BN), a
     /// mini-batch at a time.
+    /// The mean NLL of `dataset` and, when the run has a ranking term, its value over the
+    /// whole of `dataset` (inference-mode BN).
+    pub fn validation_scores(
+        &mut self,
+        backend: &B,
+        dataset: &Dataset,
+    ) -> Result<(f64, Option<f64>), TrainError> {
+        let Some((weight, margin)) = self.config.ranking() else {
+            return Ok((self.mean_nll(backend, dataset)?, None));
+        };
+        let all: Vec<usize> = (0..dataset.samples.len()).collect();
+        let (mut total, mut costs) = (0.0, Vec::new());
+        for chunk in all.chunks(self.config.batch_size) {
+            let (cost, nll) = evaluate(
+                backend,
+                &mut self.network,
+                dataset,
+                chunk,
+                self.config.discount,
+                self.config.iterations,
+            )?;
+            total += nll * chunk.len() as f64;
+            costs.extend(cost);
+        }
+        let (demonstrations, negatives) = dataset.batch_paths(&all, None);
+        let ranking = Ranking {
+            shape: dataset.shape,
+            demonstrations: &demonstrations,
+            negatives: &negatives,
+            weight,
+            margin,
+        }
+        .evaluate(&costs)?;
+        Ok((total / all.len().max(1) as f64, Some(ranking.loss)))
+    }
+
     pub fn mean_nll(&mut self, backend: &B, dataset: &Dataset) -> Result<f64, TrainError> {
         let all: Vec<usize> = (0..dataset.samples.len()).collect();
         let mut total = 0.0;
@@ -252,6 +304,7 @@ impl<B: TrainingBackend> Trainer<B> {
             batches_done: 0,
             loss_sum: 0.0,
             nll_sum: 0.0,
+            ranking_sum: None,
             learning_rate,
         });
         let batches = current.order.len().div_ceil(batch_size);
@@ -361,6 +414,9 @@ impl<B: TrainingBackend> Trainer<B> {
             c.batches_done += 1;
             c.loss_sum += report.loss;
             c.nll_sum += report.nll;
+            if let Some(r) = report.ranking {
+                *c.ranking_sum.get_or_insert(0.0) += r;
+            }
         }
         if let Some((_, samples)) = self.clock.as_mut() {
             *samples += batch.len();
@@ -391,7 +447,20 @@ impl<B: TrainingBackend> Trainer<B> {
             self.config.discount,
             self.config.iterations,
         )?;
-        let outcome = maxent_step(backend, &mut self.network, features, &spec)?;
+        let outcome = match self.config.ranking() {
+            Some((weight, margin)) => {
+                let (demonstrations, negatives) = dataset.batch_paths(batch, transforms.as_deref());
+                let ranking = Ranking {
+                    shape: dataset.shape,
+                    demonstrations: &demonstrations,
+                    negatives: &negatives,
+                    weight,
+                    margin,
+                };
+                maxent_step(backend, &mut self.network, features, &spec, Some(&ranking))?
+            }
+            None => maxent_step(backend, &mut self.network, features, &spec, None)?,
+        };
         self.optimizer.apply(
             backend,
             &mut self.network,
@@ -404,6 +473,7 @@ impl<B: TrainingBackend> Trainer<B> {
             step: self.optimizer.steps(),
             loss: outcome.loss,
             nll: outcome.nll,
+            ranking: outcome.ranking,
         })
     }
 
@@ -421,13 +491,18 @@ impl<B: TrainingBackend> Trainer<B> {
             .current
             .take()
             .ok_or_else(|| TrainError::Data("no epoch under way".into()))?;
-        let validation_nll = match validation {
-            Some(v) if !v.samples.is_empty() => Some(self.mean_nll(backend, v)?),
-            _ => None,
+        let (validation_nll, validation_ranking) = match validation {
+            Some(v) if !v.samples.is_empty() => {
+                let (nll, ranking) = self.validation_scores(backend, v)?;
+                (Some(nll), ranking)
+            }
+            _ => (None, None),
         };
         let epoch = self.progress.epochs_done;
         self.progress.epochs_done += 1;
-        if let Some(v) = validation_nll {
+        // The objective trained on, scored on the validation split: its NLL, plus the
+        // ranking term over the whole split when the run has one.
+        if let Some(v) = validation_nll.map(|n| n + validation_ranking.unwrap_or(0.0)) {
             if self.progress.best.is_none_or(|b| v < b.validation_nll) {
                 self.progress.best = Some(Best {
                     validation_nll: v,
@@ -446,7 +521,9 @@ impl<B: TrainingBackend> Trainer<B> {
             steps: self.optimizer.steps(),
             loss: current.loss_sum / steps,
             train_nll: current.nll_sum / steps,
+            ranking: current.ranking_sum.map(|r| r / steps),
             validation_nll,
+            validation_ranking,
             best_epoch,
             learning_rate: current.learning_rate,
             samples_per_s: samples as f64 / seconds.max(1e-9),
