@@ -62,13 +62,25 @@ fn check_summary(summary: &Value) {
     assert!(summary["wall_s"].as_f64().unwrap() > 0.0);
     for split in ["calibrated", "miscalibrated"] {
         let s = &summary[split];
+        // The oracle capped at the determined obstacle price is there when the split's
+        // ground truth has obstacle cells.
+        if let Some(capped) = s.get("oracle_capped") {
+            for key in ["nll", "fnr", "trajectory_auc", "collision_miss_rate"] {
+                assert!(capped.get(key).is_some(), "{split}.oracle_capped.{key}");
+            }
+        }
+        let listed: Vec<String> = keys(s)
+            .into_iter()
+            .filter(|k| k != "oracle_capped")
+            .collect();
         assert_eq!(
-            keys(s),
+            listed,
             [
                 "best_constant",
                 "fcn",
                 "handcrafted",
                 "ms-fcn",
+                "ms-fcn-negatives",
                 "oracle",
                 "pool-fcn"
             ],
@@ -82,14 +94,24 @@ fn check_summary(summary: &Value) {
             s["oracle"]["nll"].as_f64().unwrap()
                 <= s["best_constant"]["nll"].as_f64().unwrap() + 1e-6
         );
-        assert_eq!(keys(&s["best_constant"]), ["cost", "nll"]);
+        assert_eq!(
+            keys(&s["best_constant"]),
+            ["cost", "fnr", "nll", "trajectory_auc"]
+        );
         assert!(s["best_constant"]["nll"].as_f64().unwrap() > 0.0);
-        for map in ARCHITECTURES.iter().chain(&["handcrafted"]) {
+        for map in ARCHITECTURES
+            .iter()
+            .chain(&["ms-fcn-negatives", "handcrafted"])
+        {
             let m = &s[*map];
+            assert!(m.get("fnr_fpr5").is_none(), "{split}.{map}: {m}");
             for key in [
                 "nll",
                 "mhd_m",
                 "fnr",
+                "fnr_at_fpr5",
+                "trajectory_auc",
+                "collision_miss_rate",
                 "collision_trajectories",
                 "auc_not_traversable",
                 "rank_correlation",
@@ -130,14 +152,31 @@ fn check_report(out: &Path, report: &str, summary: &Value) {
         "{ours}"
     );
     assert!(table_row(report, "## Table I:", "| MHD (m), this run").contains(" | "));
-    assert_eq!(
-        table_row(report, "## Table II:", "| FNR, paper"),
-        "| FNR, paper | 0.471 | 1.000 | 0.206 | 0.441 |"
+    // The paper's column beside this run's, then the references, which the paper lacks.
+    let paper = table_row(report, "## Table II:", "| FNR, paper");
+    assert!(
+        paper.starts_with("| FNR, paper | 0.471 | 1.000 | 0.206 | 0.441 | — | — |"),
+        "{paper}"
     );
-    assert_eq!(
-        table_row(report, "## Table III:", "| FNR, paper"),
-        "| FNR, paper | 0.525 | 0.971 | — | — |"
+    let fnr = |split: &str, map: &str| match summary[split][map]["fnr"].as_f64() {
+        Some(v) => format!("{v:.3}"),
+        None => "—".to_string(),
+    };
+    let ours = table_row(report, "## Table II:", "| FNR, this run");
+    let expected: Vec<String> = ["fcn", "pool-fcn", "ms-fcn", "handcrafted"]
+        .iter()
+        .map(|m| fnr("calibrated", m))
+        .collect();
+    assert!(
+        ours.starts_with(&format!("| FNR, this run | {} |", expected.join(" | "))),
+        "{ours}"
     );
+    let paper = table_row(report, "## Table III:", "| FNR, paper");
+    assert!(
+        paper.starts_with("| FNR, paper | 0.525 | 0.971 | — | — | — | — |"),
+        "{paper}"
+    );
+    table_row(report, "## Table II:", "| trajectory AUC, this run");
     let mis = table_row(report, "## Table IV:", "| NLL, this run");
     assert!(
         mis.starts_with(&format!(
@@ -154,6 +193,12 @@ fn check_report(out: &Path, report: &str, summary: &Value) {
     );
     table_row(report, "## The data", "| oracle margin |");
     table_row(report, "## How it was made", "| train-ms-fcn |");
+    table_row(report, "## How it was made", "| train-ms-fcn-negatives |");
+    table_row(
+        report,
+        "## Against the ground truth",
+        "| calibrated | `ms-fcn-negatives` (ms-fcn with",
+    );
     // Every picture the report shows is there, linked relative to it.
     let mut pictures = 0;
     for link in report.split("](").skip(1) {
@@ -227,14 +272,14 @@ fn one_command_reproduces_the_tables_and_resumes_only_what_is_gone() {
         .filter(|l| l.starts_with('[') && l.contains(": done in"))
         .collect();
     assert_eq!(ran.len(), 2, "{resumed}");
-    assert!(ran[0].starts_with("[10/14] evaluate-pool-fcn"), "{resumed}");
+    assert!(ran[0].starts_with("[11/17] evaluate-pool-fcn"), "{resumed}");
     assert!(
-        ran[1].starts_with("[14/14] evaluate-miscalibrated-ms-fcn"),
+        ran[1].starts_with("[16/17] evaluate-miscalibrated-ms-fcn"),
         "{resumed}"
     );
     assert_eq!(
         resumed.lines().filter(|l| l.ends_with(", kept")).count(),
-        12,
+        15,
         "{resumed}"
     );
     assert_eq!(
@@ -254,7 +299,7 @@ fn one_command_reproduces_the_tables_and_resumes_only_what_is_gone() {
             .as_array()
             .unwrap()
             .len(),
-        14
+        17
     );
 }
 

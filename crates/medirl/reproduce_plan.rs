@@ -106,6 +106,23 @@ struct TrainSection {
     pool_fcn: toml::Table,
     #[serde(default, rename = "ms-fcn")]
     ms_fcn: toml::Table,
+    /// Models beyond the paper's three, trained and evaluated beside them: per name, the
+    /// `architecture` (a preset) and keys of `[training]` merged over that
+    /// architecture's own.
+    #[serde(default)]
+    variants: std::collections::BTreeMap<String, toml::Table>,
+}
+
+/// A model the reproduction trains: one of the paper's architectures, or a variant of
+/// one.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlannedModel {
+    /// Its directory under `models/` and `eval/<split>/`, and its stages' suffix: the
+    /// preset for the paper's architectures.
+    pub name: String,
+    pub architecture: PaperArchitecture,
+    /// A variant's overrides in words (`key = value, …`); empty for the paper's.
+    pub overrides: String,
 }
 
 impl TrainSection {
@@ -324,6 +341,8 @@ pub struct Plan {
     pub keep_logs: bool,
     /// The miscalibrated world's difference, in words.
     pub miscalibration: String,
+    /// The variants beyond the paper's three architectures, in name order.
+    pub variants: Vec<PlannedModel>,
 }
 
 /// Reads `TOML` relative to the reproduction file, naming both in errors.
@@ -362,7 +381,7 @@ fn training_config(
     base_path: &Path,
     base: &str,
     a: PaperArchitecture,
-    over: &toml::Table,
+    overs: &[(&str, &toml::Table)],
 ) -> Result<(String, TrainFile)> {
     let shown = base_path.display();
     let mut table: toml::Table = toml::from_str(base).map_err(input(format!("{shown}")))?;
@@ -372,21 +391,24 @@ fn training_config(
     let Some(training) = training.as_table_mut() else {
         input_bail!("{shown}: training must be a table");
     };
-    merge(training, over);
+    for (_, over) in overs {
+        merge(training, over);
+    }
+    let table_names: Vec<&str> = overs.iter().map(|(t, _)| *t).collect();
+    let tables = table_names.join("] and [");
     let network = training
         .entry("network")
         .or_insert_with(|| toml::Value::Table(toml::Table::new()));
     let Some(network) = network.as_table_mut() else {
-        input_bail!("{name}: [train.{}]: network must be a table", a.preset());
+        input_bail!("{name}: [{tables}]: network must be a table");
     };
     if network.contains_key("layers") {
         input_bail!(
-            "{name}: [train.{}] on {shown}: network.layers is set; reproduce trains the paper's presets",
-            a.preset()
+            "{name}: [{tables}] on {shown}: network.layers is set; reproduce trains the paper's presets"
         );
     }
     network.insert("preset".into(), toml::Value::String(a.preset().into()));
-    let where_ = format!("{name}: [train.{}] on {shown}", a.preset());
+    let where_ = format!("{name}: [{tables}] on {shown}");
     let file: TrainFile = toml::Value::Table(table.clone())
         .try_into()
         .map_err(|e| InputError(format!("{where_}: {}", e.message().trim())))?;
@@ -395,8 +417,7 @@ fn training_config(
     }
     file.training.check().map_err(input(&where_))?;
     let text = format!(
-        "# Written by medirl reproduce: {shown} with [train.{}] of {name} merged into [training].\n{}",
-        a.preset(),
+        "# Written by medirl reproduce: {shown} with [{tables}] of {name} merged into [training].\n{}",
         toml::to_string(&table).map_err(|e| anyhow::anyhow!("writing a training config: {e}"))?
     );
     Ok((text, file))
@@ -478,16 +499,69 @@ impl Plan {
             read_beside(path, &name, "train.config", &file.train.config)?;
         let mut mdp = None;
         let mut train_configs = Vec::new();
-        for a in PaperArchitecture::ALL {
-            let (text, parsed) =
-                training_config(&name, &train_path, &train_text, a, file.train.overrides(a))?;
+        let mut models: Vec<PlannedModel> = PaperArchitecture::ALL
+            .iter()
+            .map(|&a| PlannedModel {
+                name: a.preset().to_string(),
+                architecture: a,
+                overrides: String::new(),
+            })
+            .collect();
+        for (variant, table) in &file.train.variants {
+            let plain = variant
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_+".contains(c));
+            if variant.is_empty() || !plain || models.iter().any(|m| &m.name == variant) {
+                input_bail!(
+                    "{name}: [train.variants.{variant}]: a variant needs a name of letters, \
+                     digits, '-', '_' or '+' that no other model has"
+                );
+            }
+            let architecture = match table.get("architecture").and_then(|v| v.as_str()) {
+                Some(p) => match PaperArchitecture::ALL.iter().find(|a| a.preset() == p) {
+                    Some(&a) => a,
+                    None => input_bail!(
+                        "{name}: [train.variants.{variant}]: architecture = {p:?} is none of \
+                         fcn, pool-fcn, ms-fcn"
+                    ),
+                },
+                None => input_bail!(
+                    "{name}: [train.variants.{variant}]: architecture (fcn, pool-fcn or ms-fcn) \
+                     is missing"
+                ),
+            };
+            models.push(PlannedModel {
+                name: variant.clone(),
+                architecture,
+                overrides: table
+                    .iter()
+                    .filter(|(k, _)| *k != "architecture")
+                    .map(|(k, v)| format!("{k} = {v}"))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            });
+        }
+        for m in &models {
+            let a = m.architecture;
+            let own = format!("train.{}", a.preset());
+            let variant_table = format!("train.variants.{}", m.name);
+            let variant = file.train.variants.get(&m.name).map(|t| {
+                let mut t = t.clone();
+                t.remove("architecture");
+                t
+            });
+            let mut overs = vec![(own.as_str(), file.train.overrides(a))];
+            if let Some(t) = &variant {
+                overs.push((variant_table.as_str(), t));
+            }
+            let (text, parsed) = training_config(&name, &train_path, &train_text, a, &overs)?;
             let this = (parsed.training.discount, parsed.training.iterations);
             match mdp {
                 None => mdp = Some(this),
                 Some(first) if first != this => input_bail!(
                     "{name}: [train.{}]: discount {} and iterations {} differ from fcn's {} and {}: \
                      the tables compare NLLs under one MDP",
-                    a.preset(),
+                    m.name,
                     this.0,
                     this.1,
                     first.0,
@@ -495,7 +569,7 @@ impl Plan {
                 ),
                 Some(_) => {}
             }
-            let p = configs_dir.join(format!("train-{}.toml", a.preset()));
+            let p = configs_dir.join(format!("train-{}.toml", m.name));
             train_configs.push(p.clone());
             configs.push(ConfigFile { path: p, text });
         }
@@ -585,14 +659,13 @@ impl Plan {
             needs: vec![built[0]],
             ..Stage::new("inspect".into(), StageKind::Inspect, inspect_out, args)
         });
-        let weights = |a: PaperArchitecture| out.join("models").join(a.preset());
+        let weights = |m: &PlannedModel| out.join("models").join(&m.name);
         let mut trained = Vec::new();
         // The references (best constant, handcrafted costs, oracle fit) depend on the split,
         // not the network: the first network's run or evaluation of a split fits them and
         // the others reuse them (`--references`), which saves most of their scoring time.
-        let first = PaperArchitecture::ALL[0];
-        let first_run = weights(first).join("summary.json");
-        for (a, config) in PaperArchitecture::ALL.iter().zip(&train_configs) {
+        let first_run = weights(&models[0]).join("summary.json");
+        for (m, config) in models.iter().zip(&train_configs) {
             let mut args = vec![
                 os("train"),
                 os("--config"),
@@ -600,7 +673,7 @@ impl Plan {
                 os("--dataset"),
                 World::Calibrated.data(out).into(),
                 os("--out"),
-                weights(*a).into(),
+                weights(m).into(),
             ];
             let mut needs = vec![built[0]];
             if let Some(&fitted) = trained.first() {
@@ -612,21 +685,21 @@ impl Plan {
                 backend: backend.clone(),
                 inputs: text_of(config),
                 ..Stage::new(
-                    format!("train-{}", a.preset()),
-                    StageKind::Train(*a),
-                    weights(*a),
+                    format!("train-{}", m.name),
+                    StageKind::Train(m.architecture),
+                    weights(m),
                     args,
                 )
             }));
         }
         for (world, &data_stage) in World::BOTH.iter().zip(&built) {
             let mut first_evaluation = None;
-            for (a, &train_stage) in PaperArchitecture::ALL.iter().zip(&trained) {
-                let output = out.join("eval").join(world.name()).join(a.preset());
+            for (m, &train_stage) in models.iter().zip(&trained) {
+                let output = out.join("eval").join(world.name()).join(&m.name);
                 let mut args = vec![
                     os("evaluate"),
                     os("--weights"),
-                    weights(*a).join("weights.safetensors").into(),
+                    weights(m).join("weights.safetensors").into(),
                     os("--shard"),
                     world.data(out).join("test.shard").into(),
                     os("--out"),
@@ -675,8 +748,8 @@ impl Plan {
                     backend: backend.clone(),
                     inputs,
                     ..Stage::new(
-                        format!("evaluate{}-{}", world.suffix(), a.preset()),
-                        StageKind::Evaluate(*world, *a),
+                        format!("evaluate{}-{}", world.suffix(), m.name),
+                        StageKind::Evaluate(*world, m.architecture),
                         output,
                         args,
                     )
@@ -717,6 +790,7 @@ impl Plan {
                 "the {} lidar's true pitch {}° off its mount while /tf_static says nominal",
                 fault.lidar, fault.pitch_error_deg
             ),
+            variants: models.split_off(PaperArchitecture::ALL.len()),
         })
     }
 }
@@ -730,7 +804,7 @@ mod tests {
     }
 
     #[test]
-    fn the_small_reproduction_lays_out_fourteen_stages_in_order() {
+    fn the_small_reproduction_lays_out_seventeen_stages_in_order() {
         let plan = Plan::read(
             &datasets().join("reproduce-small.toml"),
             Path::new("out"),
@@ -738,7 +812,7 @@ mod tests {
         )
         .unwrap();
         let names: Vec<&str> = plan.stages.iter().map(|s| s.name.as_str()).collect();
-        assert_eq!(names.len(), 14);
+        assert_eq!(names.len(), 17);
         assert_eq!(
             &names[..5],
             [
@@ -749,6 +823,16 @@ mod tests {
                 "inspect"
             ]
         );
+        // The paper's three architectures, then the variant beyond the paper.
+        assert_eq!(
+            &names[5..9],
+            [
+                "train-fcn",
+                "train-pool-fcn",
+                "train-ms-fcn",
+                "train-ms-fcn-negatives"
+            ]
+        );
         for (i, s) in plan.stages.iter().enumerate() {
             assert!(s.needs.iter().all(|&d| d < i), "{}", s.name);
         }
@@ -757,10 +841,10 @@ mod tests {
             "medirl dataset build --logs out/sim/*.mcap --out out/data --test-percent 20 --seed 0 \
              --window-before 3 --window-after 3"
         );
-        assert!(plan.stages[13]
+        assert!(plan.stages[15]
             .shown()
             .starts_with("medirl evaluate --weights out/models/ms-fcn/weights.safetensors --shard out/data-miscalibrated/test.shard --out out/eval/miscalibrated/ms-fcn"));
-        assert!(plan.stages[13].shown().ends_with("--backend cpu"));
+        assert!(plan.stages[16].shown().ends_with("--backend cpu"));
         // The first network's run fits the references of the calibrated split and its
         // evaluation of the miscalibrated one; the others reuse them.
         let references = |i: usize| {
@@ -770,27 +854,122 @@ mod tests {
                 .map(|(_, rest)| rest.split(' ').next().unwrap().to_string())
         };
         assert_eq!(references(5), None);
-        for i in [6, 7, 8] {
+        for i in [6, 7, 8, 9] {
             assert_eq!(
                 references(i).as_deref(),
                 Some("out/models/fcn/summary.json")
             );
             assert!(plan.stages[i].needs.contains(&5), "{}", plan.stages[i].name);
         }
-        for i in [9, 10] {
+        for i in [10, 11, 12] {
             assert_eq!(
                 references(i).as_deref(),
                 Some("out/eval/calibrated/fcn/summary.json")
             );
-            assert!(plan.stages[i].needs.contains(&8));
+            assert!(plan.stages[i].needs.contains(&9));
         }
-        assert_eq!(references(11), None);
-        for i in [12, 13] {
+        assert_eq!(references(13), None);
+        for i in [14, 15, 16] {
             assert_eq!(
                 references(i).as_deref(),
                 Some("out/eval/miscalibrated/fcn/summary.json")
             );
-            assert!(plan.stages[i].needs.contains(&11));
+            assert!(plan.stages[i].needs.contains(&13));
+        }
+    }
+
+    /// `datasets/reproduce-small.toml` with its configs named by absolute path and `extra`
+    /// appended, written to `dir`.
+    fn small_with(dir: &Path, extra: &str) -> PathBuf {
+        let text = std::fs::read_to_string(datasets().join("reproduce-small.toml")).unwrap();
+        let absolute = |name: &str| datasets().join(name).display().to_string();
+        let text = text
+            .replace(
+                "config = \"sim-blockages-dense.toml\"",
+                &format!("config = {:?}", absolute("sim-blockages-dense.toml")),
+            )
+            .replace(
+                "config = \"train-sim-blockages.toml\"",
+                &format!("config = {:?}", absolute("train-sim-blockages.toml")),
+            );
+        let path = dir.join("reproduce.toml");
+        std::fs::write(&path, format!("{text}\n{extra}")).unwrap();
+        path
+    }
+
+    #[test]
+    fn a_variant_is_trained_and_evaluated_beside_the_papers_architectures() {
+        let dir = tempfile::tempdir().unwrap();
+        let base = Plan::read(&small_with(dir.path(), ""), Path::new("out"), Vec::new()).unwrap();
+        let path = small_with(
+            dir.path(),
+            "[train.variants.fcn-ranked]\narchitecture = \"fcn\"\n\
+             negatives = \"lidar\"\nnegative_weight = 50.0\n",
+        );
+        let plan = Plan::read(&path, Path::new("out"), Vec::new()).unwrap();
+        assert_eq!(plan.stages.len(), base.stages.len() + 3);
+        assert_eq!(
+            plan.variants.iter().find(|v| v.name == "fcn-ranked"),
+            Some(&PlannedModel {
+                name: "fcn-ranked".into(),
+                architecture: PaperArchitecture::Standard,
+                overrides: "negative_weight = 50.0, negatives = \"lidar\"".into(),
+            })
+        );
+        let stage = |name: &str| plan.stages.iter().find(|s| s.name == name).unwrap();
+        let train = stage("train-fcn-ranked");
+        assert!(train
+            .shown()
+            .contains("--out out/models/fcn-ranked --references out/models/fcn/summary.json"));
+        for name in ["evaluate-fcn-ranked", "evaluate-miscalibrated-fcn-ranked"] {
+            assert!(
+                stage(name)
+                    .shown()
+                    .contains("fcn-ranked/weights.safetensors"),
+                "{name}"
+            );
+        }
+        // Its config is fcn's with the variant's keys; fcn's own is unchanged.
+        let config = |name: &str| {
+            let text = &plan
+                .configs
+                .iter()
+                .find(|c| c.path.ends_with(name))
+                .unwrap()
+                .text;
+            toml::from_str::<TrainFile>(text).unwrap()
+        };
+        let variant = config("train-fcn-ranked.toml");
+        assert_eq!(variant.training.ranking(), Some((50.0, 1.0)));
+        assert_eq!(variant.training.network.preset, "fcn");
+        assert_eq!(config("train-fcn.toml").training.ranking(), None);
+        // The paper's models keep their stages and fingerprints.
+        for s in &base.stages {
+            assert_eq!(stage(&s.name).fingerprint(), s.fingerprint(), "{}", s.name);
+        }
+        for (extra, says) in [
+            (
+                "[train.variants.fcn]\narchitecture = \"fcn\"\n",
+                "that no other model has",
+            ),
+            (
+                "[train.variants.x]\nnegatives = \"lidar\"\n",
+                "architecture",
+            ),
+            (
+                "[train.variants.x]\narchitecture = \"unet\"\n",
+                "\"unet\" is none of",
+            ),
+            (
+                "[train.variants.x]\narchitecture = \"fcn\"\nnegative_weight = 5.0\n",
+                "negative_weight = 5: needs negatives",
+            ),
+        ] {
+            let path = small_with(dir.path(), extra);
+            let e = Plan::read(&path, Path::new("out"), Vec::new())
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(says), "{extra}: {e}");
         }
     }
 

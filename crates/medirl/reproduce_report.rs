@@ -8,7 +8,7 @@ use crate::reproduce_plan::{Plan, World};
 use anyhow::{Context, Result};
 use medirl_core::evaluation::reproduction::{
     DataFigures, Machine, PaperArchitecture, PictureRow, Reproduction, SplitEvaluations,
-    StageRecord, TrainingRun,
+    StageRecord, TrainingRun, VariantReport,
 };
 use medirl_core::evaluation::EvaluationReport;
 use serde::Deserialize;
@@ -43,22 +43,36 @@ fn cpu_model() -> String {
         .unwrap_or_else(|| format!("an unnamed {} processor", std::env::consts::ARCH))
 }
 
-fn split(out: &Path, world: World) -> Result<SplitEvaluations> {
-    let reports = PaperArchitecture::ALL.map(|a| {
+fn split(plan: &Plan, out: &Path, world: World) -> Result<SplitEvaluations> {
+    let report = |model: &str| {
         read_json::<EvaluationReport>(
             &out.join("eval")
                 .join(world.name())
-                .join(a.preset())
+                .join(model)
                 .join("summary.json"),
         )
-    });
-    let [a, b, c] = reports;
-    SplitEvaluations::new([a?, b?, c?]).context(format!("the {} evaluations", world.name()))
+    };
+    let [a, b, c] = PaperArchitecture::ALL.map(|a| report(a.preset()));
+    let variants = plan
+        .variants
+        .iter()
+        .map(|v| {
+            Ok(VariantReport {
+                name: v.name.clone(),
+                architecture: v.architecture,
+                overrides: v.overrides.clone(),
+                report: report(&v.name)?,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    SplitEvaluations::new([a?, b?, c?])
+        .and_then(|s| s.with_variants(variants))
+        .context(format!("the {} evaluations", world.name()))
 }
 
 /// Per split, the pictures `medirl evaluate` drew of its first held-out samples, each map
 /// side by side (paths relative to `out`, where the report lies).
-fn pictures(out: &Path) -> Vec<PictureRow> {
+fn pictures(plan: &Plan, out: &Path) -> Vec<PictureRow> {
     let mut rows = Vec::new();
     for world in World::BOTH {
         for sample in 0..2 {
@@ -73,6 +87,12 @@ fn pictures(out: &Path) -> Vec<PictureRow> {
                 .iter()
                 .map(|&a| (a.paper_name().to_string(), file(a, "learned")))
                 .collect();
+            pictures.extend(plan.variants.iter().map(|v| {
+                (
+                    format!("`{}`", v.name),
+                    format!("eval/{}/{}/learned_{sample:03}.png", world.name(), v.name),
+                )
+            }));
             pictures.push((
                 "Manual CF".into(),
                 file(PaperArchitecture::Standard, "handcrafted"),
@@ -101,13 +121,19 @@ fn pictures(out: &Path) -> Vec<PictureRow> {
 }
 
 /// The training curve of each model (`models/<architecture>/training_curve.png`).
-fn training_curves(out: &Path) -> Option<PictureRow> {
+fn training_curves(plan: &Plan, out: &Path) -> Option<PictureRow> {
     let pictures: Vec<(String, String)> = PaperArchitecture::ALL
         .iter()
-        .map(|a| {
+        .map(|a| (a.paper_name().to_string(), a.preset().to_string()))
+        .chain(
+            plan.variants
+                .iter()
+                .map(|v| (format!("`{}`", v.name), v.name.clone())),
+        )
+        .map(|(label, model)| {
             (
-                a.paper_name().to_string(),
-                format!("models/{}/{}", a.preset(), crate::run_dir::TRAINING_CURVE),
+                label,
+                format!("models/{model}/{}", crate::run_dir::TRAINING_CURVE),
             )
         })
         .filter(|(_, p)| out.join(p).is_file())
@@ -126,11 +152,12 @@ fn training_curves(out: &Path) -> Option<PictureRow> {
 pub fn collect(plan: &Plan, ledger: &Ledger, out: &Path, command: String) -> Result<Reproduction> {
     let training = PaperArchitecture::ALL
         .iter()
-        .map(|a| {
-            let s: TrainSummary =
-                read_json(&out.join("models").join(a.preset()).join("summary.json"))?;
+        .map(|a| a.preset().to_string())
+        .chain(plan.variants.iter().map(|v| v.name.clone()))
+        .map(|model| {
+            let s: TrainSummary = read_json(&out.join("models").join(&model).join("summary.json"))?;
             Ok(TrainingRun {
-                preset: a.preset().into(),
+                preset: model,
                 epochs: s.epochs,
                 steps: s.steps,
                 train_demonstrations: s.train_demonstrations,
@@ -160,8 +187,8 @@ pub fn collect(plan: &Plan, ledger: &Ledger, out: &Path, command: String) -> Res
             cpu: cpu_model(),
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
         },
-        calibrated: split(out, World::Calibrated)?,
-        miscalibrated: split(out, World::Miscalibrated)?,
+        calibrated: split(plan, out, World::Calibrated)?,
+        miscalibrated: split(plan, out, World::Miscalibrated)?,
         training,
         learnability,
         stages,
@@ -169,9 +196,9 @@ pub fn collect(plan: &Plan, ledger: &Ledger, out: &Path, command: String) -> Res
             .join(inspect_picture)
             .is_file()
             .then(|| inspect_picture.to_string()),
-        pictures: training_curves(out)
+        pictures: training_curves(plan, out)
             .into_iter()
-            .chain(pictures(out))
+            .chain(pictures(plan, out))
             .collect(),
     })
 }

@@ -7,7 +7,7 @@ use super::{
     PAPER_MISCALIBRATED_HANDCRAFTED, PAPER_MISCALIBRATED_MS_FCN,
 };
 use crate::evaluation::report::CostMapScores;
-use crate::metrics::COLLISION_SHIFTS;
+use crate::metrics::{TrajectoryFigures, COLLISION_SHIFTS};
 use std::fmt::Write;
 
 const NONE: &str = "—";
@@ -88,7 +88,21 @@ fn calibrated_columns(split: &SplitEvaluations) -> Vec<Column<'_>> {
         paper: Some(PAPER_HANDCRAFTED),
         scores: split.handcrafted().map(|h| &h.scores),
     });
+    columns.extend(variant_columns(split));
     columns
+}
+
+/// A column per variant beyond the paper (after the paper's own columns).
+fn variant_columns(split: &SplitEvaluations) -> Vec<Column<'_>> {
+    split
+        .variants()
+        .iter()
+        .map(|v| Column {
+            title: format!("`{}`", v.name),
+            paper: None,
+            scores: Some(v.learned()),
+        })
+        .collect()
 }
 
 /// The columns of Tables III and IV: the paper's two (MS FCN, the handcrafted map), then
@@ -112,6 +126,9 @@ fn miscalibrated_columns(split: &SplitEvaluations) -> Vec<Column<'_>> {
         learned(PaperArchitecture::Standard, None),
         learned(PaperArchitecture::Pooling, None),
     ]
+    .into_iter()
+    .chain(variant_columns(split))
+    .collect()
 }
 
 /// NLL and MHD rows, with the best constant cost and the oracle as two more columns.
@@ -168,38 +185,81 @@ fn prediction_table(out: &mut String, columns: &[Column], split: &SplitEvaluatio
     );
 }
 
-/// FNR and FPR rows at the paper's operating point (FPR 0).
-fn classification_table(out: &mut String, columns: &[Column]) {
+/// FNR and FPR rows at the paper's operating point (FPR 0), then this run's other
+/// classification figures, with the references as further columns: the best constant, the
+/// oracle at its fit and capped at the price the demonstrations determine.
+fn classification_table(out: &mut String, columns: &[Column], split: &SplitEvaluations) {
+    let references = split.references();
+    let mut all: Vec<(String, Option<f64>, Option<TrajectoryFigures>)> = columns
+        .iter()
+        .map(|c| {
+            (
+                c.title.clone(),
+                c.paper.map(|p| p.fnr),
+                c.scores.map(|s| s.trajectories),
+            )
+        })
+        .collect();
+    all.push((
+        "best constant".into(),
+        None,
+        Some(references.best_constant.trajectories),
+    ));
+    if let Some(o) = &references.oracle {
+        all.push(("oracle".into(), None, Some(o.scores.trajectories)));
+    }
+    if let Some(o) = &references.oracle_capped {
+        let title = match o.price {
+            Some(p) => format!("oracle, obstacles capped at {p:.1}"),
+            None => "oracle at the determined price (its own)".into(),
+        };
+        all.push((title, None, Some(o.scores.trajectories)));
+    }
     let mut titles = vec!["Error metrics".to_string()];
-    titles.extend(columns.iter().map(|c| c.title.clone()));
+    titles.extend(all.iter().map(|c| c.0.clone()));
     header(
         out,
         &titles.iter().map(String::as_str).collect::<Vec<_>>(),
         &numbers_after_label(titles.len()),
     );
-    let line = |label: &str, cell: &dyn Fn(&Column) -> String| {
+    type Cell<'a> = &'a dyn Fn(Option<f64>, Option<&TrajectoryFigures>) -> String;
+    let line = |label: &str, cell: Cell| {
         let mut cells = vec![label.to_string()];
-        cells.extend(columns.iter().map(cell));
+        cells.extend(all.iter().map(|(_, paper, t)| cell(*paper, t.as_ref())));
         cells
     };
+    row(out, &line("FNR, paper", &|p, _| num(p, 3)));
     row(
         out,
-        &line("FNR, paper", &|c| num(c.paper.map(|p| p.fnr), 3)),
+        &line("FNR, this run", &|_, t| num(t.and_then(|t| t.fnr), 3)),
     );
+    row(out, &line("FPR, paper", &|p, _| num(p.map(|_| 0.0), 3)));
     row(
         out,
-        &line("FNR, this run", &|c| num(c.scores.and_then(|s| s.fnr), 3)),
-    );
-    row(out, &line("FPR, paper", &|c| num(c.paper.map(|_| 0.0), 3)));
-    row(
-        out,
-        &line("FPR, this run", &|c| {
+        &line("FPR, this run", &|_, t| {
             num(
-                c.scores
-                    .and_then(|s| s.classification.as_ref())
+                t.and_then(|t| t.classification)
                     .map(|k| k.false_positive_rate),
                 3,
             )
+        }),
+    );
+    row(
+        out,
+        &line("FNR at FPR ≤ 5 %, this run", &|_, t| {
+            num(t.and_then(|t| t.fnr_at_fpr5), 3)
+        }),
+    );
+    row(
+        out,
+        &line("trajectory AUC, this run", &|_, t| {
+            num(t.and_then(|t| t.trajectory_auc), 3)
+        }),
+    );
+    row(
+        out,
+        &line("collision miss rate, this run", &|_, t| {
+            num(t.and_then(|t| t.collision_miss_rate), 3)
         }),
     );
 }
@@ -244,6 +304,15 @@ fn references_note(out: &mut String, split: &SplitEvaluations) {
             percent(Some(o.margin))
         );
     }
+    for v in split.variants() {
+        let _ = write!(
+            out,
+            " `{}` (beyond the paper): `{}` trained with {}.",
+            v.name,
+            v.architecture.preset(),
+            v.overrides
+        );
+    }
     if !split.references_agree() {
         out.push_str(
             " **The three evaluations found different references**; the figures above are \
@@ -265,8 +334,15 @@ fn collisions_note(out: &mut String, split: &SplitEvaluations) {
         out,
         "\n{} demonstrations against {} artificial collision trajectories (each demonstration \
          shifted by {} cells along rows and columns, and the straight line to its goal, where \
-         they enter a cell the ground truth calls not traversable); a path is a collision when \
-         its mean cost per cell passes the threshold, set at the highest demonstration's.",
+         they enter a cell the ground truth calls not traversable), each scored by its mean cost \
+         per cell. As in the paper the demonstrations are the positives: a path at or above \
+         the threshold is classified untraversable, the threshold sits at the cheapest \
+         collision trajectory (FPR 0: none passes), and the FNR is the share of \
+         demonstrations refused there (ties refused, so a constant map scores 1). At \
+         FPR ≤ 5 % up to 5 % of the collision trajectories pass. Trajectory AUC: the \
+         probability that a collision trajectory scores above a demonstration. Collision \
+         miss rate: the share of collision trajectories at or below the dearest \
+         demonstration (the classification read the other way round).",
         r.demonstrations,
         r.collision_trajectories,
         shifts.join(", ")
@@ -287,6 +363,19 @@ fn ground_truth_rows(out: &mut String, label: &str, split: &SplitEvaluations) {
             )
         })
         .collect();
+    for v in split.variants() {
+        maps.push((
+            format!(
+                "`{}` ({} with {})",
+                v.name,
+                v.architecture.preset(),
+                v.overrides
+            ),
+            v.learned(),
+            v.report.learned_nll_minus_constant,
+            v.report.learned_share_of_oracle_margin,
+        ));
+    }
     if let Some(h) = split.handcrafted() {
         let above = h.scores.nll - split.references().best_constant.nll;
         maps.push(("Manual CF".into(), &h.scores, Some(above), None));
@@ -300,6 +389,14 @@ fn ground_truth_rows(out: &mut String, label: &str, split: &SplitEvaluations) {
             Some(1.0),
         ));
     }
+    if let Some(o) = &split.references().oracle_capped {
+        let above = o.scores.nll - split.references().best_constant.nll;
+        let name = match o.price {
+            Some(p) => format!("oracle, obstacles capped at {p:.1}"),
+            None => "oracle at the determined price (its own)".into(),
+        };
+        maps.push((name, &o.scores, Some(above), None));
+    }
     for (name, s, minus_constant, share) in maps {
         row(
             out,
@@ -308,8 +405,9 @@ fn ground_truth_rows(out: &mut String, label: &str, split: &SplitEvaluations) {
                 name,
                 num(s.auc_not_traversable, 3),
                 num(s.rank_correlation, 3),
-                num(s.fnr, 3),
-                num(s.fnr_at_fpr_5, 3),
+                num(s.trajectories.fnr, 3),
+                num(s.trajectories.fnr_at_fpr5, 3),
+                num(s.trajectories.trajectory_auc, 3),
                 num(minus_constant, 2),
                 num(share, 2),
             ],
@@ -332,10 +430,11 @@ fn ground_truth_section(out: &mut String, r: &Reproduction) {
             "rank correlation with the hidden cost",
             "FNR at FPR 0",
             "FNR at FPR ≤ 5 %",
+            "trajectory AUC",
             "NLL − best constant",
             "share of the oracle margin",
         ],
-        "llrrrrrr",
+        "llrrrrrrr",
     );
     ground_truth_rows(out, "calibrated", &r.calibrated);
     ground_truth_rows(out, "miscalibrated", &r.miscalibrated);
@@ -357,8 +456,9 @@ fn ground_truth_section(out: &mut String, r: &Reproduction) {
          against those it calls traversable (0.5 is chance). Rank correlation: the mean over \
          samples of the Spearman correlation between the cost and the hidden cost on the \
          in-world cells. The handcrafted map's classification, AUC and rank correlation are \
-         taken at its rule's own costs; the oracle's at its fit. FNR at FPR ≤ 5 %: the threshold at the lowest score \
-         that calls at most 5 % of the demonstrations collisions. Share of the oracle margin: \
+         taken at its rule's own costs; the oracle's at its fit. FNR at FPR ≤ 5 %: the share of \
+         demonstrations refused at the threshold up to 5 % of the collision trajectories \
+         pass. Share of the oracle margin: \
          (best constant NLL − NLL) / (best constant NLL − oracle NLL). Oracle, calibrated: {}; \
          miscalibrated: {}.",
         oracle(&r.calibrated),
@@ -418,7 +518,7 @@ fn learnability_section(out: &mut String, r: &Reproduction) {
     );
     if let Some(p) = &l.obstacle_price {
         line(
-            "oracle, FNR at FPR 0 (obstacles at the drivers' price, on average)",
+            "oracle, FNR at FPR 0 (demonstrations refused; obstacles at the drivers' price, on average)",
             format!("{} ({:.1})", num(p.oracle_fnr, 3), p.oracle_price),
         );
         line(
@@ -537,7 +637,8 @@ pub(super) fn render(r: &Reproduction) -> String {
          the same way: mean NLL of the held-out demonstrations, MHD between each and {} paths \
          sampled from the map's policy (the paper's 10; it does not state the MHD's unit, \
          here metres), and \
-         the false-negative rate of collision trajectories at a false-positive rate of 0. \
+         the trajectory classification: the share of demonstrations refused (FNR) at the \
+         threshold that no artificial collision trajectory passes (FPR 0). \
          Every figure is in `summary.json`, and in full in \
          `eval/<split>/<architecture>/summary.json`.",
         r.command,
@@ -553,7 +654,7 @@ pub(super) fn render(r: &Reproduction) -> String {
     references_note(&mut out, &r.calibrated);
 
     out.push_str("\n## Table II: trajectory evaluation performance\n\n");
-    classification_table(&mut out, &calibrated_columns(&r.calibrated));
+    classification_table(&mut out, &calibrated_columns(&r.calibrated), &r.calibrated);
     collisions_note(&mut out, &r.calibrated);
 
     let _ = writeln!(
@@ -563,7 +664,11 @@ pub(super) fn render(r: &Reproduction) -> String {
          the calibrated data. The paper reports MS FCN and the handcrafted map only.\n",
         r.miscalibration
     );
-    classification_table(&mut out, &miscalibrated_columns(&r.miscalibrated));
+    classification_table(
+        &mut out,
+        &miscalibrated_columns(&r.miscalibrated),
+        &r.miscalibrated,
+    );
     collisions_note(&mut out, &r.miscalibrated);
 
     out.push_str("\n## Table IV: prediction performance on miscalibrated data\n\n");

@@ -44,7 +44,8 @@ impl PaperArchitecture {
         }
     }
 
-    /// Its figures in the paper's Tables I and II (calibrated data).
+    /// Its figures in the paper's Tables I and II (calibrated data); the FNR is the share of
+    /// demonstrations refused at FPR 0.
     pub fn paper(self) -> PaperFigures {
         match self {
             Self::Standard => PaperFigures::new(69.35, 0.221, 0.471),
@@ -81,6 +82,28 @@ pub const PAPER_MISCALIBRATED_HANDCRAFTED: PaperFigures = PaperFigures::new(89.4
 pub enum ReproductionError {
     #[error("the {0} evaluation holds no learned cost map")]
     NoLearned(&'static str),
+    #[error("the evaluation of variant {0} holds no learned cost map")]
+    NoLearnedVariant(String),
+}
+
+/// A model beyond the paper's three (`[train.variants.<name>]` of the reproduction file):
+/// one of its architectures trained with other `[training]` keys, evaluated beside them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VariantReport {
+    pub name: String,
+    pub architecture: PaperArchitecture,
+    /// Its `[training]` keys in words (`key = value, …`).
+    pub overrides: String,
+    pub report: EvaluationReport,
+}
+
+impl VariantReport {
+    pub fn learned(&self) -> &CostMapScores {
+        self.report
+            .learned
+            .as_ref()
+            .expect("SplitEvaluations::with_variants checked every variant scores a network")
+    }
 }
 
 /// `medirl evaluate`'s report of each architecture on one test split. The references in
@@ -91,6 +114,7 @@ pub struct SplitEvaluations {
     fcn: EvaluationReport,
     pool_fcn: EvaluationReport,
     ms_fcn: EvaluationReport,
+    variants: Vec<VariantReport>,
 }
 
 impl SplitEvaluations {
@@ -106,7 +130,25 @@ impl SplitEvaluations {
             fcn,
             pool_fcn,
             ms_fcn,
+            variants: Vec::new(),
         })
+    }
+
+    /// With the variants' reports of the same split beside the architectures'; each must
+    /// score a network.
+    pub fn with_variants(
+        mut self,
+        variants: Vec<VariantReport>,
+    ) -> Result<Self, ReproductionError> {
+        if let Some(v) = variants.iter().find(|v| v.report.learned.is_none()) {
+            return Err(ReproductionError::NoLearnedVariant(v.name.clone()));
+        }
+        self.variants = variants;
+        Ok(self)
+    }
+
+    pub fn variants(&self) -> &[VariantReport] {
+        &self.variants
     }
 
     pub fn report(&self, a: PaperArchitecture) -> &EvaluationReport {
@@ -141,10 +183,16 @@ impl SplitEvaluations {
                 r.best_constant.clone(),
                 r.handcrafted.clone(),
                 r.oracle.clone(),
+                r.oracle_capped.clone(),
                 r.collision_trajectories,
             )
         };
-        key(&self.pool_fcn) == key(&self.fcn) && key(&self.ms_fcn) == key(&self.fcn)
+        key(&self.pool_fcn) == key(&self.fcn)
+            && key(&self.ms_fcn) == key(&self.fcn)
+            && self
+                .variants
+                .iter()
+                .all(|v| key(&v.report) == key(&self.fcn))
     }
 }
 
@@ -253,12 +301,22 @@ pub struct SplitSummary {
     /// The hidden cost at its best affine fit (no MHD); absent without ground truth.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub oracle: Option<MapSummary>,
+    /// The same with its obstacles capped at the price the demonstrations determine
+    /// (`obstacle_price`); absent without ground truth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub oracle_capped: Option<MapSummary>,
+    /// The variants beyond the paper's architectures, each under its name.
+    #[serde(flatten)]
+    pub variants: std::collections::BTreeMap<String, MapSummary>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ConstantSummary {
     pub cost: f64,
     pub nll: f64,
+    /// Every path scores alike: 1.0 and 0.5 wherever there are collision trajectories.
+    pub fnr: Option<f64>,
+    pub trajectory_auc: Option<f64>,
 }
 
 /// One cost map's figures; null where the data cannot give them (no ground truth, no
@@ -267,10 +325,20 @@ pub struct ConstantSummary {
 pub struct MapSummary {
     pub nll: f64,
     pub mhd_m: Option<f64>,
-    /// At FPR 0, the paper's operating point.
+    /// The share of demonstrations refused at the threshold no collision trajectory
+    /// passes (FPR 0, the paper's operating point; ties refused).
     pub fnr: Option<f64>,
-    pub fnr_fpr5: Option<f64>,
+    /// The same with up to 5 % of the collision trajectories passing.
+    pub fnr_at_fpr5: Option<f64>,
+    /// ROC AUC of collision against demonstration scores.
+    pub trajectory_auc: Option<f64>,
+    /// Share of the collision trajectories at or below the dearest demonstration (the
+    /// classification read with the collisions as positives; not the paper's FNR).
+    pub collision_miss_rate: Option<f64>,
     pub collision_trajectories: usize,
+    /// The oracle capped at the determined price: that price.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub obstacle_price: Option<f64>,
     pub auc_not_traversable: Option<f64>,
     pub rank_correlation: Option<f64>,
     /// Learned maps: NLL minus the best constant's, and the share of the oracle's margin.
@@ -290,9 +358,12 @@ impl MapSummary {
         Self {
             nll: scores.nll,
             mhd_m: scores.mhd_m,
-            fnr: scores.fnr,
-            fnr_fpr5: scores.fnr_at_fpr_5,
+            fnr: scores.trajectories.fnr,
+            fnr_at_fpr5: scores.trajectories.fnr_at_fpr5,
+            trajectory_auc: scores.trajectories.trajectory_auc,
+            collision_miss_rate: scores.trajectories.collision_miss_rate,
             collision_trajectories,
+            obstacle_price: None,
             auc_not_traversable: scores.auc_not_traversable,
             rank_correlation: scores.rank_correlation,
             nll_minus_constant: None,
@@ -327,10 +398,22 @@ impl SplitSummary {
             best_constant: ConstantSummary {
                 cost: references.best_constant.cost,
                 nll: references.best_constant.nll,
+                fnr: references.best_constant.trajectories.fnr,
+                trajectory_auc: references.best_constant.trajectories.trajectory_auc,
             },
             oracle: references.oracle.as_ref().map(|o| MapSummary {
                 nll_minus_constant: Some(o.scores.nll - references.best_constant.nll),
                 share_of_oracle_margin: Some(1.0),
+                ..MapSummary::of(&o.scores, references.collision_trajectories)
+            }),
+            variants: split
+                .variants()
+                .iter()
+                .map(|v| (v.name.clone(), MapSummary::learned(&v.report, v.learned())))
+                .collect(),
+            oracle_capped: references.oracle_capped.as_ref().map(|o| MapSummary {
+                nll_minus_constant: Some(o.scores.nll - references.best_constant.nll),
+                obstacle_price: o.price,
                 ..MapSummary::of(&o.scores, references.collision_trajectories)
             }),
         }

@@ -6,29 +6,40 @@ use super::*;
 use crate::baseline::Handcrafted;
 use crate::evaluation::obstacle_price::ObstaclePrice;
 use crate::evaluation::report::{
-    ConstantScores, CostMapScores, EvaluationReport, GroundTruthFigures, HandcraftedScores,
-    OracleScores,
+    CappedOracleScores, ConstantScores, CostMapScores, EvaluationReport, GroundTruthFigures,
+    HandcraftedScores, OracleScores,
 };
-use crate::metrics::Classification;
+use crate::metrics::{Classification, TrajectoryFigures};
 
-fn scores(nll: f64, fnr: f64) -> CostMapScores {
+/// Trajectory figures with FNR `fnr`, half that at FPR ≤ 5 %, AUC 1 − fnr / 2 and a
+/// collision miss rate of 2·fnr (at most 1).
+fn trajectories(fnr: f64) -> TrajectoryFigures {
     let classification = Classification {
         threshold: 3.5,
         false_negative_rate: fnr,
         false_positive_rate: 0.0,
-        normal: 10,
+        demonstrations: 10,
         collisions: 20,
     };
+    TrajectoryFigures {
+        fnr: Some(fnr),
+        fnr_at_fpr5: Some(fnr / 2.0),
+        trajectory_auc: Some(1.0 - fnr / 2.0),
+        collision_miss_rate: Some((2.0 * fnr).min(1.0)),
+        classification: Some(classification),
+        classification_at_fpr5: Some(Classification {
+            false_negative_rate: fnr / 2.0,
+            false_positive_rate: 0.05,
+            ..classification
+        }),
+    }
+}
+
+fn scores(nll: f64, fnr: f64) -> CostMapScores {
     CostMapScores {
         nll,
         mhd_m: Some(nll / 128.0),
-        fnr: Some(fnr),
-        fnr_at_fpr_5: Some(fnr / 2.0),
-        classification: Some(classification),
-        classification_at_fpr_5: Some(Classification {
-            false_negative_rate: fnr / 2.0,
-            ..classification
-        }),
+        trajectories: trajectories(fnr),
         auc_not_traversable: Some(0.75),
         rank_correlation: Some(0.25),
         mean_cost_traversable: Some(3.0),
@@ -53,6 +64,7 @@ fn report(learned_nll: f64) -> EvaluationReport {
             cost: 4.125,
             nll: 66.25,
             mhd_m: Some(0.93),
+            trajectories: trajectories(1.0),
             evaluations: 17,
             at_bound: false,
         },
@@ -75,6 +87,21 @@ fn report(learned_nll: f64) -> EvaluationReport {
             evaluations: 70,
             converged: true,
             margin: (66.25 - 63.5) / 66.25,
+        }),
+        oracle_capped: Some(CappedOracleScores {
+            price: Some(12.5),
+            scores: CostMapScores {
+                mhd_m: None,
+                ..scores(63.625, 0.375)
+            },
+            ladder: ObstaclePrice {
+                oracle_price: 40.0,
+                oracle_nll: 63.5,
+                oracle_fnr: Some(0.125),
+                caps: Vec::new(),
+                determined_price: Some(12.5),
+                fnr_at_determined_price: Some(0.375),
+            },
         }),
         ground_truth: Some(GroundTruthFigures {
             in_world_cells: 1000,
@@ -191,16 +218,30 @@ fn the_summary_holds_exactly_the_agreed_keys() {
                 "handcrafted",
                 "ms-fcn",
                 "oracle",
+                "oracle_capped",
                 "pool-fcn"
             ]
         );
-        assert_eq!(keys(&s["best_constant"]), ["cost", "nll"]);
-        for map in ["fcn", "pool-fcn", "ms-fcn", "handcrafted", "oracle"] {
+        assert_eq!(
+            keys(&s["best_constant"]),
+            ["cost", "fnr", "nll", "trajectory_auc"]
+        );
+        for map in [
+            "fcn",
+            "pool-fcn",
+            "ms-fcn",
+            "handcrafted",
+            "oracle",
+            "oracle_capped",
+        ] {
+            assert!(s[map].get("fnr_fpr5").is_none(), "{split}.{map}: {s}");
             for key in [
                 "nll",
                 "mhd_m",
                 "fnr",
-                "fnr_fpr5",
+                "fnr_at_fpr5",
+                "trajectory_auc",
+                "collision_miss_rate",
                 "collision_trajectories",
                 "auc_not_traversable",
                 "rank_correlation",
@@ -217,6 +258,13 @@ fn the_summary_holds_exactly_the_agreed_keys() {
     assert_eq!(c["handcrafted"]["free_cost"], 4.0);
     assert!(c["handcrafted"].get("share_of_oracle_margin").is_none());
     assert_eq!(c["best_constant"]["cost"], 4.125);
+    assert_eq!(c["ms-fcn"]["fnr_at_fpr5"], 0.25);
+    assert_eq!(c["ms-fcn"]["trajectory_auc"], 0.75);
+    assert_eq!(c["ms-fcn"]["collision_miss_rate"], 1.0);
+    assert_eq!(c["best_constant"]["fnr"], 1.0);
+    assert_eq!(c["best_constant"]["trajectory_auc"], 0.5);
+    assert_eq!(c["oracle_capped"]["fnr"], 0.375);
+    assert_eq!(c["oracle_capped"]["obstacle_price"], 12.5);
     assert_eq!(c["oracle"]["fnr"], 0.125);
     assert_eq!(c["oracle"]["nll"], 63.5);
     assert!(c["oracle"]["mhd_m"].is_null());
@@ -247,12 +295,24 @@ fn the_tables_set_the_papers_figures_above_this_runs() {
     assert!(table1.contains(&"| MHD, paper | 0.221 | 0.230 | 0.200 | 0.284 | — | — |"));
     assert!(table1.contains(&"| MHD (m), this run | 0.498 | 0.496 | 0.494 | 0.509 | 0.930 | — |"));
     let table2 = section(&md, "## Table II");
-    assert!(table2.contains(&"| FNR, paper | 0.471 | 1.000 | 0.206 | 0.441 |"));
-    assert!(table2.contains(&"| FNR, this run | 0.500 | 0.500 | 0.500 | 0.750 |"));
-    assert!(table2.contains(&"| FPR, this run | 0.000 | 0.000 | 0.000 | 0.000 |"));
+    assert!(table2.contains(
+        &"| Error metrics | Standard FCN | Pooling FCN | MS FCN | Manual CF | best constant | oracle | oracle, obstacles capped at 12.5 |"
+    ), "{md}");
+    assert!(table2.contains(&"| FNR, paper | 0.471 | 1.000 | 0.206 | 0.441 | — | — | — |"));
+    assert!(table2
+        .contains(&"| FNR, this run | 0.500 | 0.500 | 0.500 | 0.750 | 1.000 | 0.125 | 0.375 |"));
+    assert!(table2
+        .contains(&"| FPR, this run | 0.000 | 0.000 | 0.000 | 0.000 | 0.000 | 0.000 | 0.000 |"));
+    assert!(
+        table2.contains(
+            &"| trajectory AUC, this run | 0.750 | 0.750 | 0.750 | 0.625 | 0.500 | 0.938 | 0.812 |"
+        ),
+        "{md}"
+    );
+    assert!(table2.contains(&"| collision miss rate, this run | 1.000 | 1.000 | 1.000 | 1.000 | 1.000 | 0.250 | 0.750 |"), "{md}");
     let table3 = section(&md, "## Table III");
-    assert!(table3.contains(&"| Error metrics | MS FCN | Manual CF | Standard FCN | Pooling FCN |"));
-    assert!(table3.contains(&"| FNR, paper | 0.525 | 0.971 | — | — |"));
+    assert!(table3.contains(&"| Error metrics | MS FCN | Manual CF | Standard FCN | Pooling FCN | best constant | oracle | oracle, obstacles capped at 12.5 |"));
+    assert!(table3.contains(&"| FNR, paper | 0.525 | 0.971 | — | — | — | — | — |"));
     let table4 = section(&md, "## Table IV");
     assert!(table4.contains(&"| NLL, paper | 69.35 | 89.40 | — | — | — | — |"));
     assert!(table4.contains(&"| NLL, this run | 64.25 | 65.19 | 64.75 | 64.50 | 66.25 | 63.50 |"));
@@ -260,20 +320,24 @@ fn the_tables_set_the_papers_figures_above_this_runs() {
     let truth = section(&md, "## Against the ground truth");
     assert!(
         truth.contains(
-            &"| calibrated | MS FCN (`ms-fcn`) | 0.750 | 0.250 | 0.500 | 0.250 | -3.00 | 1.09 |"
+            &"| calibrated | MS FCN (`ms-fcn`) | 0.750 | 0.250 | 0.500 | 0.250 | 0.750 | -3.00 | 1.09 |"
         ),
         "{md}"
     );
-    assert!(truth
-        .contains(&"| miscalibrated | Manual CF | 0.750 | 0.250 | 0.750 | 0.375 | -1.06 | — |"));
     assert!(truth.contains(
-        &"| calibrated | oracle (the hidden cost) | 0.750 | 0.250 | 0.125 | 0.062 | -2.75 | 1.00 |"
+        &"| miscalibrated | Manual CF | 0.750 | 0.250 | 0.750 | 0.375 | 0.625 | -1.06 | — |"
     ));
+    assert!(truth.contains(
+        &"| calibrated | oracle (the hidden cost) | 0.750 | 0.250 | 0.125 | 0.062 | 0.938 | -2.75 | 1.00 |"
+    ));
+    assert!(truth.contains(
+        &"| calibrated | oracle, obstacles capped at 12.5 | 0.750 | 0.250 | 0.375 | 0.188 | 0.812 | -2.62 | — |"
+    ), "{md}");
     let data = section(&md, "## The data");
     assert!(data.contains(&"| oracle margin | — |"));
     assert!(data.contains(&"| AUC not traversable vs traversable, `height_variance` | 0.625 |"));
     assert!(data.contains(
-        &"| oracle, FNR at FPR 0 (obstacles at the drivers' price, on average) | 0.125 (40.0) |"
+        &"| oracle, FNR at FPR 0 (demonstrations refused; obstacles at the drivers' price, on average) | 0.125 (40.0) |"
     ));
     assert!(data.contains(
         &"| obstacle price the demonstrations determine (a dearer one explains them no better) | 12.5 |"
@@ -327,4 +391,60 @@ fn durations_read_as_seconds_minutes_or_hours() {
     assert_eq!(duration(3.04), "3.0 s");
     assert_eq!(duration(312.4), "5 min 12 s");
     assert_eq!(duration(7260.0), "2 h 1 min");
+}
+
+#[test]
+fn a_variant_stands_beside_the_papers_architectures() {
+    let mut r = reproduction();
+    let variant = |nll: f64| VariantReport {
+        name: "ms-fcn-negatives".into(),
+        architecture: PaperArchitecture::MultiScale,
+        overrides: "negatives = \"lidar\"".into(),
+        report: EvaluationReport {
+            learned: Some(scores(nll, 0.25)),
+            ..report(nll)
+        },
+    };
+    r.calibrated = split([63.75, 63.5, 63.25])
+        .with_variants(vec![variant(64.0)])
+        .unwrap();
+    r.miscalibrated = split([64.75, 64.5, 64.25])
+        .with_variants(vec![variant(65.0)])
+        .unwrap();
+    assert!(r.calibrated.references_agree());
+    let json = serde_json::to_value(r.summary()).unwrap();
+    assert_eq!(json["calibrated"]["ms-fcn-negatives"]["fnr"], 0.25);
+    assert_eq!(json["miscalibrated"]["ms-fcn-negatives"]["nll"], 65.0);
+    let md = r.markdown();
+    let table2 = section(&md, "## Table II");
+    assert!(table2.contains(
+        &"| Error metrics | Standard FCN | Pooling FCN | MS FCN | Manual CF | `ms-fcn-negatives` | best constant | oracle | oracle, obstacles capped at 12.5 |"
+    ), "{md}");
+    assert!(
+        table2.contains(
+            &"| FNR, this run | 0.500 | 0.500 | 0.500 | 0.750 | 0.250 | 1.000 | 0.125 | 0.375 |"
+        ),
+        "{md}"
+    );
+    let table3 = section(&md, "## Table III");
+    assert!(
+        table3.contains(&"| FNR, paper | 0.525 | 0.971 | — | — | — | — | — | — |"),
+        "{md}"
+    );
+    let truth = section(&md, "## Against the ground truth");
+    assert!(truth.iter().any(|l| l.starts_with(
+        "| calibrated | `ms-fcn-negatives` (ms-fcn with negatives = \"lidar\") | 0.750 | 0.250 | 0.250 |"
+    )), "{md}");
+    assert!(md.contains(
+        "`ms-fcn-negatives` (beyond the paper): `ms-fcn` trained with negatives = \"lidar\"."
+    ));
+    // A variant without a learned map is refused.
+    let mut bare = variant(64.0);
+    bare.report.learned = None;
+    assert_eq!(
+        split([63.75, 63.5, 63.25])
+            .with_variants(vec![bare])
+            .unwrap_err(),
+        ReproductionError::NoLearnedVariant("ms-fcn-negatives".into())
+    );
 }
