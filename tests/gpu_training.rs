@@ -12,11 +12,12 @@ mod common;
 
 use common::gpu;
 use medirl_core::nn::{LayerBackend, Network};
+use medirl_core::train::negatives::Ranking;
 use medirl_core::train::synthetic::{generate, SyntheticConfig};
 use medirl_core::train::{
     maxent_step, NetworkConfig, OptimizerKind, TrainConfig, Trainer, TrainingBackend,
 };
-use medirl_core::CpuBackend;
+use medirl_core::{Cell, CpuBackend};
 
 fn world() -> medirl_core::train::synthetic::SyntheticWorld {
     generate(&SyntheticConfig {
@@ -40,7 +41,10 @@ struct Step {
     gradients: Vec<Vec<f32>>,
 }
 
-fn step<B: TrainingBackend>(backend: &B, preset: &str) -> Step {
+/// The step, with `ranked` a ranking term whose collision trajectories are the
+/// demonstrations moved two rows (a margin no fresh network meets, so every pair is active
+/// on both backends and the term's gradient is the same linear map of the cost).
+fn step_with<B: TrainingBackend>(backend: &B, preset: &str, ranked: bool) -> Step {
     let world = world();
     let data = &world.dataset;
     let network = NetworkConfig {
@@ -52,7 +56,31 @@ fn step<B: TrainingBackend>(backend: &B, preset: &str) -> Step {
         Network::initialise(backend, network.architecture(data.channels).unwrap(), 4).unwrap();
     net.set_initial_cost(backend, 3.0).unwrap();
     let (features, spec) = data.batch(backend, &[0, 1, 2], 0.99, 40).unwrap();
-    let outcome = maxent_step(backend, &mut net, features, &spec, None).unwrap();
+    let (demonstrations, _) = data.batch_paths(&[0, 1, 2], None);
+    let negatives: Vec<Vec<Vec<Cell>>> = demonstrations
+        .iter()
+        .map(|d| {
+            vec![d
+                .iter()
+                .map(|c| Cell::new((c.row + 2) % data.shape.height, c.col))
+                .collect()]
+        })
+        .collect();
+    let ranking = Ranking {
+        shape: data.shape,
+        demonstrations: &demonstrations,
+        negatives: &negatives,
+        weight: 5.0,
+        margin: 100.0,
+    };
+    let outcome = maxent_step(
+        backend,
+        &mut net,
+        features,
+        &spec,
+        ranked.then_some(&ranking),
+    )
+    .unwrap();
     Step {
         loss: outcome.loss,
         nll: outcome.nll,
@@ -66,9 +94,14 @@ fn step<B: TrainingBackend>(backend: &B, preset: &str) -> Step {
 
 #[test]
 fn the_maxent_step_matches_the_cpu_for_every_preset() {
-    for preset in ["fcn", "pool-fcn", "ms-fcn"] {
-        let on_gpu = step(gpu(), preset);
-        let on_cpu = step(&CpuBackend::new(), preset);
+    for (preset, ranked) in [
+        ("fcn", false),
+        ("pool-fcn", false),
+        ("ms-fcn", false),
+        ("ms-fcn", true),
+    ] {
+        let on_gpu = step_with(gpu(), preset, ranked);
+        let on_cpu = step_with(&CpuBackend::new(), preset, ranked);
         assert!(on_cpu.loss.is_finite(), "{preset}: loss {}", on_cpu.loss);
         let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
         assert!(
