@@ -198,8 +198,6 @@ impl<B: TrainingBackend> Trainer<B> {
             || (self.progress.current.is_none() && self.progress.epochs_done >= self.config.epochs)
     }
 
-    /// Mean NLL of every sample of `dataset` under the network (inference-mode BN), a
-    /// mini-batch at a time.
     /// The mean NLL of `dataset` and, when the run has a ranking term, its value over the
     /// whole of `dataset` (inference-mode BN).
     pub fn validation_scores(
@@ -210,8 +208,37 @@ impl<B: TrainingBackend> Trainer<B> {
         let Some((weight, margin)) = self.config.ranking() else {
             return Ok((self.mean_nll(backend, dataset)?, None));
         };
+        let mut costs = Vec::new();
+        let nll = self.scored(backend, dataset, |cost| costs.extend(cost))?;
         let all: Vec<usize> = (0..dataset.samples.len()).collect();
-        let (mut total, mut costs) = (0.0, Vec::new());
+        let (demonstrations, negatives) = dataset.batch_paths(&all, None);
+        let ranking = Ranking {
+            shape: dataset.shape,
+            demonstrations: &demonstrations,
+            negatives: &negatives,
+            weight,
+            margin,
+        }
+        .evaluate(&costs)?;
+        Ok((nll, Some(ranking.loss)))
+    }
+
+    /// Mean NLL of every sample of `dataset` under the network (inference-mode BN), a
+    /// mini-batch at a time.
+    pub fn mean_nll(&mut self, backend: &B, dataset: &Dataset) -> Result<f64, TrainError> {
+        self.scored(backend, dataset, |_| {})
+    }
+
+    /// [`Trainer::mean_nll`], handing each mini-batch's cost maps to `costs` in sample
+    /// order.
+    fn scored(
+        &mut self,
+        backend: &B,
+        dataset: &Dataset,
+        mut costs: impl FnMut(Vec<f32>),
+    ) -> Result<f64, TrainError> {
+        let all: Vec<usize> = (0..dataset.samples.len()).collect();
+        let mut total = 0.0;
         for chunk in all.chunks(self.config.batch_size) {
             let (cost, nll) = evaluate(
                 backend,
@@ -222,33 +249,7 @@ impl<B: TrainingBackend> Trainer<B> {
                 self.config.iterations,
             )?;
             total += nll * chunk.len() as f64;
-            costs.extend(cost);
-        }
-        let (demonstrations, negatives) = dataset.batch_paths(&all, None);
-        let ranking = Ranking {
-            shape: dataset.shape,
-            demonstrations: &demonstrations,
-            negatives: &negatives,
-            weight,
-            margin,
-        }
-        .evaluate(&costs)?;
-        Ok((total / all.len().max(1) as f64, Some(ranking.loss)))
-    }
-
-    pub fn mean_nll(&mut self, backend: &B, dataset: &Dataset) -> Result<f64, TrainError> {
-        let all: Vec<usize> = (0..dataset.samples.len()).collect();
-        let mut total = 0.0;
-        for chunk in all.chunks(self.config.batch_size) {
-            let (_, nll) = evaluate(
-                backend,
-                &mut self.network,
-                dataset,
-                chunk,
-                self.config.discount,
-                self.config.iterations,
-            )?;
-            total += nll * chunk.len() as f64;
+            costs(cost);
         }
         Ok(total / all.len().max(1) as f64)
     }

@@ -35,6 +35,18 @@ fn trajectories(fnr: f64) -> TrajectoryFigures {
     }
 }
 
+/// The obstacle price of the data: the drivers' 40, determined 12.5.
+fn price() -> ObstaclePrice {
+    ObstaclePrice {
+        oracle_price: 40.0,
+        oracle_nll: 63.5,
+        oracle_fnr: Some(0.125),
+        caps: Vec::new(),
+        determined_price: Some(12.5),
+        fnr_at_determined_price: Some(0.375),
+    }
+}
+
 fn scores(nll: f64, fnr: f64) -> CostMapScores {
     CostMapScores {
         nll,
@@ -94,14 +106,7 @@ fn report(learned_nll: f64) -> EvaluationReport {
                 mhd_m: None,
                 ..scores(63.625, 0.375)
             },
-            ladder: ObstaclePrice {
-                oracle_price: 40.0,
-                oracle_nll: 63.5,
-                oracle_fnr: Some(0.125),
-                caps: Vec::new(),
-                determined_price: Some(12.5),
-                fnr_at_determined_price: Some(0.375),
-            },
+            ladder: price(),
         }),
         ground_truth: Some(GroundTruthFigures {
             in_world_cells: 1000,
@@ -158,14 +163,7 @@ fn reproduction() -> Reproduction {
                 auc: Some(0.625),
             }],
             collision_trajectories: Some(20),
-            obstacle_price: Some(ObstaclePrice {
-                oracle_price: 40.0,
-                oracle_nll: 63.5,
-                oracle_fnr: Some(0.125),
-                caps: Vec::new(),
-                determined_price: Some(12.5),
-                fnr_at_determined_price: Some(0.375),
-            }),
+            obstacle_price: Some(price()),
         }),
         stages: vec![
             StageRecord {
