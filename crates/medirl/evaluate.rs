@@ -125,7 +125,8 @@ pub fn read_references(path: &Path) -> Result<FittedReferences> {
     let value: serde_json::Value = serde_json::from_str(&text).map_err(input(&name))?;
     let report = value.get("evaluation").unwrap_or(&value).clone();
     let report: EvaluationReport = serde_json::from_value(report).map_err(input(format!(
-        "{name}: not the summary.json of `medirl evaluate` or `medirl train`"
+        "{name}: not the summary.json of `medirl evaluate` or `medirl train` in this \
+         version's format (an older medirl's must be made again)"
     )))?;
     Ok(FittedReferences::of(&report))
 }

@@ -397,12 +397,15 @@ mod tests {
                 "train-fcn",
                 "train-pool-fcn",
                 "train-ms-fcn",
+                "train-ms-fcn-negatives",
                 "evaluate-fcn",
                 "evaluate-pool-fcn",
                 "evaluate-ms-fcn",
+                "evaluate-ms-fcn-negatives",
                 "evaluate-miscalibrated-fcn",
                 "evaluate-miscalibrated-pool-fcn",
                 "evaluate-miscalibrated-ms-fcn",
+                "evaluate-miscalibrated-ms-fcn-negatives",
             ]
         );
     }
@@ -432,7 +435,8 @@ mod tests {
             [
                 "evaluate-miscalibrated-fcn",
                 "evaluate-miscalibrated-pool-fcn",
-                "evaluate-miscalibrated-ms-fcn"
+                "evaluate-miscalibrated-ms-fcn",
+                "evaluate-miscalibrated-ms-fcn-negatives"
             ]
         );
     }

@@ -203,6 +203,14 @@ pub enum StageKind {
     Evaluate(World, PaperArchitecture),
 }
 
+/// Names a variant may not take: the keys beside the models' in each split of
+/// summary.json.
+const RESERVED_NAMES: [&str; 4] = ["handcrafted", "best_constant", "oracle", "oracle_capped"];
+
+/// The version of what train and evaluate write (their summary.json): a finished stage
+/// of another version is run again on `--resume`, since this build cannot read it.
+const REPORT_FORMAT: &str = "report format 2: the paper's classification reading";
+
 /// One stage: a `medirl` command writing one directory.
 #[derive(Clone, Debug)]
 pub struct Stage {
@@ -261,6 +269,9 @@ impl Stage {
             text.push('\0');
         }
         text.push_str(&self.inputs);
+        if matches!(self.kind, StageKind::Train(_) | StageKind::Evaluate(..)) {
+            text.push_str(REPORT_FORMAT);
+        }
         format!("{:016x}", fnv1a(text.as_bytes()))
     }
 
@@ -517,6 +528,16 @@ impl Plan {
                      digits, '-', '_' or '+' that no other model has"
                 );
             }
+            // Its stages are train-NAME, evaluate-NAME and evaluate-miscalibrated-NAME, and
+            // its figures sit in summary.json beside the references' keys: no name may
+            // make either ambiguous.
+            if RESERVED_NAMES.contains(&variant.as_str()) || variant.starts_with("miscalibrated") {
+                input_bail!(
+                    "{name}: [train.variants.{variant}]: {variant:?} is reserved (the names \
+                     {} and any name starting \"miscalibrated\" are taken by the report)",
+                    RESERVED_NAMES.join(", ")
+                );
+            }
             let architecture = match table.get("architecture").and_then(|v| v.as_str()) {
                 Some(p) => match PaperArchitecture::ALL.iter().find(|a| a.preset() == p) {
                     Some(&a) => a,
@@ -559,9 +580,13 @@ impl Plan {
             match mdp {
                 None => mdp = Some(this),
                 Some(first) if first != this => input_bail!(
-                    "{name}: [train.{}]: discount {} and iterations {} differ from fcn's {} and {}: \
+                    "{name}: [{}]: discount {} and iterations {} differ from fcn's {} and {}: \
                      the tables compare NLLs under one MDP",
-                    m.name,
+                    if variant.is_some() {
+                        &variant_table
+                    } else {
+                        &own
+                    },
                     this.0,
                     this.1,
                     first.0,
@@ -957,6 +982,14 @@ mod tests {
                 "architecture",
             ),
             (
+                "[train.variants.oracle]\narchitecture = \"fcn\"\n",
+                "\"oracle\" is reserved",
+            ),
+            (
+                "[train.variants.miscalibrated-fcn]\narchitecture = \"fcn\"\n",
+                "is reserved",
+            ),
+            (
                 "[train.variants.x]\narchitecture = \"unet\"\n",
                 "\"unet\" is none of",
             ),
@@ -1024,6 +1057,29 @@ mod tests {
         let mut changed = cpu.stages[5].clone();
         changed.inputs.push_str("\nepochs = 5\n");
         assert_ne!(changed.fingerprint(), cpu.stages[5].fingerprint());
+    }
+
+    /// A train or evaluate stage finished by a build that wrote another report format is
+    /// run again on `--resume`; the stages before them are kept.
+    #[test]
+    fn the_report_format_is_part_of_the_fingerprints_of_train_and_evaluate() {
+        let plan = Plan::read(
+            &datasets().join("reproduce-small.toml"),
+            Path::new("out"),
+            Vec::new(),
+        )
+        .unwrap();
+        for stage in &plan.stages {
+            let mut text = String::new();
+            for a in &stage.args {
+                text.push_str(&a.to_string_lossy());
+                text.push('\0');
+            }
+            text.push_str(&stage.inputs);
+            let without = format!("{:016x}", fnv1a(text.as_bytes()));
+            let reports = matches!(stage.kind, StageKind::Train(_) | StageKind::Evaluate(..));
+            assert_eq!(stage.fingerprint() != without, reports, "{}", stage.name);
+        }
     }
 
     #[test]

@@ -269,8 +269,8 @@ mod tests {
         let (rows, cols) = (9usize, 12usize);
         let cells = rows * cols;
         let header = ShardHeader {
-            rows: rows as u32,
-            cols: cols as u32,
+            rows,
+            cols,
             cell_size_m: 0.25,
             channel_names: vec!["height_variance".into(), "visibility".into()],
         };

@@ -323,8 +323,11 @@ mod tests {
         assert!(e.to_string().contains("height_variance"), "{e}");
     }
 
+    /// A batch: its grid, demonstrations, collision trajectories and costs.
+    type Batch = (GridShape, Vec<Vec<Cell>>, Vec<Vec<Vec<Cell>>>, Vec<f32>);
+
     /// Two 3 × 4 maps: demonstrations along row 0 and a collision along row 2 of each.
-    fn batch() -> (GridShape, Vec<Vec<Cell>>, Vec<Vec<Vec<Cell>>>, Vec<f32>) {
+    fn batch() -> Batch {
         let shape = GridShape::new(3, 4);
         let row = |r: usize| (0..4).map(|c| Cell::new(r, c)).collect::<Vec<_>>();
         let demos = vec![row(0), row(0)];
