@@ -15,7 +15,7 @@ use medirl_core::nn::{LayerBackend, Network};
 use medirl_core::train::negatives::Ranking;
 use medirl_core::train::synthetic::{generate, SyntheticConfig};
 use medirl_core::train::{
-    maxent_step, NetworkConfig, OptimizerKind, TrainConfig, Trainer, TrainingBackend,
+    maxent_step, NetworkConfig, OptimizerKind, StepTerms, TrainConfig, Trainer, TrainingBackend,
 };
 use medirl_core::{Cell, CpuBackend};
 
@@ -78,7 +78,10 @@ fn step_with<B: TrainingBackend>(backend: &B, preset: &str, ranked: bool) -> Ste
         &mut net,
         features,
         &spec,
-        ranked.then_some(&ranking),
+        StepTerms {
+            ranking: ranked.then_some(&ranking),
+            start_mask: None,
+        },
     )
     .unwrap();
     Step {

@@ -96,6 +96,11 @@ pub struct TrainArgs {
     /// 1). Overrides the file's `negative_margin`.
     #[arg(long, value_name = "M", conflicts_with = "resume")]
     negative_margin: Option<f64>,
+    /// Beyond the paper: the start prior. MaxEnt's gradient is set to zero within R cells
+    /// (Chebyshev distance) of each map's start, where every path crowds whatever the
+    /// ground. Overrides the file's `start_mask`.
+    #[arg(long, value_name = "R", conflicts_with = "resume")]
+    start_mask: Option<usize>,
     #[command(flatten)]
     backend: NetworkBackendArgs,
 }
@@ -504,6 +509,10 @@ fn new_run(args: &TrainArgs) -> Result<(Source, Start)> {
     if let Some(m) = args.negative_margin {
         file.training.negative_margin = Some(m);
         overridden.push(format!("--negative-margin {m}"));
+    }
+    if let Some(r) = args.start_mask {
+        file.training.start_mask = Some(r);
+        overridden.push(format!("--start-mask {r}"));
     }
     if !overridden.is_empty() {
         file.training.check().map_err(|e| {

@@ -130,6 +130,12 @@ pub struct TrainConfig {
     /// `train::negatives::DEFAULT_NEGATIVE_MARGIN`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub negative_margin: Option<f64>,
+    /// Beyond the paper: the start prior. MaxEnt's gradient is set to zero within this
+    /// many cells (Chebyshev distance) of each map's start, where the demonstrations and
+    /// the model's expected paths all crowd whatever the ground (`train::StepTerms`).
+    /// Unset: the whole map learns.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub start_mask: Option<usize>,
     pub optimizer: OptimizerConfig,
     pub network: NetworkConfig,
 }
@@ -152,6 +158,7 @@ impl Default for TrainConfig {
             negatives: None,
             negative_weight: None,
             negative_margin: None,
+            start_mask: None,
             optimizer: OptimizerConfig::default(),
             network: NetworkConfig::default(),
         }

@@ -19,7 +19,7 @@ mod tests;
 pub use checkpoint::CheckpointInfo;
 pub use config::{ConfigError, NetworkConfig, OptimizerConfig, OptimizerKind, TrainConfig};
 pub use dataset::{Dataset, Sample};
-pub use step::{maxent_step, StepOutcome, TrainingBackend};
+pub use step::{mask_start, maxent_step, StepOutcome, StepTerms, TrainingBackend};
 pub use trainer::{
     evaluate, evaluate_batch, mean_nll_under_reward, Advanced, EpochReport, StepReport, Trainer,
 };

@@ -150,6 +150,7 @@ pub fn negatives_confirmed(dataset: &Dataset, blocked: impl Fn(usize, usize) -> 
 
 /// The ranking term of one mini-batch: map `k`'s demonstration `demonstrations[k]` and
 /// collision trajectories `negatives[k]`, on the grid `shape`.
+#[derive(Clone, Debug)]
 pub struct Ranking<'a> {
     pub shape: GridShape,
     pub demonstrations: &'a [Vec<Cell>],

@@ -100,14 +100,43 @@ pub struct StepOutcome<T> {
     pub gradients: Vec<T>,
 }
 
+/// What a step adds to or takes from MaxEnt's gradient, beyond the paper.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct StepTerms<'a> {
+    /// The ranking term (`train::negatives`): its gradient in the cost is added.
+    pub ranking: Option<&'a Ranking<'a>>,
+    /// The start prior: MaxEnt's gradient is set to zero on the cells within this many
+    /// cells (Chebyshev distance) of each map's start, where every demonstration and the
+    /// model's expected paths crowd whatever the ground (`0`: the start cell alone).
+    pub start_mask: Option<usize>,
+}
+
+/// Sets to zero the cells of `gradient` (one `[maps][H][W]` plane a map) within
+/// `radius` cells of each map's start.
+pub fn mask_start(gradient: &mut [f32], spec: &ProblemSpec, radius: usize) {
+    let shape = spec.shape();
+    for (plane, task) in gradient.chunks_mut(shape.cells()).zip(spec.tasks()) {
+        let s = task.start;
+        let rows = s.row.saturating_sub(radius)..(s.row + radius + 1).min(shape.height);
+        for r in rows {
+            let cols = s.col.saturating_sub(radius)..(s.col + radius + 1).min(shape.width);
+            for c in cols {
+                plane[r * shape.width + c] = 0.0;
+            }
+        }
+    }
+}
+
 /// Computes the loss and its gradient for one mini-batch (training-mode BN): `−mean L`,
-/// plus the ranking term when one is given (its gradient in the cost added to MaxEnt's).
+/// plus the ranking term when one is given (its gradient in the cost added to MaxEnt's),
+/// MaxEnt's gradient masked around the starts when `terms.start_mask` says so (the loss
+/// is still the whole NLL).
 pub fn maxent_step<B: TrainingBackend>(
     backend: &B,
     network: &mut Network<B>,
     features: <B as LayerBackend>::Tensor,
     spec: &ProblemSpec,
-    ranking: Option<&Ranking<'_>>,
+    terms: StepTerms<'_>,
 ) -> Result<StepOutcome<<B as LayerBackend>::Tensor>, TrainError> {
     let tape = network.forward(backend, features, Mode::Train)?;
     let z = tape.output();
@@ -127,7 +156,17 @@ pub fn maxent_step<B: TrainingBackend>(
     let shape = spec.shape();
     let layer = Shape4::new(spec.maps(), 1, shape.height, shape.width);
     let mut grad_cost = backend.layer_of_grid(&gradient, layer, 1.0 / spec.maps() as f32)?;
-    let ranking = match ranking {
+    if let Some(radius) = terms.start_mask {
+        // Subtracting the masked cells' gradient from itself keeps to the backend's own
+        // operations (one read back, as the ranking term needs).
+        let host = LayerBackend::to_host(backend, &grad_cost)?;
+        let mut kept = host.clone();
+        mask_start(&mut kept, spec, radius);
+        let removed: Vec<f32> = kept.iter().zip(&host).map(|(k, h)| k - h).collect();
+        let removed = backend.tensor(layer, &removed)?;
+        backend.add_assign(&mut grad_cost, &removed)?;
+    }
+    let ranking = match terms.ranking {
         Some(r) => {
             let host = LayerBackend::to_host(backend, &cost)?;
             let outcome = r.evaluate(&host)?;
@@ -146,4 +185,39 @@ pub fn maxent_step<B: TrainingBackend>(
         ranking,
         gradients: gradients.parameters,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::{Cell, GridShape};
+    use crate::problem::MapTask;
+
+    #[test]
+    fn the_start_mask_covers_the_square_round_each_start_clipped_to_the_grid() {
+        // A non-square grid; map 0 starts in a corner, map 1 inside.
+        let shape = GridShape::new(4, 7);
+        let tasks = vec![
+            MapTask::new(Cell::new(0, 6), Cell::new(3, 0), 0.9),
+            MapTask::new(Cell::new(2, 2), Cell::new(0, 0), 0.9),
+        ];
+        let spec = ProblemSpec::new(shape, tasks, 10).unwrap();
+        let mut g = vec![1.0f32; 2 * shape.cells()];
+        mask_start(&mut g, &spec, 1);
+        let zero = |m: usize, r: usize, c: usize| g[m * shape.cells() + r * 7 + c] == 0.0;
+        for m in 0..2 {
+            for r in 0..4 {
+                for c in 0..7 {
+                    let masked = match m {
+                        0 => r <= 1 && c >= 5,
+                        _ => (1..=3).contains(&r) && (1..=3).contains(&c),
+                    };
+                    assert_eq!(zero(m, r, c), masked, "map {m} cell ({r}, {c})");
+                }
+            }
+        }
+        let mut g = vec![1.0f32; 2 * shape.cells()];
+        mask_start(&mut g, &spec, 0);
+        assert_eq!(g.iter().filter(|&&v| v == 0.0).count(), 2);
+    }
 }

@@ -4,7 +4,7 @@
 use super::checkpoint::{read_info, STATE_KEY};
 use super::config::{NetworkConfig, OptimizerKind, TrainConfig};
 use super::dataset::{Dataset, Sample};
-use super::step::maxent_step;
+use super::step::{maxent_step, StepTerms};
 use super::trainer::{EpochReport, Trainer};
 use crate::cpu::CpuBackend;
 use crate::grid::{Cell, GridShape};
@@ -128,7 +128,7 @@ fn maxent_step_matches_finite_differences_of_the_log_likelihood() {
     let cpu = CpuBackend::new();
     let mut net = Network::initialise(&cpu, arch.clone(), 3).unwrap();
     let (features, spec) = data.batch(&cpu, &[0, 1], discount, iterations).unwrap();
-    let outcome = maxent_step(&cpu, &mut net, features, &spec, None).unwrap();
+    let outcome = maxent_step(&cpu, &mut net, features, &spec, StepTerms::default()).unwrap();
 
     let f64b = CpuF64Backend;
     let mut reference = Network::initialise(&f64b, arch, 0).unwrap();
@@ -451,12 +451,22 @@ fn the_ranking_term_adds_its_value_and_gradient_to_the_step() {
             // A margin no fresh network meets: every pair is active.
             margin: 100.0,
         };
-        maxent_step(&cpu, &mut net, features, &spec, Some(&ranking)).unwrap()
+        maxent_step(
+            &cpu,
+            &mut net,
+            features,
+            &spec,
+            StepTerms {
+                ranking: Some(&ranking),
+                start_mask: None,
+            },
+        )
+        .unwrap()
     };
     let plain = {
         let mut net = Network::initialise(&cpu, arch.clone(), 3).unwrap();
         let (features, spec) = data.batch(&cpu, &[0, 1], 0.9, 50).unwrap();
-        maxent_step(&cpu, &mut net, features, &spec, None).unwrap()
+        maxent_step(&cpu, &mut net, features, &spec, StepTerms::default()).unwrap()
     };
     let idle = step(0.0);
     assert_eq!(idle.loss, plain.loss);
@@ -471,6 +481,45 @@ fn the_ranking_term_adds_its_value_and_gradient_to_the_step() {
     assert!((ranked.loss - plain.loss - term).abs() < 1e-9 * term);
     assert_eq!(ranked.nll, plain.nll);
     assert!(ranked
+        .gradients
+        .iter()
+        .zip(&plain.gradients)
+        .any(|(a, b)| a.data != b.data));
+}
+
+#[test]
+fn the_start_mask_removes_maxents_gradient_around_the_starts() {
+    let data = tiny_dataset();
+    let arch = Architecture {
+        name: "tiny".into(),
+        input_channels: 2,
+        layers: tiny_layers(),
+    };
+    let cpu = CpuBackend::new();
+    let step = |start_mask: Option<usize>| {
+        let mut net = Network::initialise(&cpu, arch.clone(), 3).unwrap();
+        let (features, spec) = data.batch(&cpu, &[0, 1], 0.9, 50).unwrap();
+        let terms = StepTerms {
+            ranking: None,
+            start_mask,
+        };
+        maxent_step(&cpu, &mut net, features, &spec, terms).unwrap()
+    };
+    let plain = step(None);
+    // A mask over the whole 5 × 6 grid leaves no gradient; the loss is still the NLL's.
+    let all = step(Some(6));
+    assert_eq!(all.loss, plain.loss);
+    assert!(all
+        .gradients
+        .iter()
+        .all(|g| g.data.iter().all(|&v| v == 0.0)));
+    // One cell round each start: some gradient left, not MaxEnt's whole one.
+    let near = step(Some(1));
+    assert!(near
+        .gradients
+        .iter()
+        .any(|g| g.data.iter().any(|&v| v != 0.0)));
+    assert!(near
         .gradients
         .iter()
         .zip(&plain.gradients)

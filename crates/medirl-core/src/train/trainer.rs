@@ -9,7 +9,7 @@ use super::config::TrainConfig;
 use super::dataset::Dataset;
 use super::negatives::Ranking;
 use super::optimizer::Optimizer;
-use super::step::{maxent_step, TrainingBackend};
+use super::step::{maxent_step, StepTerms, TrainingBackend};
 use super::TrainError;
 use crate::backend::Backend;
 use crate::nn::{LayerBackend, Mode, Network};
@@ -448,6 +448,7 @@ impl<B: TrainingBackend> Trainer<B> {
             self.config.discount,
             self.config.iterations,
         )?;
+        let start_mask = self.config.start_mask;
         let outcome = match self.config.ranking() {
             Some((weight, margin)) => {
                 let (demonstrations, negatives) = dataset.batch_paths(batch, transforms.as_deref());
@@ -458,9 +459,19 @@ impl<B: TrainingBackend> Trainer<B> {
                     weight,
                     margin,
                 };
-                maxent_step(backend, &mut self.network, features, &spec, Some(&ranking))?
+                let terms = StepTerms {
+                    ranking: Some(&ranking),
+                    start_mask,
+                };
+                maxent_step(backend, &mut self.network, features, &spec, terms)?
             }
-            None => maxent_step(backend, &mut self.network, features, &spec, None)?,
+            None => {
+                let terms = StepTerms {
+                    ranking: None,
+                    start_mask,
+                };
+                maxent_step(backend, &mut self.network, features, &spec, terms)?
+            }
         };
         self.optimizer.apply(
             backend,
