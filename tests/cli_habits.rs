@@ -1,7 +1,8 @@
 //! The command line as people type it: negative values reach the validation that explains
 //! them, a missing argument is named, flags that would do nothing are refused, a path is
 //! printed once, no input shape panics, and the help says what `--backend auto` does.
-//! Every case answers with exit code 2 and one line.
+//! Every refusal answers with exit code 2 and one line. A reader that closes the pipe
+//! early ends the program as it ends a Unix tool.
 
 mod cli_common;
 
@@ -108,6 +109,11 @@ fn missing_arguments_are_named() {
     );
     let msg = refused(&["infer", "--out", s(&dir.path().join("o"))]);
     assert!(msg.contains("--weights <W.safetensors>"), "{msg}");
+    // Without an input, all three inputs are named.
+    let msg = refused(&["infer", "--weights", "w", "--out", "o"]);
+    for input in ["--features", "--shard", "--log"] {
+        assert!(msg.contains(input), "{input}: {msg}");
+    }
     let msg = refused(&["plan", "--cost", "c.npy", "--start", "0,0", "--out", "o"]);
     assert!(msg.contains("--goal <ROW,COL>"), "{msg}");
 }
@@ -314,5 +320,152 @@ fn the_backend_help_says_what_auto_does() {
             ),
             "{command}: {help}"
         );
+    }
+}
+
+/// Runs `medirl args…` with a reader that reads `lines` lines of its stdout and closes it:
+/// the program must end as a Unix tool does (exit 0, or killed by SIGPIPE), never panic.
+fn ends_quietly_when_the_reader_leaves(args: &[&str], lines: usize) {
+    use std::io::BufRead;
+    let mut child = medirl()
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    {
+        let mut reader = std::io::BufReader::new(child.stdout.take().unwrap());
+        let mut line = String::new();
+        for _ in 0..lines {
+            line.clear();
+            if reader.read_line(&mut line).unwrap() == 0 {
+                break;
+            }
+        }
+    }
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+    #[cfg(unix)]
+    {
+        use std::os::unix::process::ExitStatusExt;
+        let quiet = out.status.code() == Some(0) || out.status.signal() == Some(libc::SIGPIPE);
+        assert!(
+            quiet,
+            "{args:?} after {lines} lines: {:?}: {stderr}",
+            out.status
+        );
+    }
+}
+
+#[test]
+fn a_closed_pipe_ends_the_program_quietly() {
+    // `medirl log inspect LOG --json | true` exited 101 (a panic in println!) every time.
+    let dir = tempfile::tempdir().unwrap();
+    let log = drive(dir.path());
+    for _ in 0..10 {
+        for lines in [0, 1] {
+            ends_quietly_when_the_reader_leaves(&["log", "inspect", s(&log), "--json"], lines);
+            ends_quietly_when_the_reader_leaves(&["log", "inspect", s(&log)], lines);
+            ends_quietly_when_the_reader_leaves(&["map", "--help"], lines);
+        }
+    }
+}
+
+#[test]
+fn every_command_refuses_the_same_bad_output_paths_alike() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = drive(dir.path());
+    let cost = dir.path().join("cost.npy");
+    write_npy(&cost, &[4, 5], &[1.0f32; 20]);
+    let weights = weights_file(dir.path(), "fcn", 4);
+    let features = dir.path().join("features.npy");
+    write_npy(&features, &[4, 8, 8], &vec![0.25f32; 256]);
+    let commands: Vec<(&str, Vec<&str>)> = vec![
+        (
+            "solve",
+            vec![
+                "solve",
+                "--cost",
+                s(&cost),
+                "--start",
+                "0,0",
+                "--goal",
+                "3,4",
+                "--backend",
+                "cpu",
+            ],
+        ),
+        (
+            "plan",
+            vec![
+                "plan",
+                "--cost",
+                s(&cost),
+                "--start",
+                "0,0",
+                "--goal",
+                "3,4",
+            ],
+        ),
+        (
+            "map",
+            vec!["map", "--log", s(&log), "--rows", "20", "--cols", "20"],
+        ),
+        (
+            "infer",
+            vec![
+                "infer",
+                "--weights",
+                s(&weights),
+                "--features",
+                s(&features),
+                "--backend",
+                "cpu",
+            ],
+        ),
+        (
+            "infer --log",
+            vec![
+                "infer",
+                "--weights",
+                s(&weights),
+                "--log",
+                s(&log),
+                "--backend",
+                "cpu",
+            ],
+        ),
+    ];
+    let a_file = dir.path().join("a-file");
+    std::fs::write(&a_file, b"mine").unwrap();
+    let full = dir.path().join("full");
+    std::fs::create_dir(&full).unwrap();
+    std::fs::write(full.join("keep.txt"), b"mine").unwrap();
+    for (name, args) in &commands {
+        // Under a file: the path cannot be created.
+        let under_a_file = a_file.join("out");
+        let msg = refused(&[&args[..], &["--out", s(&under_a_file)]].concat());
+        assert!(msg.contains("a-file"), "{name}: {msg}");
+        assert_eq!(msg.matches("os error").count(), 1, "{name}: {msg}");
+        // A folder that is not empty, without --force.
+        let msg = refused(&[&args[..], &["--out", s(&full)]].concat());
+        assert!(msg.contains("--force"), "{name}: {msg}");
+        assert_eq!(
+            std::fs::read(full.join("keep.txt")).unwrap(),
+            b"mine",
+            "{name}"
+        );
+        // An existing file: refused (a folder's place), or kept without --force.
+        let msg = refused(&[&args[..], &["--out", s(&a_file)]].concat());
+        assert!(msg.contains("a-file"), "{name}: {msg}");
+        assert_eq!(std::fs::read(&a_file).unwrap(), b"mine", "{name}");
+        // Nothing half-written is left beside them.
+        let partial: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.contains("partial"))
+            .collect();
+        assert!(partial.is_empty(), "{name}: {partial:?}");
     }
 }

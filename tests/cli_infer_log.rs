@@ -360,12 +360,58 @@ fn logs_without_clouds_or_poses_and_weights_that_do_not_fit_exit_2() {
         .unwrap();
     }
     log.finish().unwrap();
-    refused(
-        &no_poses,
-        &w,
-        dir.path(),
-        &[s(&no_poses), "no pose source", "no cost maps"],
+    // Without poses each cost map is made in the frame of its own sweep: one note, grids
+    // in the vehicle frame, no /tf, and the metadata says so.
+    let costs = dir.path().join("no_poses_costs.mcap");
+    let run = infer_log(&no_poses, &w, &costs);
+    ok(&run);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    let notes: Vec<&str> = stderr.lines().filter(|l| l.contains("no poses")).collect();
+    assert_eq!(notes.len(), 1, "{stderr}");
+    let decoded = decode(&costs);
+    assert!(
+        decoded["counts"].get("/tf").is_none(),
+        "{}",
+        decoded["counts"]
     );
+    let maps = decoded["maps"].as_array().unwrap();
+    assert!(maps.len() >= 2, "{}", maps.len());
+    for m in maps {
+        assert_eq!(m["grid"]["frame_id"], "base_link");
+        assert_eq!(m["occupancy"]["frame_id"], "base_link");
+    }
+    let meta = &decoded["metadata"]["medirl.infer"];
+    assert_eq!(meta["frame_id"], "base_link");
+    assert!(
+        meta["poses"].as_str().unwrap().starts_with("none"),
+        "{meta}"
+    );
+    // Each map holds the newest sweep alone: its costs are those of `map --at` on that
+    // sweep only (a window of 0.05 s before it, the scans 0.1 s apart), then `infer`.
+    let stamp = maps[1]["stamp_ns"].as_i64().unwrap();
+    let at_s = (stamp - T0_NS) as f64 * 1e-9;
+    let reference = dir.path().join("no_poses_map");
+    ok(&medirl()
+        .args(["map", "--log", s(&no_poses), "--out", s(&reference)])
+        .args(["--at", &format!("{at_s}"), "--window-before", "0.05"])
+        .args(["--window-after", "0.001", "--rows", "40", "--cols", "30"])
+        .output()
+        .unwrap());
+    let reference_costs = dir.path().join("no_poses_cost");
+    ok(&medirl()
+        .args(["infer", "--weights", s(&w), "--features", s(&reference)])
+        .args(["--out", s(&reference_costs), "--backend", "cpu"])
+        .output()
+        .unwrap());
+    let (_, expected) = read_npy(&reference_costs.join("cost.npy"));
+    let cost = map_rows(&maps[1]["grid"]);
+    assert_eq!(cost.len(), expected.len());
+    for (i, (a, b)) in cost.iter().zip(&expected).enumerate() {
+        assert!(
+            (a - b).abs() <= 1e-6 * b.abs().max(1.0),
+            "cell {i}: {a} vs {b}"
+        );
+    }
     // Poses, no clouds.
     let no_clouds = dir.path().join("no_clouds.mcap");
     let mut log = TestLogWriter::create(&no_clouds).unwrap();
@@ -411,4 +457,16 @@ fn logs_without_clouds_or_poses_and_weights_that_do_not_fit_exit_2() {
     assert_eq!(run.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&run.stderr).contains("--force"));
     assert_eq!(std::fs::read(&taken).unwrap(), b"mine");
+    // An output under a file cannot be created: exit 2, one line, the OS error once.
+    let run = infer_log(&good, &w, &taken.join("costs.mcap"));
+    let stderr = String::from_utf8_lossy(&run.stderr).into_owned();
+    assert_eq!(run.status.code(), Some(2), "{stderr}");
+    let errors: Vec<&str> = stderr.lines().filter(|l| !l.starts_with("note:")).collect();
+    assert_eq!(errors.len(), 1, "{stderr}");
+    assert!(errors[0].contains("taken.mcap"), "{stderr}");
+    assert_eq!(errors[0].matches("os error").count(), 1, "{stderr}");
+    // An output in folders that do not exist yet is written, the folders created.
+    let nested = dir.path().join("new/folders/costs.mcap");
+    ok(&infer_log(&good, &w, &nested));
+    assert!(nested.is_file());
 }

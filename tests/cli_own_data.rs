@@ -112,7 +112,7 @@ fn a_log_that_gives_no_sample_is_refused_saying_why() {
 
 fn weights_with(dir: &Path, name: &str, standardisation: &Standardisation) -> PathBuf {
     let cpu = CpuBackend::new();
-    let arch = Architecture::preset("fcn", CHANNEL_NAMES.len()).unwrap();
+    let arch = Architecture::preset("fcn", standardisation.channels.len()).unwrap();
     let net = Network::initialise(&cpu, arch, 5).unwrap();
     let path = dir.join(name);
     let bytes = weights::to_safetensors_with(&cpu, &net, Some(standardisation)).unwrap();
@@ -149,10 +149,24 @@ fn map_writes_the_features_infer_reads_and_infer_warns_about_foreign_channels() 
         assert_eq!(plane_shape, vec![40, 30]);
         assert_eq!(&features[c * 1200..(c + 1) * 1200], &plane[..], "{name}");
     }
-    // Standardisation at the map's own statistics: no warning.
+    // Standardisation at the map's own statistics (mean height and height variance over
+    // the seen cells, as infer's check averages them): no warning.
+    let seen = &features[2 * 1200..3 * 1200];
     let means: Vec<f32> = features
         .chunks(1200)
-        .map(|p| p.iter().sum::<f32>() / 1200.0)
+        .enumerate()
+        .map(|(c, p)| {
+            let kept: Vec<f32> = match c {
+                0 | 1 => p
+                    .iter()
+                    .zip(seen)
+                    .filter(|(_, &v)| v > 0.0)
+                    .map(|(&x, _)| x)
+                    .collect(),
+                _ => p.to_vec(),
+            };
+            kept.iter().sum::<f32>() / kept.len() as f32
+        })
         .collect();
     let at_home = Standardisation {
         channels: CHANNEL_NAMES.iter().map(|c| c.to_string()).collect(),
@@ -194,6 +208,178 @@ fn map_writes_the_features_infer_reads_and_infer_warns_about_foreign_channels() 
     assert!(
         warnings[0].contains("channel mean_height")
             && warnings[0].contains("-17.0 training standard deviations"),
+        "{stderr}"
+    );
+}
+
+/// `medirl ARGS…`, which must succeed: (stdout, stderr).
+fn ran(args: &[&str]) -> (String, String) {
+    let run = medirl().args(args).output().unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr).into_owned();
+    assert!(run.status.success(), "{args:?}: {stderr}");
+    (String::from_utf8_lossy(&run.stdout).into_owned(), stderr)
+}
+
+#[test]
+fn a_sensor_frame_map_is_caught_and_calibrate_levels_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("sensor.mcap");
+    // No odometry, no /tf_static: the clouds stay in the lidar's frame, 1.5 m up.
+    log_with(&log, false, false);
+    let (inspect, _) = ran(&["log", "inspect", s(&log)]);
+    assert!(
+        inspect.contains("maps are built in the sensor frame"),
+        "{inspect}"
+    );
+    assert!(
+        inspect.contains("warning: no odometry and no extrinsics for frame lidar"),
+        "{inspect}"
+    );
+    let map = dir.path().join("map");
+    let (_, stderr) = ran(&["map", "--log", s(&log), "--out", s(&map)]);
+    assert!(
+        stderr.contains("the clouds look sensor-frame: height of the sensor ≈ 1.50 m"),
+        "{stderr}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(map.join("map.json")).unwrap()).unwrap();
+    let height = summary["ground"]["plane"]["height_m"].as_f64().unwrap();
+    assert!((height + 1.5).abs() < 0.05, "{height}");
+    assert_eq!(summary["frame"], "sensor (no odometry, no extrinsics)");
+    // calibrate prints the extrinsic; with it the map is level at 0 and nothing is said.
+    let (out, _) = ran(&["calibrate", "--log", s(&log)]);
+    let arg = out
+        .lines()
+        .find_map(|l| l.strip_prefix("--extrinsic "))
+        .unwrap_or_else(|| panic!("no suggestion: {out}"))
+        .to_string();
+    assert!(arg.starts_with("lidar=0,0,1.5"), "{arg}");
+    let levelled = dir.path().join("levelled");
+    let (_, stderr) = ran(&[
+        "map",
+        "--log",
+        s(&log),
+        "--out",
+        s(&levelled),
+        "--extrinsic",
+        &arg,
+    ]);
+    assert!(!stderr.contains("warning"), "{stderr}");
+    let (out, _) = ran(&["calibrate", "--log", s(&log), "--extrinsic", &arg, "--json"]);
+    let check: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(check["suggested_extrinsic"].is_null(), "{out}");
+    assert!(
+        check["plane"]["height_m"].as_f64().unwrap().abs() < 0.05,
+        "{out}"
+    );
+    assert!(check["plane"]["tilt_deg"].as_f64().unwrap() < 0.5, "{out}");
+    // A wrong angle is caught: 2° of pitch.
+    let (_, stderr) = ran(&[
+        "map",
+        "--log",
+        s(&log),
+        "--out",
+        s(&dir.path().join("tilted")),
+        "--extrinsic",
+        "lidar=0,0,1.5,0,0.035,0",
+    ]);
+    assert!(stderr.contains("the ground is tilted"), "{stderr}");
+}
+
+#[test]
+fn infer_reads_the_channels_its_weights_name_from_a_map() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("drive.mcap");
+    SyntheticDrive {
+        duration_s: 4.0,
+        azimuths: 60,
+        ..SyntheticDrive::default()
+    }
+    .write(&log, &CloudEncoding::Ros2(CloudLayout::default()))
+    .unwrap();
+    let map = dir.path().join("map");
+    ran(&[
+        "map",
+        "--log",
+        s(&log),
+        "--out",
+        s(&map),
+        "--rows",
+        "40",
+        "--cols",
+        "30",
+    ]);
+    // Weights of three channels, as the reproduction trains them (no point count).
+    let three = Standardisation {
+        channels: ["mean_height", "height_variance", "visibility"]
+            .map(String::from)
+            .to_vec(),
+        mean: vec![0.0; 3],
+        std: vec![1.0; 3],
+    };
+    let weights = weights_with(dir.path(), "three.safetensors", &three);
+    let features = map.join("features.npy");
+    let infer = |input: &Path, out: &str, extra: &[&str]| {
+        medirl()
+            .args(["infer", "--weights", s(&weights), "--features", s(input)])
+            .args(["--out", s(&dir.path().join(out)), "--backend", "cpu"])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    // The map folder, and its features.npy (map.json beside it), need no flag.
+    for (input, out) in [(&map, "from-folder"), (&features, "from-npy")] {
+        let run = infer(input, out, &[]);
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+        let (shape, _) = read_npy(&dir.path().join(out).join("cost.npy"));
+        assert_eq!(shape, vec![40, 30]);
+    }
+    // Both give the same costs as the three planes picked by hand.
+    let (_, all) = read_npy(&features);
+    let picked: Vec<f32> = [0usize, 1, 2]
+        .iter()
+        .flat_map(|&c| all[c * 1200..(c + 1) * 1200].to_vec())
+        .collect();
+    let bare = dir.path().join("bare");
+    std::fs::create_dir(&bare).unwrap();
+    let picked_path = bare.join("three.npy");
+    cli_common::write_npy(&picked_path, &[3, 40, 30], &picked);
+    let run = infer(&picked_path, "by-hand", &[]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let (_, by_hand) = read_npy(&dir.path().join("by-hand/cost.npy"));
+    let (_, from_folder) = read_npy(&dir.path().join("from-folder/cost.npy"));
+    assert_eq!(by_hand, from_folder);
+    // A bare four-plane array says what the weights need; --channels names its planes.
+    let bare_four = bare.join("four.npy");
+    cli_common::write_npy(&bare_four, &[4, 40, 30], &all);
+    let run = infer(&bare_four, "refused", &[]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert_eq!(run.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("mean_height") && stderr.contains("--channels"),
+        "{stderr}"
+    );
+    let names = "mean_height,height_variance,visibility,point_count";
+    let run = infer(&bare_four, "named", &["--channels", names]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    // A channel the input lacks is named, with what the input has.
+    let run = infer(&bare_four, "lacking", &["--channels", "a,b,c,d"]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert_eq!(run.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("\"mean_height\" is missing") && stderr.contains("\"a\""),
         "{stderr}"
     );
 }

@@ -24,8 +24,10 @@ pub enum BenchCommand {
 
 #[derive(Args, Debug)]
 pub struct MdpBenchArgs {
+    /// Where the MDP runs (auto: a hardware GPU, else the fast CPU path).
     #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
     backend: BackendKind,
+    /// Adapter name substring (also MEDIRL_ADAPTER) for --backend gpu/auto.
     #[arg(long)]
     adapter: Option<String>,
     /// Maps per batch.
@@ -37,11 +39,13 @@ pub struct MdpBenchArgs {
     /// K: sweeps and forward steps.
     #[arg(long, default_value_t = 150)]
     iterations: usize,
+    /// Discount γ in (0, 1].
     #[arg(long, default_value_t = 0.99)]
     discount: f64,
     /// Timed repetitions after one warm-up; the median is reported.
     #[arg(long, default_value_t = 5)]
     repeats: usize,
+    /// Seed of the random reward maps.
     #[arg(long, default_value_t = 1)]
     seed: u64,
 }

@@ -40,6 +40,7 @@ pub struct TrainStepArgs {
     /// Adapter name substring (also MEDIRL_ADAPTER) for --backend gpu/auto.
     #[arg(long)]
     adapter: Option<String>,
+    /// Seed of the weights and the random features and demonstrations.
     #[arg(long, default_value_t = 1)]
     seed: u64,
 }

@@ -28,9 +28,17 @@ pub struct InputArgs {
     /// The vehicle frame (odometry child frame, parent of the sensors in /tf_static).
     #[arg(long, default_value = "base_link")]
     base_frame: String,
-    /// Replace /tf_static for one sensor frame: FRAME=x,y,z,roll,pitch,yaw (m, rad),
-    /// the sensor's pose in the vehicle frame. Repeatable.
-    #[arg(long = "extrinsic", value_name = "FRAME=X,Y,Z,R,P,Y", value_parser = parse_extrinsic)]
+    /// Replace /tf_static for one sensor frame: the sensor's pose in the vehicle frame, as
+    /// FRAME=x,y,z,roll,pitch,yaw (m, rad) or FRAME=x,y,z,qx,qy,qz,qw. The angles are
+    /// URDF's `rpy`: roll about the vehicle's fixed X, then pitch about fixed Y, then yaw
+    /// about fixed Z (R = Rz(yaw)·Ry(pitch)·Rx(roll), tf2's setRPY). Beware:
+    /// `static_transform_publisher`'s positional form orders them yaw pitch roll.
+    /// Repeatable.
+    #[arg(
+        long = "extrinsic",
+        value_name = "FRAME=X,Y,Z,R,P,Y|FRAME=X,Y,Z,QX,QY,QZ,QW",
+        value_parser = parse_extrinsic
+    )]
     pub extrinsics: Vec<(String, Transform)>,
 }
 
@@ -73,15 +81,43 @@ fn parse_floats(s: &str, n: usize) -> Result<Vec<f64>, String> {
     Ok(values)
 }
 
+/// `FRAME=x,y,z,roll,pitch,yaw` (URDF `rpy`) or `FRAME=x,y,z,qx,qy,qz,qw` (a unit
+/// quaternion, as `/tf_static` and URDF-to-tf tools print it).
 fn parse_extrinsic(s: &str) -> Result<(String, Transform), String> {
+    const FORMS: &str = "FRAME=x,y,z,roll,pitch,yaw or FRAME=x,y,z,qx,qy,qz,qw";
     let (frame, values) = s
         .split_once('=')
-        .ok_or_else(|| format!("`{s}`: expected FRAME=x,y,z,roll,pitch,yaw"))?;
-    let v = parse_floats(values, 6)?;
-    Ok((
-        frame.to_string(),
-        Transform::from_xyz_rpy([v[0], v[1], v[2]], v[3], v[4], v[5]),
-    ))
+        .ok_or_else(|| format!("`{s}`: expected {FORMS}"))?;
+    if frame.is_empty() {
+        return Err(format!("`{s}`: no frame name before `=`; expected {FORMS}"));
+    }
+    let count = values.split(',').count();
+    match count {
+        6 => {
+            let v = parse_floats(values, 6)?;
+            Ok((
+                frame.to_string(),
+                Transform::from_xyz_rpy([v[0], v[1], v[2]], v[3], v[4], v[5]),
+            ))
+        }
+        7 => {
+            let v = parse_floats(values, 7)?;
+            let norm = (v[3] * v[3] + v[4] * v[4] + v[5] * v[5] + v[6] * v[6]).sqrt();
+            // Printed quaternions carry a few digits: a norm within 1e-3 of 1 is a unit
+            // quaternion rounded; anything else is a mistake (a zero one, or angles).
+            if (norm - 1.0).abs() > 1e-3 {
+                return Err(format!(
+                    "`{s}`: qx,qy,qz,qw has norm {norm:.6}, not a unit quaternion"
+                ));
+            }
+            let transform = Transform {
+                translation: [v[0], v[1], v[2]],
+                rotation: [v[3], v[4], v[5], v[6]],
+            };
+            Ok((frame.to_string(), transform.normalised()))
+        }
+        _ => Err(format!("`{s}`: {count} numbers; expected {FORMS}")),
+    }
 }
 
 /// An ego box flag: a box, or `none` (clap would read a bare `Option` as "flag absent").
@@ -111,9 +147,11 @@ pub struct GridArgs {
     /// Grid rows (north = the vehicle's heading at the sample start).
     #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u32).range(2..=4096))]
     rows: u32,
+    /// Grid columns (across the vehicle's heading; the vehicle on the middle one).
     #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u32).range(2..=4096))]
     cols: u32,
-    /// Metres a cell (for `infer --features`, only the pictures' metre scale).
+    /// Metres a cell: the grid the clouds are binned into. (`infer --features` reads maps
+    /// already made: there it is only the pictures' metre scale.)
     #[arg(long, default_value_t = 0.25, allow_hyphen_values = true)]
     cell_size: f64,
     /// Row of the vehicle's cell (on the middle column); default: three quarters down.
@@ -203,5 +241,92 @@ impl MapArgs {
             window_after_s: self.window_after,
             ..SampleConfig::default()
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The quaternion tf2's `Quaternion::setRPY(roll, pitch, yaw)` builds, `[x, y, z, w]`.
+    fn tf2_set_rpy(roll: f64, pitch: f64, yaw: f64) -> [f64; 4] {
+        let (sr, cr) = (roll / 2.0).sin_cos();
+        let (sp, cp) = (pitch / 2.0).sin_cos();
+        let (sy, cy) = (yaw / 2.0).sin_cos();
+        [
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy,
+        ]
+    }
+
+    fn same_rotation(a: [f64; 4], b: [f64; 4]) -> bool {
+        // q and −q are one rotation.
+        let dot: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
+        (dot.abs() - 1.0).abs() < 1e-12
+    }
+
+    #[test]
+    fn an_extrinsic_in_rpy_is_the_rotation_tf2_builds_and_its_quaternion_form_agrees() {
+        for (roll, pitch, yaw) in [
+            (0.0, 0.0244, -std::f64::consts::FRAC_PI_2),
+            (-0.0244, 0.0, -std::f64::consts::FRAC_PI_2),
+            (0.3, -0.2, 2.0),
+            (-1.1, 0.7, -2.9),
+        ] {
+            let (frame, rpy) = parse_extrinsic(&format!("lidar=1,-2,0.5,{roll},{pitch},{yaw}"))
+                .expect("six numbers");
+            assert_eq!(frame, "lidar");
+            assert_eq!(rpy.translation, [1.0, -2.0, 0.5]);
+            let q = tf2_set_rpy(roll, pitch, yaw);
+            assert!(same_rotation(rpy.rotation, q), "{roll} {pitch} {yaw}");
+            let (_, quat) = parse_extrinsic(&format!(
+                "lidar=1,-2,0.5,{},{},{},{}",
+                q[0], q[1], q[2], q[3]
+            ))
+            .expect("seven numbers");
+            assert!(same_rotation(quat.rotation, rpy.rotation));
+            assert_eq!(quat.translation, rpy.translation);
+        }
+    }
+
+    #[test]
+    fn the_angles_turn_about_the_vehicles_fixed_axes() {
+        // Fixed axes X, Y, Z: a pitch alone lowers a point ahead (rotation about Y), and
+        // under a yaw of −90° (sensor x to the vehicle's right) it is the roll that tilts
+        // the sensor's x axis, now across the vehicle, about the vehicle's Y.
+        let apply = |t: &Transform, p: [f64; 3]| t.rotate(p);
+        let (_, pitched) = parse_extrinsic("s=0,0,0,0,0.1,0").unwrap();
+        let ahead = apply(&pitched, [1.0, 0.0, 0.0]);
+        assert!((ahead[2] + 0.1f64.sin()).abs() < 1e-12, "{ahead:?}");
+        let yaw = -std::f64::consts::FRAC_PI_2;
+        let (_, rolled) = parse_extrinsic(&format!("s=0,0,0,0.1,0,{yaw}")).unwrap();
+        // The sensor's y (the vehicle's forward after the yaw) tilts in z; its x stays level.
+        let forward = apply(&rolled, [0.0, 1.0, 0.0]);
+        assert!((forward[0] - 0.1f64.cos()).abs() < 1e-12, "{forward:?}");
+        assert!((forward[2] - 0.1f64.sin()).abs() < 1e-12, "{forward:?}");
+        let right = apply(&rolled, [1.0, 0.0, 0.0]);
+        assert!(right[2].abs() < 1e-12, "{right:?}");
+    }
+
+    #[test]
+    fn a_bad_extrinsic_names_both_forms() {
+        for bad in [
+            "lidar=1,2,3",
+            "lidar",
+            "=0,0,0,0,0,0",
+            "lidar=0,0,0,0,0,0,0",
+        ] {
+            let e = parse_extrinsic(bad).unwrap_err();
+            assert!(e.contains(bad), "{bad}: {e}");
+        }
+        let e = parse_extrinsic("lidar=1,2,3").unwrap_err();
+        assert!(
+            e.contains("qx,qy,qz,qw") && e.contains("roll,pitch,yaw"),
+            "{e}"
+        );
+        let e = parse_extrinsic("lidar=0,0,0,0,0,0,0").unwrap_err();
+        assert!(e.contains("not a unit quaternion"), "{e}");
     }
 }

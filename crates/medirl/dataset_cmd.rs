@@ -34,8 +34,10 @@ pub struct BuildArgs {
     /// .mcap files, rosbag2 directories (MCAP or sqlite3 storage) or .db3 files.
     #[arg(long, num_args = 1.., required = true)]
     logs: Vec<PathBuf>,
+    /// Output directory: train.shard, test.shard and manifest.json (written whole or not at all).
     #[arg(long)]
     out: PathBuf,
+    /// Replace a non-empty output directory.
     #[arg(long)]
     force: bool,
     /// Seed of the train/test split.
@@ -66,6 +68,7 @@ pub struct BuildArgs {
 
 #[derive(Args, Debug)]
 pub struct InspectArgs {
+    /// A dataset directory (`medirl dataset build --out`).
     dir: PathBuf,
     /// Where to write the sample grid; default DIR/inspect.png.
     #[arg(long)]
@@ -108,6 +111,7 @@ enum LearnabilitySplit {
 
 #[derive(Args, Debug)]
 pub struct ExportArgs {
+    /// A dataset directory (`medirl dataset build --out`).
     dir: PathBuf,
     /// Write DIR/train.npz and DIR/test.npz (the only export format).
     #[arg(long, required = true)]

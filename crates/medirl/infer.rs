@@ -20,20 +20,28 @@ use medirl_core::Backend;
 use std::path::{Path, PathBuf};
 
 #[derive(Args, Debug)]
+// One input of the three, and a missing one names all three.
+#[group(id = "input", required = true, multiple = false, args = ["features", "shard", "log"])]
 pub struct InferArgs {
     /// Trained weights (safetensors with the architecture in its metadata).
     #[arg(long, value_name = "W.safetensors")]
     weights: PathBuf,
-    /// Features: float32/float64 .npy of shape [C][H][W] or [N][C][H][W].
+    /// Features: float32/float64 .npy of shape [C][H][W] or [N][C][H][W], or a `medirl
+    /// map` output folder. The weights' channels are read by name: from the folder's (or
+    /// the .npy's sibling) map.json, or from --channels.
+    #[arg(long, value_name = "F.npy|MAP")]
+    features: Option<PathBuf>,
+    /// The names of the --features planes, in order (e.g.
+    /// mean_height,height_variance,visibility,point_count), when no map.json names them.
     #[arg(
         long,
-        value_name = "F.npy",
-        required_unless_present_any = ["shard", "log"],
-        conflicts_with_all = ["shard", "log"]
+        value_name = "NAMES",
+        value_delimiter = ',',
+        requires = "features"
     )]
-    features: Option<PathBuf>,
+    channels: Vec<String>,
     /// Or every sample of a dataset shard (`medirl dataset build`), e.g. DIR/test.shard.
-    #[arg(long, value_name = "S.shard", conflicts_with = "log")]
+    #[arg(long, value_name = "S.shard")]
     shard: Option<PathBuf>,
     /// Or a recording (.mcap, rosbag2 directory or .db3): cost maps along it, each from the
     /// scans before its time, written to --out as one MCAP file.
@@ -107,6 +115,92 @@ fn read_features(path: &Path) -> Result<(Shape4, Vec<f32>, bool)> {
     ))
 }
 
+/// Features read for `infer --features`, the weights' channels picked by name when the
+/// planes are named.
+struct NamedFeatures {
+    path: PathBuf,
+    shape: Shape4,
+    data: Vec<f32>,
+    batched: bool,
+    /// The pictures' metre scale, when map.json gives it.
+    cell_m: Option<f64>,
+}
+
+/// `--features F.npy` or a `medirl map` folder: the planes' names from `--channels`, else
+/// from the folder's (or the .npy's sibling) `map.json`; with names and weights that name
+/// their channels, those channels in the weights' order.
+fn read_named_features(
+    given: &Path,
+    channels: &[String],
+    standardisation: Option<&Standardisation>,
+) -> Result<NamedFeatures> {
+    let (path, summary) = if given.is_dir() {
+        let summary = given.join("map.json");
+        if !summary.is_file() {
+            input_bail!(
+                "{}: a folder without map.json (a `medirl map` output folder holds \
+                 features.npy and map.json)",
+                given.display()
+            );
+        }
+        (given.join("features.npy"), Some(summary))
+    } else {
+        let sibling = given.with_file_name("map.json");
+        (given.to_path_buf(), sibling.is_file().then_some(sibling))
+    };
+    let (mut shape, mut data, batched) = read_features(&path)?;
+    let mut cell_m = None;
+    let mut names: Vec<String> = channels.to_vec();
+    if let Some(summary) = &summary {
+        let text = std::fs::read_to_string(summary)
+            .map_err(input(format!("{}: cannot read", summary.display())))?;
+        let value: serde_json::Value = serde_json::from_str(&text)
+            .map_err(input(format!("{}: not JSON", summary.display())))?;
+        cell_m = value["cell_size_m"].as_f64();
+        if names.is_empty() {
+            if let Some(list) = value["channels"].as_array() {
+                names = list
+                    .iter()
+                    .map(|v| v.as_str().map(str::to_string))
+                    .collect::<Option<_>>()
+                    .ok_or_else(|| {
+                        crate::input_error::InputError(format!(
+                            "{}: field channels: not a list of names",
+                            summary.display()
+                        ))
+                    })?;
+            }
+        }
+    }
+    if !names.is_empty() {
+        if names.len() != shape.channels {
+            input_bail!(
+                "{}: {} planes, but {} channel names {names:?}",
+                path.display(),
+                shape.channels,
+                names.len()
+            );
+        }
+        let planes = trained_planes(&path, &names, standardisation)?;
+        if planes.len() != shape.channels || planes.iter().enumerate().any(|(i, &p)| i != p) {
+            data = medirl_core::train::dataset::select_planes(
+                &data,
+                shape.channels,
+                shape.plane(),
+                &planes,
+            );
+            shape = Shape4::new(shape.batch, planes.len(), shape.height, shape.width);
+        }
+    }
+    Ok(NamedFeatures {
+        path,
+        shape,
+        data,
+        batched,
+        cell_m,
+    })
+}
+
 /// The smallest rows and columns a map may have for `graph`: every k×k conv needs at least
 /// k/2 cells along each axis at its scale (`ceil(n / 2^level)` after `level` poolings),
 /// or its zero padding would reach past a whole side of the map.
@@ -134,26 +228,53 @@ pub fn min_map_size(graph: &Graph) -> usize {
 
 /// Warns about each input channel whose mean lies more than 3 training standard deviations
 /// from the mean the network was trained on: features from another frame or scale (a map
-/// in the sensor frame puts the ground near −1.7 m, training data near 0).
+/// in the sensor frame puts the ground near −1.7 m, training data near 0). The statistics
+/// of the returns (heights, variance, intensity) are averaged over the seen cells when the
+/// input has a `visibility` channel: unseen cells hold 0, which would dilute a sensor-frame
+/// ground into a plausible mean.
 pub fn warn_on_unfamiliar_channels(features: &[f32], shape: Shape4, s: &Standardisation) {
     let plane = shape.plane();
+    let visibility = s.channels.iter().position(|c| c == "visibility");
+    let maps = || features.chunks(plane * shape.channels);
     for c in 0..shape.channels {
-        let (sum, n) = features.chunks(plane).skip(c).step_by(shape.channels).fold(
-            (0f64, 0usize),
-            |(sum, n), p| {
-                (
-                    sum + p.iter().map(|&v| f64::from(v)).sum::<f64>(),
-                    n + p.len(),
-                )
-            },
-        );
-        let mean = sum / n.max(1) as f64;
+        let name = s.channels.get(c).cloned().unwrap_or_else(|| format!("{c}"));
+        let seen_only = visibility.filter(|_| {
+            matches!(
+                name.as_str(),
+                "mean_height" | "height_variance" | "mean_intensity"
+            )
+        });
+        let (sum, n) = maps().fold((0f64, 0usize), |(sum, n), map| {
+            let values = &map[c * plane..(c + 1) * plane];
+            match seen_only {
+                Some(v) => {
+                    let seen = &map[v * plane..(v + 1) * plane];
+                    values
+                        .iter()
+                        .zip(seen)
+                        .filter(|(_, &s)| s > 0.0)
+                        .fold((sum, n), |(sum, n), (&x, _)| (sum + f64::from(x), n + 1))
+                }
+                None => (
+                    sum + values.iter().map(|&x| f64::from(x)).sum::<f64>(),
+                    n + values.len(),
+                ),
+            }
+        });
+        if n == 0 {
+            continue;
+        }
+        let mean = sum / n as f64;
         let (trained, spread) = (f64::from(s.mean[c]), f64::from(s.std[c]));
         let off = (mean - trained) / spread;
         if off.abs() > 3.0 {
-            let name = s.channels.get(c).cloned().unwrap_or_else(|| format!("{c}"));
+            let over = if seen_only.is_some() {
+                "the seen cells"
+            } else {
+                "the input"
+            };
             eprintln!(
-                "warning: channel {name}: mean {mean:.4} over the input, {off:.1} training \
+                "warning: channel {name}: mean {mean:.4} over {over}, {off:.1} training \
                  standard deviations from the mean it was trained on ({trained:.4} ± {spread:.4}); \
                  the costs there mean little (a map in the sensor frame, not the vehicle's? \
                  see docs/own-data.md)"
@@ -267,24 +388,37 @@ fn infer_on<B: LayerBackend<Scalar = f32> + Backend>(backend: &B, args: &InferAr
     }
     let (source, (shape, mut features, batched), demos, cell_m) =
         match (&args.features, &args.shard) {
-            // A features file has no cell size: the pictures' metre scale takes --cell-size.
-            (Some(f), _) => (
-                f,
-                read_features(f)?,
-                Vec::new(),
-                args.along_log.grid().cell_size_m()?,
-            ),
+            (Some(f), _) => {
+                let named = read_named_features(f, &args.channels, standardisation.as_ref())?;
+                // Without map.json the pictures' metre scale takes --cell-size.
+                let cell_m = match named.cell_m {
+                    Some(m) => m,
+                    None => args.along_log.grid().cell_size_m()?,
+                };
+                let input = (named.shape, named.data, named.batched);
+                (named.path, input, Vec::new(), cell_m)
+            }
             (None, Some(shard)) => {
                 let (shape, features, demos, cell_m) =
                     read_shard_features(shard, standardisation.as_ref())?;
-                (shard, (shape, features, true), demos, cell_m)
+                (shard.clone(), (shape, features, true), demos, cell_m)
             }
-            (None, None) => input_bail!("give --features F.npy or --shard S.shard"),
+            (None, None) => input_bail!("give --features F.npy, --shard S.shard or --log REC.mcap"),
         };
     let expected = network.architecture().input_channels;
     if shape.channels != expected {
+        let trained = standardisation
+            .as_ref()
+            .filter(|s| !s.channels.is_empty())
+            .map_or(String::new(), |s| {
+                format!(
+                    " (trained on {:?}; name the features' planes with --channels, or give \
+                     the map folder)",
+                    s.channels
+                )
+            });
         input_bail!(
-            "{}: features have {} channels, but {} (architecture {:?}) expects {expected}",
+            "{}: features have {} channels, but {} (architecture {:?}) expects {expected}{trained}",
             source.display(),
             shape.channels,
             args.weights.display(),

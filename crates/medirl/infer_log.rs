@@ -151,12 +151,23 @@ pub fn infer_log<B: LayerBackend<Scalar = f32> + Backend>(
     let log = Log::open(paths.log).map_err(user_error)?;
     let mut found = survey(&log, &selection).map_err(user_error)?;
     args.input.apply_extrinsics(&mut found, paths.log)?;
-    check_scans_placeable(&found, &selection, paths.log, "no cost maps can be placed")
-        .map_err(user_error)?;
-    let world = found.world_frame.clone().unwrap_or_else(|| {
-        eprintln!("note: the poses name no frame; the cost maps are written in `odom`");
-        "odom".into()
-    });
+    let posed = found.trajectory.is_some();
+    let world = if posed {
+        check_scans_placeable(&found, &selection, paths.log, "no cost maps can be placed")
+            .map_err(user_error)?;
+        found.world_frame.clone().unwrap_or_else(|| {
+            eprintln!("note: the poses name no frame; the cost maps are written in `odom`");
+            "odom".into()
+        })
+    } else {
+        // One sweep, or a robot standing still: each map in the frame of its own sweep.
+        eprintln!(
+            "note: no poses: each cost map is made from the newest cloud of each topic alone, \
+             in the vehicle frame `{}` of that sweep (no /tf written)",
+            selection.base_frame
+        );
+        selection.base_frame.clone()
+    };
     let frames = Frames {
         world: world.clone(),
         vehicle: selection.base_frame.clone(),
@@ -174,7 +185,8 @@ pub fn infer_log<B: LayerBackend<Scalar = f32> + Backend>(
         args.occupancy_max_cost,
     )
     .map_err(|e| match e {
-        CostLogError::Exists(_) => user_error(e),
+        // Where the output cannot go is the user's to fix: exit 2, one line.
+        CostLogError::Exists(_) | CostLogError::Io { .. } => user_error(e),
         other => anyhow::Error::new(other),
     })?;
     let span_s = found
@@ -229,6 +241,14 @@ pub fn infer_log<B: LayerBackend<Scalar = f32> + Backend>(
         ("rate_hz".to_string(), args.rate_hz.to_string()),
         ("window_s".to_string(), args.window_s.to_string()),
         ("frame_id".to_string(), world.clone()),
+        (
+            "poses".to_string(),
+            if posed {
+                "the log's: maps placed along the trajectory".to_string()
+            } else {
+                "none: each map in the frame of its own sweep".to_string()
+            },
+        ),
         ("map".to_string(), serde_json::to_string(&map)?),
     ]);
     let written = out.finish(settings).context("writing the cost log")?;

@@ -62,6 +62,7 @@ fn inspect(args: InspectArgs) -> Result<()> {
             "first_cloud": found.first_cloud.as_ref().map(|(stamp, frame, points)| serde_json::json!({
                 "stamp_ns": stamp, "frame": frame, "points": points})),
             "warnings": found.warnings,
+            "map_frame": found.map_frame(),
         });
         println!("{}", serde_json::to_string_pretty(&value)?);
         return Ok(());
@@ -96,7 +97,10 @@ fn inspect(args: InspectArgs) -> Result<()> {
     }
     match (&found.pose_topic, &trajectory) {
         (Some(topic), Some(t)) => println!("poses: {topic}: {t}"),
-        _ => println!("poses: none (maps are built in the vehicle/sensor frame)"),
+        _ => println!(
+            "poses: none (maps are built in the {} frame)",
+            found.map_frame()
+        ),
     }
     println!(
         "extrinsics to {}: {:?}",
@@ -106,6 +110,21 @@ fn inspect(args: InspectArgs) -> Result<()> {
     if let Some((stamp, frame, points)) = &found.first_cloud {
         println!("first cloud: stamp {stamp} ns, frame {frame}, {points} finite points");
     }
-    println!("warnings: {}", serde_json::to_string(&found.warnings)?);
+    let mut warnings = found.warnings.lines();
+    if found.trajectory.is_none() && found.map_frame() == "sensor" {
+        if let Some((_, frame, _)) = &found.first_cloud {
+            warnings.push(format!(
+                "no odometry and no extrinsics for frame {frame}: maps are built in that \
+                 sensor frame (give --extrinsic {frame}=x,y,z,roll,pitch,yaw; `medirl calibrate` \
+                 suggests one from the ground)"
+            ));
+        }
+    }
+    if warnings.is_empty() {
+        println!("warnings: none");
+    }
+    for line in warnings {
+        println!("warning: {line}");
+    }
     Ok(())
 }

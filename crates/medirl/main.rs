@@ -16,6 +16,7 @@ mod log_cmd;
 mod map_cmd;
 mod npy;
 mod output;
+mod pipe;
 mod plan;
 mod reproduce;
 mod reproduce_plan;
@@ -59,6 +60,9 @@ enum Command {
     Log(log_cmd::LogCommand),
     /// One static map from a log: features.npy (for infer) and .npy + PNG per channel.
     Map(map_cmd::MapCmdArgs),
+    /// Fit the ground of one map from a log and print the --extrinsic that would put it
+    /// level at height 0 (a sensor-frame or tilted map otherwise passes silently).
+    Calibrate(map_cmd::CalibrateArgs),
     /// Build, inspect and export datasets of (static map, demonstration) samples.
     #[command(subcommand)]
     Dataset(dataset_cmd::DatasetCommand),
@@ -138,6 +142,7 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
         Command::Plan(args) => plan::run(args),
         Command::Log(command) => log_cmd::run(command),
         Command::Map(args) => map_cmd::run(args),
+        Command::Calibrate(args) => map_cmd::run_calibrate(args),
         Command::Dataset(command) => dataset_cmd::run(command),
         Command::Bench(command) => bench::run(command),
         Command::Simulate(args) => sim::run_simulate(args),
@@ -147,6 +152,7 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
+    pipe::end_quietly_on_closed_pipes();
     heap::keep_freed_memory();
     let cli = match parse(std::env::args_os()) {
         Ok(cli) => cli,
@@ -175,5 +181,35 @@ fn main() -> ExitCode {
                 ExitCode::FAILURE
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every flag and positional argument of every subcommand, with no description.
+    fn undescribed(command: &clap::Command, path: &str, missing: &mut Vec<String>) {
+        for arg in command.get_arguments() {
+            let id = arg.get_id().as_str();
+            if matches!(id, "help" | "version") {
+                continue;
+            }
+            if arg.get_help().is_none() && arg.get_long_help().is_none() {
+                missing.push(format!("{path} {id}"));
+            }
+        }
+        for sub in command.get_subcommands() {
+            undescribed(sub, &format!("{path} {}", sub.get_name()), missing);
+        }
+    }
+
+    #[test]
+    fn every_flag_of_every_subcommand_has_a_description() {
+        let mut command = Cli::command();
+        command.build();
+        let mut missing = Vec::new();
+        undescribed(&command, "medirl", &mut missing);
+        assert!(missing.is_empty(), "no help text: {missing:#?}");
     }
 }

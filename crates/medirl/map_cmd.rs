@@ -6,11 +6,14 @@ use anyhow::{Context, Result};
 use clap::Args;
 use medirl_core::figure::{ColourScale, MapFigure};
 use medirl_core::picture::Image;
+use medirl_data::ground::{extrinsic_arg, GroundPlane};
 use medirl_data::log::Log;
-use medirl_data::sample::map_at;
+use medirl_data::pose::Transform;
+use medirl_data::sample::{map_at, SampleConfig};
+use medirl_data::scan::Warnings;
 use medirl_data::static_map::StaticMap;
-use medirl_data::survey::survey;
-use std::path::PathBuf;
+use medirl_data::survey::{survey, Survey};
+use std::path::{Path, PathBuf};
 
 #[derive(Args, Debug)]
 pub struct MapCmdArgs {
@@ -57,48 +60,194 @@ pub fn channel_image(map: &StaticMap, channel: usize) -> Image {
     Image::from_field(&channel_values(map, channel), map.rows, map.cols)
 }
 
-/// What a channel measures, for its picture's colour bar.
-fn channel_unit(name: &str) -> &'static str {
+/// What a channel measures, for its picture's colour bar; heights in `frame`.
+fn channel_unit(name: &str, frame: &str) -> String {
     match name {
-        "mean_height" => "mean height, m (vehicle frame)",
+        "mean_height" => return format!("mean height, m ({frame} frame)"),
         "height_variance" => "height variance, m^2",
         "visibility" => "seen by a scan: 1, else 0",
         "point_count" => "returns in the cell",
         "mean_intensity" => "mean intensity, the sensor's units",
         _ => "value",
     }
+    .to_string()
 }
 
 /// A channel's picture: its name as the title, its own range on the colour bar with the
 /// unit, unseen cells grey for the statistics, and the metre scale.
-fn channel_figure(map: &StaticMap, channel: usize, name: &str, cell_m: f64) -> Image {
+fn channel_figure(map: &StaticMap, channel: usize, name: &str, cell_m: f64, frame: &str) -> Image {
     let values = channel_values(map, channel);
     let scale = ColourScale::spanning([&values[..]]);
-    let unit = channel_unit(name);
+    let unit = channel_unit(name, frame);
     MapFigure {
         cell_size_m: Some(cell_m),
-        ..MapFigure::new(name.to_string(), &values, (map.rows, map.cols), scale, unit)
+        ..MapFigure::new(
+            name.to_string(),
+            &values,
+            (map.rows, map.cols),
+            scale,
+            &unit,
+        )
     }
     .render()
 }
 
-pub fn run(args: MapCmdArgs) -> Result<()> {
-    if !(args.at >= 0.0 && args.at.is_finite()) {
+/// What the ground of a map says about the frame its clouds were placed in.
+#[derive(Debug, serde::Serialize)]
+pub struct GroundCheck {
+    pub plane: Option<GroundPlane>,
+    /// The first cloud's frame, whose extrinsic the suggestion replaces.
+    pub frame: Option<String>,
+    /// One line each: a ground far from 0, a tilted ground.
+    pub warnings: Vec<String>,
+    /// `FRAME=x,y,z,roll,pitch,yaw` that would put the ground level at 0, when it is not.
+    pub suggested_extrinsic: Option<String>,
+}
+
+/// Fits the ground of `map` and words what is wrong with it, if anything.
+pub fn check_ground(found: &Survey, map: &StaticMap, config: &SampleConfig) -> GroundCheck {
+    let plane = GroundPlane::fit(map, &config.map);
+    let frame = found.first_cloud.as_ref().map(|c| c.1.clone());
+    let mut check = GroundCheck {
+        plane,
+        frame: frame.clone(),
+        warnings: Vec::new(),
+        suggested_extrinsic: None,
+    };
+    let (Some(plane), Some(frame)) = (plane, frame) else {
+        return check;
+    };
+    let placed = found.extrinsics.lookup(&frame);
+    if plane.off_the_ground() {
+        check.warnings.push(match placed {
+            None => format!(
+                "the ground lies at {:.2} m (median height {:.2} m): the clouds look \
+                 sensor-frame: height of the sensor ≈ {:.2} m",
+                plane.height_m, plane.median_height_m, -plane.height_m
+            ),
+            Some(_) => format!(
+                "the ground lies at {:.2} m (median height {:.2} m), not near 0: the \
+                 extrinsic of {frame} puts the sensor ≈ {:.2} m too {}",
+                plane.height_m,
+                plane.median_height_m,
+                plane.height_m.abs(),
+                if plane.height_m < 0.0 { "low" } else { "high" }
+            ),
+        });
+    }
+    if plane.tilted() {
+        check.warnings.push(format!(
+            "the ground is tilted {:.2}°: it rises {:.4} m a metre ahead and {:.4} m a metre \
+             to the left",
+            plane.tilt_deg, plane.slope_forward, plane.slope_left
+        ));
+    }
+    if !check.warnings.is_empty() {
+        let levelled = plane.levelling(&placed.unwrap_or(Transform::IDENTITY));
+        check.suggested_extrinsic = Some(extrinsic_arg(&frame, &levelled));
+    }
+    check
+}
+
+/// The ground check's lines for stderr, the suggestion last.
+pub fn print_ground_warnings(check: &GroundCheck) {
+    for line in &check.warnings {
+        eprintln!("warning: {line}");
+    }
+    if let Some(arg) = &check.suggested_extrinsic {
+        eprintln!("warning: to level it, map with --extrinsic {arg} (medirl calibrate)");
+    }
+}
+
+/// A map of `log` at `at` seconds, with the survey it was built from.
+fn build_map(
+    log_path: &Path,
+    at: f64,
+    input: &InputArgs,
+    config: &SampleConfig,
+) -> Result<(Survey, StaticMap, i64, Warnings)> {
+    if !(at >= 0.0 && at.is_finite()) {
         crate::input_bail!(
             "--at {}: must be a number of seconds ≥ 0 (after the first point cloud's stamp)",
-            args.at
+            at
         );
     }
-    let config = args.map.sample_config()?;
-    let selection = args.input.selection();
-    let log = Log::open(&args.log).map_err(user_error)?;
+    let selection = input.selection();
+    let log = Log::open(log_path).map_err(user_error)?;
     let mut found = survey(&log, &selection).map_err(user_error)?;
-    args.input.apply_extrinsics(&mut found, &args.log)?;
+    input.apply_extrinsics(&mut found, log_path)?;
     let first_stamp = found.first_cloud.as_ref().map(|c| c.0).unwrap_or(0);
-    let at_ns = first_stamp.saturating_add((args.at * 1e9) as i64);
+    let at_ns = first_stamp.saturating_add((at * 1e9) as i64);
     let mut warnings = found.warnings.clone();
-    let map =
-        map_at(&log, &found, &selection, &config, at_ns, &mut warnings).map_err(user_error)?;
+    let map = map_at(&log, &found, &selection, config, at_ns, &mut warnings).map_err(user_error)?;
+    Ok((found, map, at_ns, warnings))
+}
+
+#[derive(Args, Debug)]
+pub struct CalibrateArgs {
+    /// An .mcap file, a rosbag2 directory (MCAP or sqlite3 storage) or a .db3 file.
+    #[arg(long)]
+    log: PathBuf,
+    /// Map time, in seconds after the first point cloud's stamp.
+    #[arg(long, default_value_t = 0.0)]
+    at: f64,
+    /// Print the fit and the suggestion as one JSON object.
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    input: InputArgs,
+    #[command(flatten)]
+    map: MapArgs,
+}
+
+/// `medirl calibrate`: the ground plane of one map and the extrinsic that would level it.
+pub fn run_calibrate(args: CalibrateArgs) -> Result<()> {
+    let config = args.map.sample_config()?;
+    let (found, map, _, _) = build_map(&args.log, args.at, &args.input, &config)?;
+    let check = check_ground(&found, &map, &config);
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&check)?);
+        return Ok(());
+    }
+    let Some(plane) = check.plane else {
+        crate::input_bail!(
+            "{}: fewer than {} seen cells within {} m of the vehicle at --at {}: no ground \
+             to fit",
+            args.log.display(),
+            medirl_data::ground::MIN_CELLS,
+            medirl_data::ground::FIT_RADIUS_M,
+            args.at
+        );
+    };
+    println!(
+        "ground: {} cells, {:.3} m under the vehicle (median height {:.3} m), tilted {:.2}° \
+         (rises {:.4} m/m ahead, {:.4} m/m to the left)",
+        plane.cells,
+        plane.height_m,
+        plane.median_height_m,
+        plane.tilt_deg,
+        plane.slope_forward,
+        plane.slope_left
+    );
+    for line in &check.warnings {
+        println!("warning: {line}");
+    }
+    match &check.suggested_extrinsic {
+        Some(arg) => println!("--extrinsic {arg}"),
+        None => println!(
+            "level: within {} m of height 0 and {}° of level; no change",
+            medirl_data::ground::HEIGHT_WARNING_M,
+            medirl_data::ground::TILT_WARNING_DEG
+        ),
+    }
+    Ok(())
+}
+
+pub fn run(args: MapCmdArgs) -> Result<()> {
+    let config = args.map.sample_config()?;
+    let (found, map, at_ns, warnings) = build_map(&args.log, args.at, &args.input, &config)?;
+    let ground = check_ground(&found, &map, &config);
+    print_ground_warnings(&ground);
     let out = StagedDir::new(&args.out, args.force)?;
     let channel_names = config.map.channel_names();
     // All channels in one [C][H][W] array, in the order dataset shards (and so the
@@ -115,7 +264,7 @@ pub fn run(args: MapCmdArgs) -> Result<()> {
             map.channel(i),
         )?;
         let path = out.path(&format!("{name}.png"));
-        channel_figure(&map, i, name, config.map.cell_size_m)
+        channel_figure(&map, i, name, config.map.cell_size_m, found.map_frame())
             .write_png(&path)
             .with_context(|| format!("writing {}", path.display()))?;
     }
@@ -130,7 +279,11 @@ pub fn run(args: MapCmdArgs) -> Result<()> {
         "log": args.log,
         "at_s": args.at,
         "at_ns": at_ns,
-        "frame": if found.trajectory.is_some() { "vehicle at --at (ego-aligned)" } else { "vehicle/sensor (no odometry)" },
+        "frame": match (found.trajectory.is_some(), found.map_frame()) {
+            (true, _) => "vehicle at --at (ego-aligned)",
+            (false, "vehicle") => "vehicle (no odometry)",
+            _ => "sensor (no odometry, no extrinsics)",
+        },
         "rows": map.rows,
         "cols": map.cols,
         "cell_size_m": config.map.cell_size_m,
@@ -142,6 +295,7 @@ pub fn run(args: MapCmdArgs) -> Result<()> {
         "median_mean_height_m": median_height,
         "config": config,
         "warnings": warnings,
+        "ground": ground,
     });
     out.write_json("map.json", &summary)?;
     let dir = out.commit()?;

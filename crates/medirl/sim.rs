@@ -105,8 +105,10 @@ pub struct CompareArgs {
     /// Spin rate of the simulated sweep (the real file's sensor spins at 20 Hz).
     #[arg(long, default_value_t = 20.0)]
     rotation_hz: f64,
+    /// Seed of the simulated world the sweep is cast in.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Replace a non-empty output directory.
     #[arg(long)]
     force: bool,
 }
@@ -214,6 +216,7 @@ pub struct SimBenchArgs {
     /// Sweeps per lidar to time (two lidars each).
     #[arg(long, default_value_t = 10)]
     sweeps: usize,
+    /// Seed of the simulated world.
     #[arg(long, default_value_t = 1)]
     seed: u64,
 }

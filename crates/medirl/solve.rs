@@ -39,6 +39,7 @@ pub struct SolveArgs {
     /// Demonstration JSON `{"cells": [[row, col], ...]}`; adds the NLL and the gradient.
     #[arg(long, value_name = "DEMO.json")]
     demo: Option<PathBuf>,
+    /// Where the MDP runs (auto: a hardware GPU, else the fast CPU path).
     #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
     backend: BackendKind,
     /// Adapter name substring (also MEDIRL_ADAPTER).

@@ -251,8 +251,17 @@ impl<'a> MapFigure<'a> {
     }
 
     /// The line under the map that says what the colours measure.
+    /// Grey is named only when some cell has no value (drawn grey): a channel that is
+    /// defined everywhere, or a cost map, has none.
     fn unit_line(&self) -> String {
-        format!("colour: {}; grey: unseen / unreachable", self.unit)
+        if self.values.iter().any(|v| !v.is_finite()) {
+            format!(
+                "colour: {}; grey: no value (unseen or unreachable)",
+                self.unit
+            )
+        } else {
+            format!("colour: {}", self.unit)
+        }
     }
 
     /// At least 4 pixels a cell (a 100 × 100 map is 400 px across), up to 8 for small maps;
@@ -664,6 +673,21 @@ mod tests {
         assert!(count(&image, GOAL) > 20, "the goal ring");
         // The bar runs the whole scale: its end colours are on the picture.
         assert!(count(&image, viridis(1.0)) > 0 && count(&image, viridis(0.0)) > 0);
+    }
+
+    #[test]
+    fn the_caption_names_grey_only_when_a_cell_is_drawn_grey() {
+        let scale = ColourScale { lo: 0.0, hi: 1.0 };
+        let full = [0.5f32; 6];
+        let figure = MapFigure::new("t".into(), &full, (2, 3), scale, "cost");
+        assert_eq!(figure.unit_line(), "colour: cost");
+        let holed = [0.5, f32::NAN, 0.5, 0.5, 0.5, 0.5];
+        let figure = MapFigure::new("t".into(), &holed, (2, 3), scale, "cost");
+        assert!(
+            figure.unit_line().contains("grey"),
+            "{}",
+            figure.unit_line()
+        );
     }
 
     #[test]

@@ -64,15 +64,17 @@ pub fn occupancy_value(cost: f32, max_cost: f32) -> i8 {
 pub enum CostLogError {
     #[error("{}: exists; pass --force to replace it", .0.display())]
     Exists(PathBuf),
-    #[error("{}: cannot write: {source}", file.display())]
+    // The cause is in the message, not a `source`, so a chain printed with `{:#}` names
+    // it once.
+    #[error("{}: cannot write: {cause}", file.display())]
     Io {
         file: PathBuf,
-        source: std::io::Error,
+        cause: std::io::Error,
     },
-    #[error("{}: writing MCAP: {source}", file.display())]
+    #[error("{}: writing MCAP: {cause}", file.display())]
     Mcap {
         file: PathBuf,
-        source: Box<mcap::McapError>,
+        cause: Box<mcap::McapError>,
     },
 }
 
@@ -127,14 +129,18 @@ impl CostLogWriter {
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_else(|| "costs.mcap".into());
         let partial = target.with_file_name(format!(".{name}.partial-{}", std::process::id()));
-        let io = |source| CostLogError::Io {
+        let io = |cause| CostLogError::Io {
             file: target.to_path_buf(),
-            source,
+            cause,
         };
+        // `--out` is created with its parents, as every command's output is.
+        if let Some(parent) = target.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent).map_err(io)?;
+        }
         let file = File::create(&partial).map_err(io)?;
-        let mcap = |source| CostLogError::Mcap {
+        let mcap = |cause| CostLogError::Mcap {
             file: target.to_path_buf(),
-            source: Box::new(source),
+            cause: Box::new(cause),
         };
         // The ros2 profile lets rosbag2's MCAP plugin open the file too.
         let mut writer = WriteOptions::new()
@@ -180,10 +186,10 @@ impl CostLogWriter {
         })
     }
 
-    fn mcap_error(&self, source: mcap::McapError) -> CostLogError {
+    fn mcap_error(&self, cause: mcap::McapError) -> CostLogError {
         CostLogError::Mcap {
             file: self.target.clone(),
-            source: Box::new(source),
+            cause: Box::new(cause),
         }
     }
 
@@ -217,7 +223,8 @@ impl CostLogWriter {
         self.maps
     }
 
-    /// Writes one cost map: the Grid, the OccupancyGrid and the vehicle's `/tf`.
+    /// Writes one cost map: the Grid, the OccupancyGrid and the vehicle's `/tf` (none when
+    /// the world frame is the vehicle frame).
     pub fn write(&mut self, map: &CostMap<'_>) -> Result<(), CostLogError> {
         let (rows, cols) = (self.config.rows, self.config.cols);
         let world_from_grid = map
@@ -257,13 +264,16 @@ impl CostLogWriter {
             data: &occupancy,
         });
         self.message(1, map.log_time_ns, &occupancy)?;
-        let tf = encode_tf_message(&[StampedPose {
-            stamp_ns: map.stamp_ns,
-            parent: &self.frames.world,
-            child: &self.frames.vehicle,
-            parent_from_child: map.world_from_vehicle,
-        }]);
-        self.message(2, map.log_time_ns, &tf)?;
+        // Grids in the vehicle frame itself (a log without poses) have no pose to publish.
+        if self.frames.world != self.frames.vehicle {
+            let tf = encode_tf_message(&[StampedPose {
+                stamp_ns: map.stamp_ns,
+                parent: &self.frames.world,
+                child: &self.frames.vehicle,
+                parent_from_child: map.world_from_vehicle,
+            }]);
+            self.message(2, map.log_time_ns, &tf)?;
+        }
         self.maps += 1;
         Ok(())
     }
@@ -289,9 +299,9 @@ impl CostLogWriter {
             .write_metadata(&metadata)
             .and_then(|()| writer.finish().map(|_| ()))
             .map_err(|e| self.mcap_error(e))?;
-        let io = |source| CostLogError::Io {
+        let io = |cause| CostLogError::Io {
             file: self.target.clone(),
-            source,
+            cause,
         };
         let mut file = writer.into_inner();
         file.flush().map_err(io)?;

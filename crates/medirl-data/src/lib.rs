@@ -16,6 +16,7 @@ pub mod dataset;
 pub mod demonstration;
 pub mod export;
 pub mod foxglove_grid;
+pub mod ground;
 pub mod ground_truth;
 pub mod ingest;
 pub mod learnability;

@@ -8,6 +8,11 @@
 //! does (so `medirl map --at` with `--window-before window_s --window-after 0` gives the
 //! same map). Only the clouds of the last window are held, so memory does not grow with
 //! the log.
+//!
+//! Without poses (one sweep, or a robot standing still) each map is made in the frame of
+//! its own sweep: from the newest cloud of each topic in the window alone, placed by the
+//! extrinsics in the vehicle frame of that moment (`world_from_vehicle` the identity);
+//! older clouds, taken from where the vehicle no longer is, are left out.
 
 use crate::error::LogError;
 use crate::log::{CloudMessage, Log};
@@ -55,8 +60,8 @@ pub enum OnlineMapError<E> {
 /// second topic lagging behind the first.
 const LAG_NS: i64 = 1_000_000_000;
 
-/// Streams `log` once, handing every map to `emit` in stamp order. Needs a trajectory
-/// (the map frame is the vehicle's pose at the map's time).
+/// Streams `log` once, handing every map to `emit` in stamp order. With a trajectory the
+/// map frame is the vehicle's pose at the map's time; without one, see the module docs.
 pub fn for_each_online_map<E>(
     log: &Log,
     survey: &Survey,
@@ -65,16 +70,11 @@ pub fn for_each_online_map<E>(
     warnings: &mut Warnings,
     mut emit: impl FnMut(OnlineMap) -> Result<(), E>,
 ) -> Result<OnlineCounts, OnlineMapError<E>> {
-    let Some(trajectory) = survey.trajectory.as_ref() else {
-        return Err(OnlineMapError::Log(LogError::Invalid {
-            file: log.path().to_path_buf(),
-            problem: "no poses: the maps are placed along the vehicle's trajectory".into(),
-        }));
-    };
+    let trajectory = survey.trajectory.as_ref();
     let period_ns = ((1e9 / config.rate_hz).round() as i64).max(1);
     let window_ns = (config.window_s * 1e9).min((1i64 << 61) as f64) as i64;
     let placer = Placer {
-        trajectory: Some(trajectory),
+        trajectory,
         extrinsics: &survey.extrinsics,
         ego_box: config.map.ego_box,
     };
@@ -109,17 +109,37 @@ pub fn for_each_online_map<E>(
             if stamp < next_tick {
                 return Ok(());
             }
-            let Some(world_from_vehicle) = trajectory.at(stamp) else {
-                counts.skipped_without_pose += 1;
-                return Ok(());
+            let world_from_vehicle = match trajectory.map(|t| t.at(stamp)) {
+                Some(Some(pose)) => pose,
+                Some(None) => {
+                    counts.skipped_without_pose += 1;
+                    return Ok(());
+                }
+                None => Transform::IDENTITY,
             };
+            // Without poses, the newest cloud of each topic in the window alone.
+            let in_window = |c: &CloudMessage| {
+                let offset = c.cloud.stamp_ns.saturating_sub(stamp);
+                (-window_ns..=0).contains(&offset)
+            };
+            let mut newest_of: HashMap<&str, i64> = HashMap::new();
+            if trajectory.is_none() {
+                for c in recent.iter().filter(|c| in_window(c)) {
+                    let n = newest_of.entry(c.topic.as_str()).or_insert(i64::MIN);
+                    *n = (*n).max(c.cloud.stamp_ns);
+                }
+            }
             // The next tick strictly after this stamp, on the grid of ticks from the first scan.
             next_tick = t0 + ((stamp - t0) / period_ns + 1) * period_ns;
             let map_from_world = world_from_vehicle.inverse();
             let mut builder = StaticMapBuilder::new(config.map.clone());
             for c in &recent {
-                let offset = c.cloud.stamp_ns.saturating_sub(stamp);
-                if offset < -window_ns || offset > 0 {
+                if !in_window(c) {
+                    continue;
+                }
+                if trajectory.is_none()
+                    && newest_of.get(c.topic.as_str()) != Some(&c.cloud.stamp_ns)
+                {
                     continue;
                 }
                 match placer.place(&c.cloud, &map_from_world, &mut points, warnings) {

@@ -27,6 +27,46 @@ pub struct Warnings {
     pub unrecognised_channels: Vec<String>,
 }
 
+impl Warnings {
+    /// One sentence per non-zero count, for people (empty: nothing to warn about).
+    pub fn lines(&self) -> Vec<String> {
+        let mut lines = Vec::new();
+        let mut count = |n: u64, what: &str| {
+            if n > 0 {
+                lines.push(format!("{n} {what}"));
+            }
+        };
+        count(
+            self.non_finite_points,
+            "points with a NaN or infinite coordinate, skipped",
+        );
+        count(self.ego_points, "returns inside the ego box, dropped");
+        count(
+            self.backwards_poses,
+            "poses stamped before the previous one, dropped",
+        );
+        count(
+            self.backwards_clouds,
+            "clouds stamped before the previous one on their topic, dropped",
+        );
+        count(
+            self.clouds_without_pose,
+            "clouds outside the trajectory's time span, dropped",
+        );
+        count(
+            self.clouds_in_sensor_frame,
+            "clouds mapped in their own sensor frame (no odometry, no extrinsics)",
+        );
+        if !self.unrecognised_channels.is_empty() {
+            lines.push(format!(
+                "channels of a schema medirl does not read, ignored: {}",
+                self.unrecognised_channels.join(", ")
+            ));
+        }
+        lines
+    }
+}
+
 /// Sensor-to-vehicle transforms, from `/tf_static` and command-line overrides.
 #[derive(Clone, Debug, Default)]
 pub struct Extrinsics {

@@ -71,6 +71,23 @@ pub struct Survey {
     pub warnings: Warnings,
 }
 
+impl Survey {
+    /// The frame this log's maps are built in: `vehicle` with poses (ego-aligned at each
+    /// map's time) or when the first cloud's frame has extrinsics, else `sensor` (that
+    /// cloud's own frame).
+    pub fn map_frame(&self) -> &'static str {
+        let placed = self
+            .first_cloud
+            .as_ref()
+            .is_none_or(|(_, frame, _)| self.extrinsics.lookup(frame).is_some());
+        if self.trajectory.is_some() || placed {
+            "vehicle"
+        } else {
+            "sensor"
+        }
+    }
+}
+
 fn is_static_topic(topic: &str) -> bool {
     topic.ends_with("tf_static")
 }
