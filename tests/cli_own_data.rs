@@ -383,3 +383,110 @@ fn infer_reads_the_channels_its_weights_name_from_a_map() {
         "{stderr}"
     );
 }
+
+/// The new-user path of docs/own-data.md on the real HDL-32E sweep (skipped where it is
+/// absent): log inspect, calibrate, map with the corrected extrinsic, infer from the map
+/// folder with three-channel weights, and infer --log without poses, read back by the
+/// official MCAP readers.
+#[test]
+fn the_guide_runs_on_the_real_sweep() {
+    let real =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/real/nus_hdl32e_pc2_ros2.mcap");
+    if !real.exists() {
+        eprintln!(
+            "notice: {} is absent; skipping the guide on a real sweep",
+            real.display()
+        );
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (inspect, _) = ran(&["log", "inspect", s(&real)]);
+    assert!(
+        inspect.contains("maps are built in the sensor frame"),
+        "{inspect}"
+    );
+    let (calibrate, _) = ran(&["calibrate", "--log", s(&real)]);
+    assert!(
+        calibrate.contains("clouds look sensor-frame"),
+        "{calibrate}"
+    );
+    assert!(
+        calibrate.contains("--extrinsic velodyne=0,0,1.8"),
+        "{calibrate}"
+    );
+    // The guide's extrinsic: 1.84 m up, tilted 0.0244 rad about the sensor's x (a roll
+    // under a yaw of −90°). The ground comes out level at 0: no warning.
+    let extrinsic = "velodyne=0,0,1.84,-0.0244,0,-1.5708";
+    let map = dir.path().join("MAP");
+    let (_, stderr) = ran(&[
+        "map",
+        "--log",
+        s(&real),
+        "--out",
+        s(&map),
+        "--extrinsic",
+        extrinsic,
+        "--ego-box=-1.13,1.82,-0.65,0.65",
+    ]);
+    assert!(!stderr.contains("warning"), "{stderr}");
+    // The same angle as a pitch tilts the wrong axis, and map says so.
+    let (_, stderr) = ran(&[
+        "map",
+        "--log",
+        s(&real),
+        "--out",
+        s(&dir.path().join("pitched")),
+        "--extrinsic",
+        "velodyne=0,0,1.84,0,0.0244,-1.5708",
+        "--ego-box=-1.13,1.82,-0.65,0.65",
+    ]);
+    assert!(stderr.contains("the ground is tilted"), "{stderr}");
+    let three = Standardisation {
+        channels: ["mean_height", "height_variance", "visibility"]
+            .map(String::from)
+            .to_vec(),
+        mean: vec![0.1, 0.01, 0.3],
+        std: vec![0.5, 0.05, 0.45],
+    };
+    let weights = weights_with(dir.path(), "three.safetensors", &three);
+    let (_, stderr) = ran(&[
+        "infer",
+        "--weights",
+        s(&weights),
+        "--features",
+        s(&map),
+        "--out",
+        s(&dir.path().join("COST")),
+        "--backend",
+        "cpu",
+    ]);
+    assert!(!stderr.contains("warning"), "{stderr}");
+    let costs = dir.path().join("COSTS.mcap");
+    ran(&[
+        "infer",
+        "--log",
+        s(&real),
+        "--weights",
+        s(&weights),
+        "--out",
+        s(&costs),
+        "--extrinsic",
+        extrinsic,
+        "--backend",
+        "cpu",
+    ]);
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/decode_costs.py");
+    let decoded = std::process::Command::new("python3")
+        .arg(&script)
+        .arg(&costs)
+        .output()
+        .expect("python3 with the MCAP tooling (scripts/test.sh installs it)");
+    assert!(
+        decoded.status.success(),
+        "{}",
+        String::from_utf8_lossy(&decoded.stderr)
+    );
+    let value: serde_json::Value = serde_json::from_slice(&decoded.stdout).unwrap();
+    assert_eq!(value["counts"]["/medirl/cost"], 1, "{}", value["counts"]);
+    assert_eq!(value["maps"][0]["grid"]["frame_id"], "base_link");
+}
