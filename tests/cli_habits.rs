@@ -381,6 +381,11 @@ fn every_command_refuses_the_same_bad_output_paths_alike() {
     let weights = weights_file(dir.path(), "fcn", 4);
     let features = dir.path().join("features.npy");
     write_npy(&features, &[4, 8, 8], &vec![0.25f32; 256]);
+    let datasets = Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets");
+    let (sim_config, train_config) = (
+        datasets.join("sim-tiny.toml"),
+        datasets.join("train-synthetic.toml"),
+    );
     let commands: Vec<(&str, Vec<&str>)> = vec![
         (
             "solve",
@@ -436,6 +441,9 @@ fn every_command_refuses_the_same_bad_output_paths_alike() {
                 "cpu",
             ],
         ),
+        ("simulate", vec!["simulate", "--config", s(&sim_config)]),
+        ("dataset build", vec!["dataset", "build", "--logs", s(&log)]),
+        ("train", vec!["train", "--config", s(&train_config)]),
     ];
     let a_file = dir.path().join("a-file");
     std::fs::write(&a_file, b"mine").unwrap();
