@@ -13,6 +13,15 @@ use crate::nn::{Architecture, CpuF64Backend, HostTensor, Layer, Mode, Network, O
 use crate::problem::Demonstration;
 use std::collections::BTreeMap;
 
+/// The two-channel network of `tiny_layers`.
+fn tiny_architecture() -> Architecture {
+    Architecture {
+        name: "tiny".into(),
+        input_channels: 2,
+        layers: tiny_layers(),
+    }
+}
+
 /// conv3 → pool → conv3 → upsample → conv1: every layer kind, BN included, on a 5×6 grid.
 fn tiny_layers() -> Vec<Layer> {
     let layer = |name: &str, op| Layer {
@@ -120,11 +129,7 @@ fn loss_f64(
 fn maxent_step_matches_finite_differences_of_the_log_likelihood() {
     let data = tiny_dataset();
     let (discount, iterations) = (0.9, 200);
-    let arch = Architecture {
-        name: "tiny".into(),
-        input_channels: 2,
-        layers: tiny_layers(),
-    };
+    let arch = tiny_architecture();
     let cpu = CpuBackend::new();
     let mut net = Network::initialise(&cpu, arch.clone(), 3).unwrap();
     let (features, spec) = data.batch(&cpu, &[0, 1], discount, iterations).unwrap();
@@ -423,11 +428,7 @@ fn bad_checkpoints_are_errors() {
 fn the_ranking_term_adds_its_value_and_gradient_to_the_step() {
     use crate::train::negatives::Ranking;
     let data = tiny_dataset();
-    let arch = Architecture {
-        name: "tiny".into(),
-        input_channels: 2,
-        layers: tiny_layers(),
-    };
+    let arch = tiny_architecture();
     let cpu = CpuBackend::new();
     let (demonstrations, _) = data.batch_paths(&[0, 1], None);
     // Each map's collision: its demonstration moved one row (kept on the grid).
@@ -490,11 +491,7 @@ fn the_ranking_term_adds_its_value_and_gradient_to_the_step() {
 #[test]
 fn the_start_mask_removes_maxents_gradient_around_the_starts() {
     let data = tiny_dataset();
-    let arch = Architecture {
-        name: "tiny".into(),
-        input_channels: 2,
-        layers: tiny_layers(),
-    };
+    let arch = tiny_architecture();
     let cpu = CpuBackend::new();
     let step = |start_mask: Option<usize>| {
         let mut net = Network::initialise(&cpu, arch.clone(), 3).unwrap();
