@@ -235,6 +235,12 @@ fn a_sensor_frame_map_is_caught_and_calibrate_levels_it() {
         inspect.contains("warning: no odometry and no extrinsics for frame lidar"),
         "{inspect}"
     );
+    // log inspect fits the ground under the first sweep and says the same.
+    assert!(
+        inspect.contains("ground under the first sweep: -1.500 m")
+            && inspect.contains("the clouds look sensor-frame: height of the sensor ≈ 1.50 m"),
+        "{inspect}"
+    );
     let map = dir.path().join("map");
     let (_, stderr) = ran(&["map", "--log", s(&log), "--out", s(&map)]);
     assert!(

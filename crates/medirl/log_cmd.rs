@@ -1,10 +1,12 @@
 //! `medirl log inspect LOG`: what a log holds and what the pipeline will read from it.
 
 use crate::data_args::{user_error, InputArgs};
+use crate::map_cmd::{check_ground, GroundCheck};
 use anyhow::Result;
 use clap::{Args, Subcommand};
 use medirl_data::log::{ChannelKind, Log};
-use medirl_data::survey::survey;
+use medirl_data::sample::{map_at, SampleConfig};
+use medirl_data::survey::{survey, Survey};
 use std::path::PathBuf;
 
 #[derive(Subcommand, Debug)]
@@ -52,6 +54,7 @@ fn inspect(args: InspectArgs) -> Result<()> {
             "length_m": length_m,
         })
     });
+    let ground = first_sweep_ground(&log, &found, &args.input);
     if args.json {
         let value = serde_json::json!({
             "files": log.files(),
@@ -63,6 +66,7 @@ fn inspect(args: InspectArgs) -> Result<()> {
                 "stamp_ns": stamp, "frame": frame, "points": points})),
             "warnings": found.warnings,
             "map_frame": found.map_frame(),
+            "ground": ground,
         });
         println!("{}", serde_json::to_string_pretty(&value)?);
         return Ok(());
@@ -120,6 +124,19 @@ fn inspect(args: InspectArgs) -> Result<()> {
             ));
         }
     }
+    match ground.as_ref().and_then(|g| g.plane) {
+        Some(p) => println!(
+            "ground under the first sweep: {:.3} m, tilted {:.2}° ({} cells)",
+            p.height_m, p.tilt_deg, p.cells
+        ),
+        None => println!("ground under the first sweep: too few seen cells to fit"),
+    }
+    if let Some(g) = &ground {
+        warnings.extend(g.warnings.iter().cloned());
+        if let Some(arg) = &g.suggested_extrinsic {
+            warnings.push(format!("to level it: --extrinsic {arg} (medirl calibrate)"));
+        }
+    }
     if warnings.is_empty() {
         println!("warnings: none");
     }
@@ -127,4 +144,27 @@ fn inspect(args: InspectArgs) -> Result<()> {
         println!("warning: {line}");
     }
     Ok(())
+}
+
+/// The ground check of a map of the first sweep alone (the default grid, no window), as
+/// `medirl map --at 0 --window-before 0 --window-after 0` would fit it; `None` where no
+/// such map can be made (a first sweep before the poses begin).
+fn first_sweep_ground(log: &Log, found: &Survey, input: &InputArgs) -> Option<GroundCheck> {
+    let config = SampleConfig {
+        window_before_s: 0.0,
+        window_after_s: 0.0,
+        ..SampleConfig::default()
+    };
+    let at_ns = found.first_cloud.as_ref()?.0;
+    let mut warnings = found.warnings.clone();
+    let map = map_at(
+        log,
+        found,
+        &input.selection(),
+        &config,
+        at_ns,
+        &mut warnings,
+    )
+    .ok()?;
+    Some(check_ground(found, &map, &config))
 }
