@@ -458,7 +458,11 @@ fn every_command_refuses_the_same_bad_output_paths_alike() {
         assert_eq!(msg.matches("os error").count(), 1, "{name}: {msg}");
         // A folder that is not empty, without --force.
         let msg = refused(&[&args[..], &["--out", s(&full)]].concat());
-        assert!(msg.contains("--force"), "{name}: {msg}");
+        let expected = match *name {
+            "infer --log" => "is a directory",
+            _ => "--force",
+        };
+        assert!(msg.contains(expected), "{name}: {msg}");
         assert_eq!(
             std::fs::read(full.join("keep.txt")).unwrap(),
             b"mine",

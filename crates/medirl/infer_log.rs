@@ -177,18 +177,14 @@ pub fn infer_log<B: LayerBackend<Scalar = f32> + Backend>(
         rate_hz: args.rate_hz,
         window_s: args.window_s,
     };
-    let mut out = CostLogWriter::create(
-        paths.out,
-        paths.force,
-        &map,
-        frames,
-        args.occupancy_max_cost,
-    )
-    .map_err(|e| match e {
-        // Where the output cannot go is the user's to fix: exit 2, one line.
-        CostLogError::Exists(_) | CostLogError::Io { .. } => user_error(e),
-        other => anyhow::Error::new(other),
-    })?;
+    // The output policy every command shares; the writer then stages the file itself.
+    crate::output::claim(paths.out, paths.force, crate::output::OutputKind::File)?;
+    let mut out = CostLogWriter::create(paths.out, true, &map, frames, args.occupancy_max_cost)
+        .map_err(|e| match e {
+            // Where the output cannot go is the user's to fix: exit 2, one line.
+            CostLogError::Exists(_) | CostLogError::Io { .. } => user_error(e),
+            other => anyhow::Error::new(other),
+        })?;
     let span_s = found
         .cloud_span_ns
         .map_or(0.0, |(lo, hi)| (hi - lo) as f64 / 1e9);

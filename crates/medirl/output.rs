@@ -1,5 +1,9 @@
-//! Output directories that appear whole or not at all: files are written into a temporary
-//! sibling directory, which is renamed into place once everything is on disk.
+//! Every command's `--out`, by one policy ([`claim`]): the folders above it are created; an
+//! existing non-empty folder, or an existing file, is replaced only with `--force`; what
+//! cannot be created is one line naming the path (exit 2). Output directories then appear
+//! whole or not at all: files are written into a temporary sibling directory, which is
+//! renamed into place once everything is on disk (`infer --log`'s MCAP file does the same
+//! with a temporary sibling file, `medirl_data::cost_log`).
 
 use crate::input_bail;
 use crate::input_error::input;
@@ -7,6 +11,54 @@ use anyhow::{Context, Result};
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+
+/// What an output path is to become.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OutputKind {
+    Dir,
+    File,
+}
+
+/// Checks `target` against the output policy and creates the folders above it; returns
+/// that parent folder.
+pub fn claim(target: &Path, force: bool, kind: OutputKind) -> Result<PathBuf> {
+    if target.exists() {
+        match (kind, target.is_dir()) {
+            (OutputKind::Dir, false) => {
+                input_bail!("{}: exists and is not a directory", target.display())
+            }
+            (OutputKind::Dir, true) => {
+                let empty = std::fs::read_dir(target)
+                    .map_err(input(format!("{}: cannot read", target.display())))?
+                    .next()
+                    .is_none();
+                if !empty && !force {
+                    input_bail!(
+                        "{}: exists and is not empty; pass --force to replace it",
+                        target.display()
+                    );
+                }
+            }
+            (OutputKind::File, true) => input_bail!(
+                "{}: exists and is a directory; the output is one file (COSTS.mcap)",
+                target.display()
+            ),
+            (OutputKind::File, false) if !force => {
+                input_bail!("{}: exists; pass --force to replace it", target.display())
+            }
+            (OutputKind::File, false) => {}
+        }
+    }
+    let parent = match target.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    std::fs::create_dir_all(&parent).map_err(input(format!(
+        "{}: cannot create output directory",
+        target.display()
+    )))?;
+    Ok(parent)
+}
 
 /// A directory being filled; [`StagedDir::commit`] moves it to its final path.
 pub struct StagedDir {
@@ -19,25 +71,7 @@ pub struct StagedDir {
 impl StagedDir {
     /// Prepares to write `target`. An existing non-empty `target` is refused unless `force`.
     pub fn new(target: &Path, force: bool) -> Result<Self> {
-        if target.exists() {
-            if !target.is_dir() {
-                input_bail!("{}: exists and is not a directory", target.display());
-            }
-            let empty = std::fs::read_dir(target)
-                .map_err(input(format!("{}: cannot read", target.display())))?
-                .next()
-                .is_none();
-            if !empty && !force {
-                input_bail!(
-                    "{}: exists and is not empty; pass --force to replace it",
-                    target.display()
-                );
-            }
-        }
-        let parent = match target.parent() {
-            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-            _ => PathBuf::from("."),
-        };
+        let parent = claim(target, force, OutputKind::Dir)?;
         let name = target
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
