@@ -235,6 +235,10 @@ fn a_sensor_frame_map_is_caught_and_calibrate_levels_it() {
         inspect.contains("warning: no odometry and no extrinsics for frame lidar"),
         "{inspect}"
     );
+    let (json, _) = ran(&["log", "inspect", s(&log), "--json"]);
+    let json: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(json["map_frame"], "sensor");
+    assert_eq!(json["warnings"]["clouds_in_sensor_frame"], 30, "{json}");
     // log inspect fits the ground under the first sweep and says the same.
     assert!(
         inspect.contains("ground under the first sweep: -1.500 m")

@@ -56,6 +56,12 @@ fn inspect(args: InspectArgs) -> Result<()> {
     });
     let ground = first_sweep_ground(&log, &found, &args.input);
     if args.json {
+        // Nothing is mapped here: without odometry or extrinsics every selected cloud would
+        // be mapped in its sensor frame, and the count says so, as the text's warning does.
+        let mut warnings = found.warnings.clone();
+        if found.map_frame() == "sensor" {
+            warnings.clouds_in_sensor_frame = found.cloud_times_ns.len() as u64;
+        }
         let value = serde_json::json!({
             "files": log.files(),
             "channels": found.channels,
@@ -64,7 +70,7 @@ fn inspect(args: InspectArgs) -> Result<()> {
             "extrinsics_frames": found.extrinsics.frames(),
             "first_cloud": found.first_cloud.as_ref().map(|(stamp, frame, points)| serde_json::json!({
                 "stamp_ns": stamp, "frame": frame, "points": points})),
-            "warnings": found.warnings,
+            "warnings": warnings,
             "map_frame": found.map_frame(),
             "ground": ground,
         });
