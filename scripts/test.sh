@@ -35,4 +35,4 @@ if ! python3 -c "import mcap, mcap_ros2, mcap_protobuf" 2>/dev/null; then
     python3 -m pip install -q --break-system-packages mcap mcap-ros2-support mcap-protobuf-support
 fi
 
-cargo test --workspace --all-targets "$@"
+cargo test --workspace --all-targets --no-fail-fast "$@"

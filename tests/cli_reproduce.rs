@@ -140,7 +140,9 @@ fn check_report(out: &Path, report: &str, summary: &Value) {
         |split: &str, map: &str| format!("{:.2}", summary[split][map]["nll"].as_f64().unwrap());
     assert_eq!(
         table_row(report, "## Table I:", "| NLL, paper"),
-        "| NLL, paper | 69.35 | 69.73 | 65.39 | 78.13 | — | — |"
+        // fcn, pool-fcn, ms-fcn, handcrafted, then the variant, the best constant and the
+        // oracle, which the paper lacks.
+        "| NLL, paper | 69.35 | 69.73 | 65.39 | 78.13 | — | — | — |"
     );
     let ours = table_row(report, "## Table I:", "| NLL, this run");
     let expected: Vec<String> = ["fcn", "pool-fcn", "ms-fcn", "handcrafted"]
