@@ -6,13 +6,13 @@
 
 mod cli_common;
 
-use cli_common::{medirl, read_npy, untrained_weights};
+use cli_common::{decode_costs as decode, medirl, read_npy, untrained_weights};
 use medirl_data::cost_log::occupancy_value;
 use medirl_data::static_map::CHANNEL_NAMES;
 use medirl_data::testlog::{CloudEncoding, CloudLayout, SyntheticDrive, TestLogWriter};
 use serde_json::Value;
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
 const T0_NS: i64 = 1_700_000_000_000_000_000;
 const ROWS: usize = 40;
@@ -52,24 +52,6 @@ fn ok(run: &Output) -> String {
     let stderr = String::from_utf8_lossy(&run.stderr).into_owned();
     assert!(run.status.success(), "{stderr}");
     String::from_utf8_lossy(&run.stdout).into_owned()
-}
-
-/// The cost log as the Python tooling decodes it.
-fn decode(costs: &Path) -> Value {
-    // The test fails, never skips, without the tooling: scripts/test.sh installs it.
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/decode_costs.py");
-    let decoded = Command::new("python3")
-        .arg(&script)
-        .arg(costs)
-        .output()
-        .unwrap_or_else(|e| panic!("python3 is needed for this test: {e}"));
-    assert!(
-        decoded.status.success(),
-        "python decode failed (pip install mcap mcap-ros2-support mcap-protobuf-support; \
-         scripts/test.sh does):\n{}",
-        String::from_utf8_lossy(&decoded.stderr)
-    );
-    serde_json::from_slice(&decoded.stdout).unwrap()
 }
 
 fn floats(v: &Value) -> Vec<f64> {

@@ -485,18 +485,7 @@ fn the_guide_runs_on_the_real_sweep() {
         "--backend",
         "cpu",
     ]);
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/decode_costs.py");
-    let decoded = std::process::Command::new("python3")
-        .arg(&script)
-        .arg(&costs)
-        .output()
-        .expect("python3 with the MCAP tooling (scripts/test.sh installs it)");
-    assert!(
-        decoded.status.success(),
-        "{}",
-        String::from_utf8_lossy(&decoded.stderr)
-    );
-    let value: serde_json::Value = serde_json::from_slice(&decoded.stdout).unwrap();
+    let value = cli_common::decode_costs(&costs);
     assert_eq!(value["counts"]["/medirl/cost"], 1, "{}", value["counts"]);
     assert_eq!(value["maps"][0]["grid"]["frame_id"], "base_link");
 }

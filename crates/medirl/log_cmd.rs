@@ -1,9 +1,9 @@
 //! `medirl log inspect LOG`: what a log holds and what the pipeline will read from it.
 
 use crate::data_args::{user_error, InputArgs};
-use crate::map_cmd::{check_ground, GroundCheck};
 use anyhow::Result;
 use clap::{Args, Subcommand};
+use medirl_data::ground::{check_ground, GroundCheck};
 use medirl_data::log::{ChannelKind, Log};
 use medirl_data::sample::{map_at, SampleConfig};
 use medirl_data::survey::{survey, Survey};
@@ -121,7 +121,7 @@ fn inspect(args: InspectArgs) -> Result<()> {
         println!("first cloud: stamp {stamp} ns, frame {frame}, {points} finite points");
     }
     let mut warnings = found.warnings.lines();
-    if found.trajectory.is_none() && found.map_frame() == "sensor" {
+    if found.map_frame() == "sensor" {
         if let Some((_, frame, _)) = &found.first_cloud {
             warnings.push(format!(
                 "no odometry and no extrinsics for frame {frame}: maps are built in that \
@@ -138,10 +138,7 @@ fn inspect(args: InspectArgs) -> Result<()> {
         None => println!("ground under the first sweep: too few seen cells to fit"),
     }
     if let Some(g) = &ground {
-        warnings.extend(g.warnings.iter().cloned());
-        if let Some(arg) = &g.suggested_extrinsic {
-            warnings.push(format!("to level it: --extrinsic {arg} (medirl calibrate)"));
-        }
+        warnings.extend(g.lines());
     }
     if warnings.is_empty() {
         println!("warnings: none");
@@ -172,5 +169,5 @@ fn first_sweep_ground(log: &Log, found: &Survey, input: &InputArgs) -> Option<Gr
         &mut warnings,
     )
     .ok()?;
-    Some(check_ground(found, &map, &config))
+    Some(check_ground(found, &map, &config.map))
 }

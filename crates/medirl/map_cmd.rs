@@ -6,9 +6,8 @@ use anyhow::{Context, Result};
 use clap::Args;
 use medirl_core::figure::{ColourScale, MapFigure};
 use medirl_core::picture::Image;
-use medirl_data::ground::{extrinsic_arg, GroundPlane};
+use medirl_data::ground::check_ground;
 use medirl_data::log::Log;
-use medirl_data::pose::Transform;
 use medirl_data::sample::{map_at, SampleConfig};
 use medirl_data::scan::Warnings;
 use medirl_data::static_map::StaticMap;
@@ -92,73 +91,6 @@ fn channel_figure(map: &StaticMap, channel: usize, name: &str, cell_m: f64, fram
     .render()
 }
 
-/// What the ground of a map says about the frame its clouds were placed in.
-#[derive(Debug, serde::Serialize)]
-pub struct GroundCheck {
-    pub plane: Option<GroundPlane>,
-    /// The first cloud's frame, whose extrinsic the suggestion replaces.
-    pub frame: Option<String>,
-    /// One line each: a ground far from 0, a tilted ground.
-    pub warnings: Vec<String>,
-    /// `FRAME=x,y,z,roll,pitch,yaw` that would put the ground level at 0, when it is not.
-    pub suggested_extrinsic: Option<String>,
-}
-
-/// Fits the ground of `map` and words what is wrong with it, if anything.
-pub fn check_ground(found: &Survey, map: &StaticMap, config: &SampleConfig) -> GroundCheck {
-    let plane = GroundPlane::fit(map, &config.map);
-    let frame = found.first_cloud.as_ref().map(|c| c.1.clone());
-    let mut check = GroundCheck {
-        plane,
-        frame: frame.clone(),
-        warnings: Vec::new(),
-        suggested_extrinsic: None,
-    };
-    let (Some(plane), Some(frame)) = (plane, frame) else {
-        return check;
-    };
-    let placed = found.extrinsics.lookup(&frame);
-    if plane.off_the_ground() {
-        check.warnings.push(match placed {
-            None => format!(
-                "the ground lies at {:.2} m (median height {:.2} m): the clouds look \
-                 sensor-frame: height of the sensor ≈ {:.2} m",
-                plane.height_m, plane.median_height_m, -plane.height_m
-            ),
-            Some(_) => format!(
-                "the ground lies at {:.2} m (median height {:.2} m), not near 0: the \
-                 extrinsic of {frame} puts the sensor ≈ {:.2} m too {}",
-                plane.height_m,
-                plane.median_height_m,
-                plane.height_m.abs(),
-                if plane.height_m < 0.0 { "low" } else { "high" }
-            ),
-        });
-    }
-    if plane.tilted() {
-        check.warnings.push(format!(
-            "the ground is tilted {:.2}°: it rises {:.4} m a metre ahead and {:.4} m a metre \
-             to the left",
-            plane.tilt_deg, plane.slope_forward, plane.slope_left
-        ));
-    }
-    if !check.warnings.is_empty() {
-        let levelled = plane.levelling(&placed.unwrap_or(Transform::IDENTITY));
-        check.suggested_extrinsic = Some(extrinsic_arg(&frame, &levelled));
-    }
-    check
-}
-
-/// The ground check's lines for stderr, the suggestion last.
-pub fn print_ground_warnings(check: &GroundCheck) {
-    for line in &check.warnings {
-        eprintln!("warning: {line}");
-    }
-    if let Some(arg) = &check.suggested_extrinsic {
-        eprintln!("warning: to level it, map with --extrinsic {arg} (medirl calibrate)");
-    }
-}
-
 /// A map of `log` at `at` seconds, with the survey it was built from.
 fn build_map(
     log_path: &Path,
@@ -204,7 +136,7 @@ pub struct CalibrateArgs {
 pub fn run_calibrate(args: CalibrateArgs) -> Result<()> {
     let config = args.map.sample_config()?;
     let (found, map, _, _) = build_map(&args.log, args.at, &args.input, &config)?;
-    let check = check_ground(&found, &map, &config);
+    let check = check_ground(&found, &map, &config.map);
     if args.json {
         println!("{}", serde_json::to_string_pretty(&check)?);
         return Ok(());
@@ -246,8 +178,10 @@ pub fn run_calibrate(args: CalibrateArgs) -> Result<()> {
 pub fn run(args: MapCmdArgs) -> Result<()> {
     let config = args.map.sample_config()?;
     let (found, map, at_ns, warnings) = build_map(&args.log, args.at, &args.input, &config)?;
-    let ground = check_ground(&found, &map, &config);
-    print_ground_warnings(&ground);
+    let ground = check_ground(&found, &map, &config.map);
+    for line in ground.lines() {
+        eprintln!("warning: {line}");
+    }
     let out = StagedDir::new(&args.out, args.force)?;
     let channel_names = config.map.channel_names();
     // All channels in one [C][H][W] array, in the order dataset shards (and so the

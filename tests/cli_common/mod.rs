@@ -1,5 +1,5 @@
-//! Helpers the `medirl` command-line tests share: the binary, `.npy` in and out, and
-//! untrained weights.
+//! Helpers the `medirl` command-line tests share: the binary, `.npy` in and out, the cost
+//! log as the official Python readers decode it, and untrained weights.
 
 #![allow(dead_code)]
 
@@ -66,4 +66,22 @@ pub fn untrained_weights(dir: &Path, input_channels: usize) -> std::path::PathBu
     let bytes = weights::to_safetensors_with(&cpu, &net, Some(&standardisation)).unwrap();
     std::fs::write(&path, bytes).unwrap();
     path
+}
+
+/// The cost log as the Python tooling decodes it.
+pub fn decode_costs(costs: &Path) -> serde_json::Value {
+    // The test fails, never skips, without the tooling: scripts/test.sh installs it.
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/decode_costs.py");
+    let decoded = Command::new("python3")
+        .arg(&script)
+        .arg(costs)
+        .output()
+        .unwrap_or_else(|e| panic!("python3 is needed for this test: {e}"));
+    assert!(
+        decoded.status.success(),
+        "python decode failed (pip install mcap mcap-ros2-support mcap-protobuf-support; \
+         scripts/test.sh does):\n{}",
+        String::from_utf8_lossy(&decoded.stderr)
+    );
+    serde_json::from_slice(&decoded.stdout).unwrap()
 }

@@ -133,10 +133,6 @@ impl CostLogWriter {
             file: target.to_path_buf(),
             cause,
         };
-        // `--out` is created with its parents, as every command's output is.
-        if let Some(parent) = target.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent).map_err(io)?;
-        }
         let file = File::create(&partial).map_err(io)?;
         let mcap = |cause| CostLogError::Mcap {
             file: target.to_path_buf(),

@@ -12,6 +12,7 @@
 
 use crate::pose::Transform;
 use crate::static_map::{MapConfig, StaticMap};
+use crate::survey::Survey;
 use glam::{DQuat, DVec3, EulerRot};
 use serde::Serialize;
 
@@ -157,6 +158,77 @@ impl GroundPlane {
         let z = normal.dot(t) - self.height_m * normal.z;
         Transform::from_glam(DVec3::new(t.x, t.y, z), rotation)
     }
+}
+
+/// What the ground of a map says about the frame its clouds were placed in.
+#[derive(Clone, Debug, Serialize)]
+pub struct GroundCheck {
+    pub plane: Option<GroundPlane>,
+    /// The first cloud's frame, whose extrinsic the suggestion replaces.
+    pub frame: Option<String>,
+    /// One line each: a ground far from 0, a tilted ground.
+    pub warnings: Vec<String>,
+    /// `FRAME=x,y,z,roll,pitch,yaw` that would put the ground level at 0, when it is not.
+    pub suggested_extrinsic: Option<String>,
+}
+
+impl GroundCheck {
+    /// The warnings, then the suggestion, one line each (empty: the ground is level at 0).
+    pub fn lines(&self) -> Vec<String> {
+        let mut lines = self.warnings.clone();
+        if let Some(arg) = &self.suggested_extrinsic {
+            lines.push(format!(
+                "to level it, map with --extrinsic {arg} (medirl calibrate)"
+            ));
+        }
+        lines
+    }
+}
+
+/// Fits the ground of `map` (built with `config` from the log `found` surveys) and words
+/// what is wrong with it, if anything: `medirl map`, `log inspect` and `calibrate` say it.
+pub fn check_ground(found: &Survey, map: &StaticMap, config: &MapConfig) -> GroundCheck {
+    let plane = GroundPlane::fit(map, config);
+    let frame = found.first_cloud.as_ref().map(|c| c.1.clone());
+    let mut check = GroundCheck {
+        plane,
+        frame: frame.clone(),
+        warnings: Vec::new(),
+        suggested_extrinsic: None,
+    };
+    let (Some(plane), Some(frame)) = (plane, frame) else {
+        return check;
+    };
+    let placed = found.extrinsics.lookup(&frame);
+    if plane.off_the_ground() {
+        check.warnings.push(match placed {
+            None => format!(
+                "the ground lies at {:.2} m (median height {:.2} m): the clouds look \
+                 sensor-frame: height of the sensor ≈ {:.2} m",
+                plane.height_m, plane.median_height_m, -plane.height_m
+            ),
+            Some(_) => format!(
+                "the ground lies at {:.2} m (median height {:.2} m), not near 0: the \
+                 extrinsic of {frame} puts the sensor ≈ {:.2} m too {}",
+                plane.height_m,
+                plane.median_height_m,
+                plane.height_m.abs(),
+                if plane.height_m < 0.0 { "low" } else { "high" }
+            ),
+        });
+    }
+    if plane.tilted() {
+        check.warnings.push(format!(
+            "the ground is tilted {:.2}°: it rises {:.4} m a metre ahead and {:.4} m a metre \
+             to the left",
+            plane.tilt_deg, plane.slope_forward, plane.slope_left
+        ));
+    }
+    if !check.warnings.is_empty() {
+        let levelled = plane.levelling(&placed.unwrap_or(Transform::IDENTITY));
+        check.suggested_extrinsic = Some(extrinsic_arg(&frame, &levelled));
+    }
+    check
 }
 
 /// `x,y,z,roll,pitch,yaw` (URDF `rpy`, radians) of a transform, as `--extrinsic` reads it.

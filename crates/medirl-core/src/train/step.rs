@@ -157,14 +157,12 @@ pub fn maxent_step<B: TrainingBackend>(
     let layer = Shape4::new(spec.maps(), 1, shape.height, shape.width);
     let mut grad_cost = backend.layer_of_grid(&gradient, layer, 1.0 / spec.maps() as f32)?;
     if let Some(radius) = terms.start_mask {
-        // Subtracting the masked cells' gradient from itself keeps to the backend's own
-        // operations (one read back, as the ranking term needs).
-        let host = LayerBackend::to_host(backend, &grad_cost)?;
-        let mut kept = host.clone();
-        mask_start(&mut kept, spec, radius);
-        let removed: Vec<f32> = kept.iter().zip(&host).map(|(k, h)| k - h).collect();
-        let removed = backend.tensor(layer, &removed)?;
-        backend.add_assign(&mut grad_cost, &removed)?;
+        // A 0/1 mask from the starts alone (nothing read back): ReLU's backward with the
+        // mask as its output passes the gradient where the mask is 1, exactly.
+        let mut keep = vec![1.0f32; layer.len()];
+        mask_start(&mut keep, spec, radius);
+        let keep = backend.tensor(layer, &keep)?;
+        grad_cost = backend.relu_backward(&keep, &grad_cost)?;
     }
     let ranking = match terms.ranking {
         Some(r) => {

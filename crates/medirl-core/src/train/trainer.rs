@@ -448,31 +448,24 @@ impl<B: TrainingBackend> Trainer<B> {
             self.config.discount,
             self.config.iterations,
         )?;
-        let start_mask = self.config.start_mask;
-        let outcome = match self.config.ranking() {
-            Some((weight, margin)) => {
-                let (demonstrations, negatives) = dataset.batch_paths(batch, transforms.as_deref());
-                let ranking = Ranking {
-                    shape: dataset.shape,
-                    demonstrations: &demonstrations,
-                    negatives: &negatives,
-                    weight,
-                    margin,
-                };
-                let terms = StepTerms {
-                    ranking: Some(&ranking),
-                    start_mask,
-                };
-                maxent_step(backend, &mut self.network, features, &spec, terms)?
-            }
-            None => {
-                let terms = StepTerms {
-                    ranking: None,
-                    start_mask,
-                };
-                maxent_step(backend, &mut self.network, features, &spec, terms)?
-            }
+        let paths = self
+            .config
+            .ranking()
+            .map(|terms| (terms, dataset.batch_paths(batch, transforms.as_deref())));
+        let ranking = paths
+            .as_ref()
+            .map(|((weight, margin), (demonstrations, negatives))| Ranking {
+                shape: dataset.shape,
+                demonstrations,
+                negatives,
+                weight: *weight,
+                margin: *margin,
+            });
+        let terms = StepTerms {
+            ranking: ranking.as_ref(),
+            start_mask: self.config.start_mask,
         };
+        let outcome = maxent_step(backend, &mut self.network, features, &spec, terms)?;
         self.optimizer.apply(
             backend,
             &mut self.network,
