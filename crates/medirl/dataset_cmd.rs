@@ -1,4 +1,5 @@
-//! `medirl dataset build|inspect|export`: logs to shards, a look at them, and `.npz`.
+//! `medirl dataset build|merge|inspect|export`: logs to shards (whole or in parts), the
+//! parts merged, a look at them, and `.npz`.
 
 use crate::data_args::{user_error, InputArgs, MapArgs};
 use crate::output::StagedDir;
@@ -7,6 +8,7 @@ use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use medirl_core::picture::Image;
 use medirl_core::FastCpuBackend;
+use medirl_data::dataset::partition::{merge_parts, MergeError, Part, PartBy};
 use medirl_data::dataset::{
     build_dataset, mechanism_totals, shard_stats, DatasetConfig, DatasetError, Progress,
     TEST_SHARD, TRAIN_SHARD,
@@ -23,6 +25,9 @@ use std::path::{Path, PathBuf};
 pub enum DatasetCommand {
     /// Build train/test shards from logs (see docs/formats.md).
     Build(Box<BuildArgs>),
+    /// Merge the parts of a `dataset build --part I/N` into the dataset the whole build
+    /// gives, byte for byte (see docs/scale.md).
+    Merge(MergeArgs),
     /// Counts, feature statistics and a PNG grid of samples with their demonstrations.
     Inspect(InspectArgs),
     /// Export the shards for Python users.
@@ -60,10 +65,40 @@ pub struct BuildArgs {
     /// cell, is kept when at least this long (m).
     #[arg(long, default_value_t = 5.0)]
     min_demo_length: f64,
+    /// Build only part I of N (0 ≤ I < N), for `dataset merge`: the samples whose stable
+    /// hash of log file name and start time (or of log file name alone, with
+    /// `--part-by log`) falls in part I.
+    #[arg(long, value_name = "I/N")]
+    part: Option<String>,
+    /// How `--part` deals samples out: `window` spreads every log's samples over the parts
+    /// (each part reads every log, and maps its own windows); `log` gives each log wholly
+    /// to one part (each part reads only its logs).
+    #[arg(long, value_enum, default_value_t = PartByArg::Window, requires = "part")]
+    part_by: PartByArg,
     #[command(flatten)]
     input: InputArgs,
     #[command(flatten)]
     map: MapArgs,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum PartByArg {
+    Window,
+    Log,
+}
+
+#[derive(Args, Debug)]
+pub struct MergeArgs {
+    /// The part directories (`dataset build --part I/N --out PART`), all N of them, in any
+    /// order.
+    #[arg(num_args = 1.., required = true)]
+    parts: Vec<PathBuf>,
+    /// Output directory: train.shard, test.shard and manifest.json (written whole or not at all).
+    #[arg(long)]
+    out: PathBuf,
+    /// Replace a non-empty output directory.
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Args, Debug)]
@@ -121,6 +156,7 @@ pub struct ExportArgs {
 pub fn run(command: DatasetCommand) -> Result<()> {
     match command {
         DatasetCommand::Build(args) => build(*args),
+        DatasetCommand::Merge(args) => merge(args),
         DatasetCommand::Inspect(args) => inspect(args),
         DatasetCommand::Export(args) => export(args),
     }
@@ -142,6 +178,17 @@ fn build(args: BuildArgs) -> Result<()> {
         length_m: args.demo_length,
         min_length_m: args.min_demo_length,
     };
+    let by = match args.part_by {
+        PartByArg::Window => PartBy::Window,
+        PartByArg::Log => PartBy::Log,
+    };
+    let part = match &args.part {
+        Some(text) => match Part::parse(text, by) {
+            Ok(part) => Some(part),
+            Err(e) => crate::input_bail!("--part {e}"),
+        },
+        None => None,
+    };
     let config = DatasetConfig {
         sample,
         selection: args.input.selection(),
@@ -149,6 +196,7 @@ fn build(args: BuildArgs) -> Result<()> {
         seed: args.seed,
         test_percent: args.test_percent,
         driver_id: args.driver.clone(),
+        part,
     };
     let out = StagedDir::new(&args.out, args.force)?;
     let bar = ProgressBar::new_spinner();
@@ -171,8 +219,11 @@ fn build(args: BuildArgs) -> Result<()> {
     })?;
     bar.finish_and_clear();
     let dir = out.commit()?;
+    let of_part = report.part.as_ref().map_or(String::new(), |p| {
+        format!(" (part {}/{} of {} logs)", p.index, p.count, p.logs.len())
+    });
     println!(
-        "{}: {} train + {} test samples from {} logs",
+        "{}: {} train + {} test samples from {} logs{of_part}",
         dir.display(),
         report.train_samples,
         report.test_samples,
@@ -200,6 +251,28 @@ fn build(args: BuildArgs) -> Result<()> {
             );
         }
     }
+    Ok(())
+}
+
+fn merge(args: MergeArgs) -> Result<()> {
+    let out = StagedDir::new(&args.out, args.force)?;
+    let report = merge_parts(&args.parts, &out.path("")).map_err(|e| match e {
+        // The parts are the user's input; the dataset being written is not.
+        MergeError::Part { .. }
+        | MergeError::Missing { .. }
+        | MergeError::Read(_)
+        | MergeError::Dataset(DatasetError::NoSamples(_)) => user_error(e),
+        other => anyhow::Error::new(other).context("writing the merged dataset"),
+    })?;
+    let dir = out.commit()?;
+    println!(
+        "{}: {} train + {} test samples from {} logs, merged from {} parts",
+        dir.display(),
+        report.train_samples,
+        report.test_samples,
+        report.logs.len(),
+        args.parts.len()
+    );
     Ok(())
 }
 

@@ -42,6 +42,9 @@ impl Default for SampleConfig {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Sample {
     pub start_ns: i64,
+    /// The window's place among all the log's windows in closing order: the order a
+    /// build writes its samples in, so parts built apart merge back into it.
+    pub order: u64,
     pub map: StaticMap,
     pub demonstration: Option<Demonstration>,
     /// Whether the demonstration was cut at the grid's edge.
@@ -49,7 +52,7 @@ pub struct Sample {
 }
 
 /// Counts of what became of candidate starts.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct SampleCounts {
     pub candidates: u64,
     pub built: u64,
@@ -65,6 +68,10 @@ pub struct SampleCounts {
 
 struct Window {
     start_ns: i64,
+    /// Whether this build makes the window's sample. A partitioned build keeps every
+    /// window in the stream, so windows open and close as in the whole build, but maps
+    /// only its own.
+    owned: bool,
     map_from_world: Transform,
     /// The voxel grid, allocated when the window opens (a grid is megabytes; a log plans
     /// thousands of windows), so memory follows the open windows, not the log's length.
@@ -74,7 +81,9 @@ struct Window {
 
 impl Window {
     fn open(mut self, map: &MapConfig) -> Self {
-        self.builder = Some(StaticMapBuilder::new(map.clone()));
+        if self.owned {
+            self.builder = Some(StaticMapBuilder::new(map.clone()));
+        }
         self
     }
 
@@ -107,7 +116,14 @@ fn scan_resumptions(cloud_times_ns: &[u64], gap_ns: u64) -> Vec<i64> {
 /// Sample starts along the trajectory, one every `spacing_m` and one wherever scanning
 /// resumes after a pause (so sparse scans each get their sample), each with its
 /// demonstration; the distance count restarts at every start.
-fn plan_windows(survey: &Survey, config: &SampleConfig, counts: &mut SampleCounts) -> Vec<Window> {
+/// A candidate counts in `counts` only when `owns` its start: a partitioned build counts
+/// its own, and the parts' counts add up to the whole build's.
+fn plan_windows(
+    survey: &Survey,
+    config: &SampleConfig,
+    owns: &dyn Fn(i64) -> bool,
+    counts: &mut SampleCounts,
+) -> Vec<Window> {
     let Some(trajectory) = &survey.trajectory else {
         return Vec::new();
     };
@@ -118,6 +134,7 @@ fn plan_windows(survey: &Survey, config: &SampleConfig, counts: &mut SampleCount
     let mut windows = Vec::new();
     let mut last: Option<[f64; 3]> = None;
     let mut driven = 0.0;
+    let mut candidates = 0u64;
     for (stamp, pose) in trajectory.iter() {
         let p = pose.translation;
         if let Some(q) = last {
@@ -128,7 +145,7 @@ fn plan_windows(survey: &Survey, config: &SampleConfig, counts: &mut SampleCount
         while next_resumption.next_if(|&&t| t <= stamp).is_some() {
             resumed = true;
         }
-        let first = windows.is_empty() && counts.candidates == 0;
+        let first = windows.is_empty() && candidates == 0;
         // A start due (the log's first, or by distance) just before scanning resumes would
         // share the resumed scans with the start made there: leave it to that one.
         let resumes_soon = next_resumption
@@ -137,7 +154,11 @@ fn plan_windows(survey: &Survey, config: &SampleConfig, counts: &mut SampleCount
         let due = (first || driven >= config.spacing_m) && !resumes_soon;
         if resumed || due {
             driven = 0.0;
-            counts.candidates += 1;
+            candidates += 1;
+            let owned = owns(stamp);
+            let mut scratch = SampleCounts::default();
+            let counted = if owned { &mut *counts } else { &mut scratch };
+            counted.candidates += 1;
             let map_from_world = pose.inverse();
             match demonstration_at(
                 trajectory,
@@ -148,14 +169,15 @@ fn plan_windows(survey: &Survey, config: &SampleConfig, counts: &mut SampleCount
             ) {
                 Ok(built) => windows.push(Window {
                     start_ns: stamp,
+                    owned,
                     map_from_world,
                     builder: None,
                     demonstration: Some((built.demonstration, built.cut)),
                 }),
-                Err(DemoSkip::TrajectoryEnds) => counts.dropped_trajectory_ends += 1,
-                Err(DemoSkip::LeavesGrid) => counts.dropped_leaves_grid += 1,
-                Err(DemoSkip::LoopsToGoal) => counts.dropped_loops_to_goal += 1,
-                Err(DemoSkip::Reverses) => counts.dropped_reverses += 1,
+                Err(DemoSkip::TrajectoryEnds) => counted.dropped_trajectory_ends += 1,
+                Err(DemoSkip::LeavesGrid) => counted.dropped_leaves_grid += 1,
+                Err(DemoSkip::LoopsToGoal) => counted.dropped_loops_to_goal += 1,
+                Err(DemoSkip::Reverses) => counted.dropped_reverses += 1,
             }
         }
     }
@@ -189,6 +211,7 @@ fn stream_windows(
             )
         })
         .collect();
+    let owners: Vec<bool> = windows.iter().map(|w| w.owned).collect();
     let mut pending = windows.into_iter().peekable();
     let mut active: Vec<Window> = Vec::new();
     let placer = Placer {
@@ -202,6 +225,13 @@ fn stream_windows(
         let t = log_time_ns as i64;
         let first_not_ended = spans.partition_point(|&(_, hi)| hi < t);
         selection.reads_cloud(topic) && spans.get(first_not_ended).is_some_and(|&(lo, _)| lo <= t)
+    };
+    // What is counted once per cloud counts in the build that owns the first window the
+    // cloud is read for, so the parts of a partitioned build count each cloud once.
+    let counts_cloud = |log_time_ns: u64| {
+        let t = log_time_ns as i64;
+        let first_not_ended = spans.partition_point(|&(_, hi)| hi < t);
+        owners.get(first_not_ended).copied().unwrap_or(true)
     };
     log.for_each_cloud(wanted, |m| {
         let log_ns = m.log_time_ns as i64;
@@ -221,13 +251,16 @@ fn stream_windows(
             }
         }
         let cloud = m.cloud;
-        warnings.non_finite_points += cloud.non_finite;
+        let counted = counts_cloud(m.log_time_ns);
+        if counted {
+            warnings.non_finite_points += cloud.non_finite;
+        }
         let previous = last_stamp.insert(m.topic.clone(), cloud.stamp_ns);
         if previous.is_some_and(|p| cloud.stamp_ns < p) {
-            warnings.backwards_clouds += 1;
+            warnings.backwards_clouds += u64::from(counted);
             return Ok(());
         }
-        for window in active.iter_mut() {
+        for window in active.iter_mut().filter(|w| w.owned) {
             let offset = cloud.stamp_ns.saturating_sub(window.start_ns);
             if offset < -before_ns || offset > after_ns {
                 continue;
@@ -266,11 +299,29 @@ pub fn build_samples(
     selection: &TopicSelection,
     config: &SampleConfig,
     warnings: &mut Warnings,
+    emit: impl FnMut(Sample) -> Result<(), LogError>,
+) -> Result<SampleCounts, LogError> {
+    build_owned_samples(log, survey, selection, config, &|_| true, warnings, emit)
+}
+
+/// [`build_samples`] for the windows whose start `owns` accepts: one part of a
+/// partitioned build. Every window still passes through the stream, so clouds are read,
+/// dropped and windows closed exactly as in the whole build, and each sample's `order`
+/// is its place in the whole build; only the owned windows are mapped, counted and
+/// emitted.
+pub fn build_owned_samples(
+    log: &Log,
+    survey: &Survey,
+    selection: &TopicSelection,
+    config: &SampleConfig,
+    owns: &dyn Fn(i64) -> bool,
+    warnings: &mut Warnings,
     mut emit: impl FnMut(Sample) -> Result<(), LogError>,
 ) -> Result<SampleCounts, LogError> {
     let mut counts = SampleCounts::default();
-    let windows = plan_windows(survey, config, &mut counts);
+    let windows = plan_windows(survey, config, owns, &mut counts);
     let counts_ref = &mut counts;
+    let mut closed = 0u64;
     stream_windows(
         log,
         survey,
@@ -279,6 +330,11 @@ pub fn build_samples(
         windows,
         warnings,
         |window| {
+            let order = closed;
+            closed += 1;
+            if !window.owned {
+                return Ok(());
+            }
             // Finished at once, so only open windows hold voxel grids.
             let start_ns = window.start_ns;
             let (map, demonstration) = window.finish(&config.map);
@@ -294,6 +350,7 @@ pub fn build_samples(
             counts_ref.cut += u64::from(cut);
             emit(Sample {
                 start_ns,
+                order,
                 map,
                 demonstration,
                 cut,
@@ -325,6 +382,7 @@ pub fn map_at(
     };
     let window = Window {
         start_ns: at_ns,
+        owned: true,
         map_from_world,
         builder: None,
         demonstration: None,

@@ -5,11 +5,11 @@
 use crate::pointcloud::Cloud;
 use crate::pose::{Affine, StampedTransform, Trajectory, Transform};
 use crate::static_map::EgoBox;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
 /// Counted, non-fatal problems met while reading a log; reported with every build.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Warnings {
     /// Points with a NaN or infinite coordinate, skipped.
     pub non_finite_points: u64,
@@ -28,6 +28,40 @@ pub struct Warnings {
 }
 
 impl Warnings {
+    /// Adds `other`'s counts to these, minus `base`'s: what a part of a build counted
+    /// beyond the survey every part of it shares. The channel list stays these.
+    pub fn add_beyond(&mut self, other: &Warnings, base: &Warnings) {
+        let add = |mine: &mut u64, theirs: u64, shared: u64| {
+            *mine += theirs.saturating_sub(shared);
+        };
+        add(
+            &mut self.non_finite_points,
+            other.non_finite_points,
+            base.non_finite_points,
+        );
+        add(&mut self.ego_points, other.ego_points, base.ego_points);
+        add(
+            &mut self.backwards_poses,
+            other.backwards_poses,
+            base.backwards_poses,
+        );
+        add(
+            &mut self.backwards_clouds,
+            other.backwards_clouds,
+            base.backwards_clouds,
+        );
+        add(
+            &mut self.clouds_without_pose,
+            other.clouds_without_pose,
+            base.clouds_without_pose,
+        );
+        add(
+            &mut self.clouds_in_sensor_frame,
+            other.clouds_in_sensor_frame,
+            base.clouds_in_sensor_frame,
+        );
+    }
+
     /// One sentence per non-zero count, for people (empty: nothing to warn about).
     pub fn lines(&self) -> Vec<String> {
         let mut lines = Vec::new();

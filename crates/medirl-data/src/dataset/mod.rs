@@ -1,16 +1,20 @@
 //! A dataset directory: `train.shard`, `test.shard` and `manifest.json`, built from any
 //! number of logs. Each log is read twice (survey, then samples), streamed both times.
+//! A build may be one part of N ([`partition`]), and parts merge into the whole build.
+
+pub mod partition;
 
 use crate::error::LogError;
 use crate::ground_truth::{PoseSource, UNKNOWN};
 use crate::log::Log;
 use crate::pose::Transform;
-use crate::sample::{build_samples, SampleConfig, SampleCounts};
+use crate::sample::{build_owned_samples, SampleConfig, SampleCounts};
 use crate::scan::Warnings;
 use crate::shard::{ShardError, ShardHeader, ShardReader, ShardSample, ShardWriter};
 use crate::split::is_test_sample;
 use crate::survey::{survey, Survey, TopicSelection};
-use serde::Serialize;
+use partition::{log_bytes, Part, PartBy, PartInfo, PartLog};
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
@@ -31,6 +35,8 @@ pub struct DatasetConfig {
     /// Recorded with every sample; when empty, the driver the log's ground truth names
     /// (if any) is recorded instead.
     pub driver_id: String,
+    /// Build only this part of the samples (`--part I/N`); `None` builds them all.
+    pub part: Option<Part>,
 }
 
 impl Default for DatasetConfig {
@@ -42,6 +48,7 @@ impl Default for DatasetConfig {
             seed: 0,
             test_percent: 5,
             driver_id: String::new(),
+            part: None,
         }
     }
 }
@@ -64,7 +71,7 @@ pub enum DatasetError {
 }
 
 /// What one log contributed.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LogReport {
     pub log: String,
     pub pose_topic: Option<String>,
@@ -75,7 +82,7 @@ pub struct LogReport {
 }
 
 /// Ground truth carried into one log's samples.
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct TruthReport {
     pub driver_id: Option<u64>,
     /// Samples whose crop was placed with the true pose, and with the odometry pose.
@@ -87,7 +94,7 @@ pub struct TruthReport {
 }
 
 /// What a build wrote; also the body of `manifest.json`.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct BuildReport {
     pub format_version: u32,
     pub seed: u64,
@@ -99,7 +106,11 @@ pub struct BuildReport {
     pub cell_size_m: f64,
     pub channels: Vec<String>,
     pub sample_config: SampleConfig,
+    /// The logs read, in the order given.
     pub logs: Vec<LogReport>,
+    /// Which part of a partitioned build this is; absent from a whole build's manifest.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub part: Option<PartInfo>,
 }
 
 /// Progress of a build, for a progress bar.
@@ -199,7 +210,7 @@ pub fn check_scans_placeable(
 }
 
 /// Why a log that was read gave no sample, from its counts.
-fn why_no_samples(counts: &SampleCounts, config: &SampleConfig) -> String {
+pub(crate) fn why_no_samples(counts: &SampleCounts, config: &SampleConfig) -> String {
     let length = config.demo.length_m;
     if counts.candidates == 0 {
         return "no sample start on its trajectory".into();
@@ -244,7 +255,28 @@ pub fn build_dataset(
     let mut train = ShardWriter::create(&out_dir.join(TRAIN_SHARD), header.clone())?;
     let mut test = ShardWriter::create(&out_dir.join(TEST_SHARD), header)?;
     let mut reports = Vec::new();
+    let mut part_logs = Vec::new();
     for path in logs {
+        let source_log = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| path.display().to_string());
+        let mut part_log = config.part.map(|_| PartLog {
+            path: path.display().to_string(),
+            name: source_log.clone(),
+            bytes: log_bytes(path),
+            read: true,
+            survey_warnings: None,
+            train: Vec::new(),
+            test: Vec::new(),
+        });
+        if let (Some(part), Some(entry)) = (config.part, part_log.as_mut()) {
+            if part.by == PartBy::Log && !part.owns(&source_log, 0) {
+                entry.read = false;
+                part_logs.extend(part_log);
+                continue;
+            }
+        }
         progress(Progress::Surveying(path));
         let log = Log::open(path)?;
         let mut found = survey(&log, &config.selection)?;
@@ -256,10 +288,9 @@ pub fn build_dataset(
         )?;
         check_scans_placeable(&found, &config.selection, path, "no demonstrations")?;
         let mut warnings = found.warnings.clone();
-        let source_log = path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| path.display().to_string());
+        if let Some(entry) = part_log.as_mut() {
+            entry.survey_warnings = Some(found.warnings.clone());
+        }
         progress(Progress::Sampling(path));
         let truth = found.ground_truth.as_ref();
         let mut truth_report = truth.map(|t| TruthReport {
@@ -272,11 +303,13 @@ pub fn build_dataset(
             _ => config.driver_id.clone(),
         };
         let mut shard_error = None;
-        let counts = build_samples(
+        let owns = |start_ns: i64| config.part.is_none_or(|p| p.owns(&source_log, start_ns));
+        let counts = build_owned_samples(
             &log,
             &found,
             &config.selection,
             &config.sample,
+            &owns,
             &mut warnings,
             |s| {
                 let Some(demonstration) = s.demonstration else {
@@ -303,6 +336,14 @@ pub fn build_dataset(
                 };
                 let to_test =
                     is_test_sample(config.seed, &source_log, s.start_ns, config.test_percent);
+                if let Some(entry) = part_log.as_mut() {
+                    let side = if to_test {
+                        &mut entry.test
+                    } else {
+                        &mut entry.train
+                    };
+                    side.push(s.order);
+                }
                 let written = if to_test {
                     test.push(&stored)
                 } else {
@@ -333,8 +374,10 @@ pub fn build_dataset(
             ground_truth: truth_report,
             warnings,
         });
+        part_logs.extend(part_log);
     }
-    if train.is_empty() && test.is_empty() {
+    // A part may hold no sample; the merge says so if the whole build would.
+    if train.is_empty() && test.is_empty() && config.part.is_none() {
         let why: Vec<String> = reports
             .iter()
             .map(|r| format!("{}: {}", r.log, why_no_samples(&r.samples, &config.sample)))
@@ -353,16 +396,24 @@ pub fn build_dataset(
         channels: map.channel_names().iter().map(|s| s.to_string()).collect(),
         sample_config: config.sample.clone(),
         logs: reports,
+        part: config
+            .part
+            .map(|part| PartInfo::new(part, config, part_logs)),
     };
     train.finish()?;
     test.finish()?;
+    write_manifest(out_dir, &report)?;
+    Ok(report)
+}
+
+/// Writes `manifest.json` into `out_dir`.
+fn write_manifest(out_dir: &Path, report: &BuildReport) -> Result<(), DatasetError> {
     let manifest = out_dir.join(MANIFEST);
-    let text = serde_json::to_string_pretty(&report).unwrap_or_default();
+    let text = serde_json::to_string_pretty(report).unwrap_or_default();
     std::fs::write(&manifest, text + "\n").map_err(|source| DatasetError::Io {
         file: manifest,
         source,
-    })?;
-    Ok(report)
+    })
 }
 
 /// Per-channel statistics over every cell of every sample of a shard.
