@@ -35,4 +35,10 @@ if ! python3 -c "import mcap, mcap_ros2, mcap_protobuf" 2>/dev/null; then
     python3 -m pip install -q --break-system-packages mcap mcap-ros2-support mcap-protobuf-support
 fi
 
+# The Ray driver's test (tests/cli_ray.rs) runs it on a local Ray cluster.
+if ! python3 -c "import ray" 2>/dev/null; then
+  echo "test.sh: installing Ray (the dataset build driver's test)" >&2
+  python3 -m pip install -q ray || python3 -m pip install -q --break-system-packages ray
+fi
+
 cargo test --workspace --all-targets --no-fail-fast "$@"
