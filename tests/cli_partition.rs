@@ -261,3 +261,27 @@ fn a_malformed_part_is_refused_by_the_build() {
         assert!(!out.exists());
     }
 }
+
+#[test]
+fn a_simulated_part_writes_the_whole_simulations_logs() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/reproduce-tiny/sim.toml");
+    let part = dir.path().join("part");
+    ok(medirl()
+        .args(["simulate", "--config", config, "--part", "1/2", "--out"])
+        .arg(&part)
+        .output()
+        .unwrap());
+    let written: Vec<String> = std::fs::read_dir(&part)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|name| name.ends_with(".mcap"))
+        .collect();
+    assert_eq!(written, ["log-0001.mcap"]);
+    let whole = &logs()[2];
+    assert!(whole.ends_with("log-0001.mcap"));
+    assert!(
+        std::fs::read(part.join("log-0001.mcap")).unwrap() == std::fs::read(whole).unwrap(),
+        "log-0001.mcap of part 1/2 differs from the whole simulation's"
+    );
+}

@@ -18,7 +18,11 @@ fn ray_tasks_build_the_direct_builds_dataset() {
         .arg(&sim)
         .output()
         .unwrap();
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
     let work = dir.path().join("work");
     std::fs::create_dir(&work).unwrap();
     // The test fails, never skips, without Ray: scripts/test.sh installs it.

@@ -6,6 +6,7 @@ use crate::output::StagedDir;
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
+use medirl_data::dataset::partition::{Part, PartBy};
 use medirl_sim::config::SimConfig;
 use medirl_sim::{check, realism, simulate};
 use serde::Serialize;
@@ -23,6 +24,10 @@ pub struct SimulateArgs {
     /// Replace a non-empty output directory.
     #[arg(long)]
     force: bool,
+    /// Simulate only the logs k with k mod N = I (0 ≤ I < N): each is the same file the
+    /// whole simulation writes, so N machines can each simulate a part (docs/scale.md).
+    #[arg(long, value_name = "I/N")]
+    part: Option<String>,
 }
 
 /// Runs `medirl simulate`.
@@ -31,8 +36,17 @@ pub fn run_simulate(args: SimulateArgs) -> Result<()> {
     let text = std::fs::read_to_string(&args.config).map_err(input(args.config.display()))?;
     let config = SimConfig::parse(&text, &args.config.display().to_string())
         .map_err(|e| anyhow::Error::new(InputError(e.to_string())))?;
+    let which: Vec<usize> = match &args.part {
+        None => (0..config.recording.logs).collect(),
+        Some(text) => match Part::parse(text, PartBy::Log) {
+            Ok(part) => (0..config.recording.logs)
+                .filter(|k| k % part.count as usize == part.index as usize)
+                .collect(),
+            Err(e) => crate::input_bail!("--part {e}"),
+        },
+    };
     let staged = StagedDir::new(&args.out, args.force)?;
-    let total = (config.recording.logs * config.recording.trajectories_per_log) as u64;
+    let total = (which.len() * config.recording.trajectories_per_log) as u64;
     let bar = ProgressBar::new(total).with_style(
         ProgressStyle::with_template(
             "{elapsed_precise} [{bar:40}] {pos}/{len} trajectories, eta {eta}",
@@ -41,8 +55,8 @@ pub fn run_simulate(args: SimulateArgs) -> Result<()> {
         .progress_chars("=> "),
     );
     let started = Instant::now();
-    let summary =
-        simulate::simulate(&config, &staged.path(""), &|| bar.inc(1)).context("simulating")?;
+    let summary = simulate::simulate_logs(&config, &which, &staged.path(""), &|| bar.inc(1))
+        .context("simulating")?;
     bar.finish_and_clear();
     staged.write_json("summary.json", &summary)?;
     std::fs::write(staged.path("config.toml"), text).context("writing config.toml")?;

@@ -89,9 +89,23 @@ pub fn simulate(
     out_dir: &Path,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Summary, SimError> {
+    let all: Vec<usize> = (0..config.recording.logs).collect();
+    simulate_logs(config, &all, out_dir, progress)
+}
+
+/// Simulates the logs of `config` numbered in `which` into `out_dir`. Each log depends on
+/// the config and its number alone, so a log simulated here is byte for byte the same log
+/// of the whole simulation: machines may each simulate some.
+pub fn simulate_logs(
+    config: &SimConfig,
+    which: &[usize],
+    out_dir: &Path,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Summary, SimError> {
     let styles = drivers::styles_of(&config.drivers, config.seed);
-    let logs: Vec<LogSummary> = (0..config.recording.logs)
-        .into_par_iter()
+    let logs: Vec<LogSummary> = which
+        .par_iter()
+        .copied()
         .map(|k| simulate_log(config, &styles[k % styles.len()], k, out_dir, progress))
         .collect::<Result<_, _>>()?;
     let mut mechanisms = MechanismCounts::default();
