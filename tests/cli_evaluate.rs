@@ -9,9 +9,9 @@ use cli_common::medirl;
 use medirl_core::baseline::Handcrafted;
 use medirl_core::nn::{weights, Architecture, LayerBackend, Network, Shape4};
 use medirl_core::{solve, Cell, CpuBackend, Demonstration, GridShape, MapTask, ProblemSpec};
-use medirl_data::ground_truth::SampleTruth;
-use medirl_data::shard::{ShardHeader, ShardSample, ShardWriter};
-use medirl_data::static_map::CHANNEL_NAMES;
+use medirl_data::dataset::sample_truth::SampleTruth;
+use medirl_data::dataset::shard::{ShardHeader, ShardSample, ShardWriter};
+use medirl_data::map::static_map::CHANNEL_NAMES;
 use std::path::Path;
 use std::process::Output;
 

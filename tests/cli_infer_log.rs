@@ -7,8 +7,8 @@
 mod cli_common;
 
 use cli_common::{decode_costs as decode, medirl, read_npy, untrained_weights};
-use medirl_data::cost_log::occupancy_value;
-use medirl_data::static_map::CHANNEL_NAMES;
+use medirl_data::map::cost_log::occupancy_value;
+use medirl_data::map::static_map::CHANNEL_NAMES;
 use medirl_data::testlog::{CloudEncoding, CloudLayout, SyntheticDrive, TestLogWriter};
 use serde_json::Value;
 use std::path::Path;

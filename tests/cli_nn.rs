@@ -371,8 +371,9 @@ fn bad_training_files_exit_with_code_2() {
 /// samples carry ground truth with a column outside the world. Returns the train maps.
 fn write_dataset(dir: &Path, test_samples: usize) -> Vec<Vec<f32>> {
     use medirl_core::Cell;
-    use medirl_data::ground_truth::{SampleTruth, UNKNOWN};
-    use medirl_data::shard::{ShardHeader, ShardSample, ShardWriter};
+    use medirl_data::dataset::sample_truth::SampleTruth;
+    use medirl_data::dataset::shard::{ShardHeader, ShardSample, ShardWriter};
+    use medirl_data::log::ground_truth::UNKNOWN;
     let (rows, cols) = (12, 14);
     let header = ShardHeader {
         rows,
@@ -498,7 +499,7 @@ fn train_on_shards_records_the_standardisation_infer_applies_and_scores_the_hidd
     let summary: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     assert_eq!(summary["train_demonstrations"], 6, "{summary}");
     // Sample 1 went up and back into its last cell: it ends at the first visit.
-    let set = medirl_data::training::read_training_set(&data.join("train.shard")).unwrap();
+    let set = medirl_data::dataset::training::read_training_set(&data.join("train.shard")).unwrap();
     let (straight, looped) = (
         set.dataset.samples[0].demonstration.cells().len(),
         set.dataset.samples[1].demonstration.cells().len(),
@@ -627,12 +628,13 @@ fn train_on_shards_records_the_standardisation_infer_applies_and_scores_the_hidd
     // infer --shard refuses a shard that lacks a channel the network was trained on.
     let other = dir.path().join("other");
     write_dataset(&other, 1);
-    let mut reader = medirl_data::shard::ShardReader::open(&other.join("test.shard")).unwrap();
+    let mut reader =
+        medirl_data::dataset::shard::ShardReader::open(&other.join("test.shard")).unwrap();
     let mut header = reader.header.clone();
     let first = reader.get(0).unwrap();
     header.channel_names = vec!["count".into(), "tiny".into()];
     let swapped = other.join("renamed.shard");
-    let mut w = medirl_data::shard::ShardWriter::create(&swapped, header).unwrap();
+    let mut w = medirl_data::dataset::shard::ShardWriter::create(&swapped, header).unwrap();
     w.push(&first).unwrap();
     w.finish().unwrap();
     let msg = run_input_error(&mut infer_from(

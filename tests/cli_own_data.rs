@@ -8,8 +8,8 @@ use cli_common::{medirl, read_npy};
 use medirl_core::nn::weights::{self, Standardisation};
 use medirl_core::nn::{Architecture, Network};
 use medirl_core::CpuBackend;
+use medirl_data::map::static_map::CHANNEL_NAMES;
 use medirl_data::pose::Transform;
-use medirl_data::static_map::CHANNEL_NAMES;
 use medirl_data::testlog::{CloudEncoding, CloudLayout, SyntheticDrive, TestLogWriter};
 use std::path::{Path, PathBuf};
 

@@ -6,10 +6,10 @@
 mod cli_common;
 
 use cli_common::{medirl, untrained_weights};
+use medirl_data::dataset::shard::{ShardReader, ShardSample};
+use medirl_data::log::rosbag2_sqlite::write_bag;
 use medirl_data::log::Log;
-use medirl_data::rosbag2_sqlite::write_bag;
-use medirl_data::shard::{ShardReader, ShardSample};
-use medirl_data::static_map::CHANNEL_NAMES;
+use medirl_data::map::static_map::CHANNEL_NAMES;
 use medirl_data::testlog::{CloudEncoding, CloudLayout, SyntheticDrive};
 use serde_json::Value;
 use std::path::Path;

@@ -6,7 +6,7 @@ mod cli_common;
 use cli_common::medirl;
 use medirl_core::nn::{weights, Architecture, Network};
 use medirl_core::{Cell, CpuBackend};
-use medirl_data::shard::{ShardHeader, ShardSample, ShardWriter};
+use medirl_data::dataset::shard::{ShardHeader, ShardSample, ShardWriter};
 use std::path::Path;
 
 fn s(p: &Path) -> &str {
@@ -44,7 +44,7 @@ fn dataset(dir: &Path, version: u32) {
 fn a_corrupt_sample_exits_2_naming_the_file_and_sample() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
-    dataset(&data, medirl_data::shard::VERSION);
+    dataset(&data, medirl_data::dataset::shard::VERSION);
     let cpu = CpuBackend::new();
     let net = Network::initialise(&cpu, Architecture::preset("fcn", 2).unwrap(), 1).unwrap();
     let weights = dir.path().join("w.safetensors");

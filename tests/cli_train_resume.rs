@@ -336,7 +336,7 @@ fn resumes_that_do_not_fit_the_run_exit_with_code_2_and_change_nothing() {
 /// channels; `shift` moves every feature value, so another shift is other data.
 fn write_shards(dir: &Path, shift: f32) {
     use medirl_core::Cell;
-    use medirl_data::shard::{ShardHeader, ShardSample, ShardWriter};
+    use medirl_data::dataset::shard::{ShardHeader, ShardSample, ShardWriter};
     let (rows, cols) = (8, 9);
     let header = ShardHeader {
         rows,

@@ -4,9 +4,9 @@
 //! ground the simulator calls traversable, and features whose ground sits where the
 //! simulator puts it (base_link is on the ground: height 0 in the vehicle frame).
 
+use medirl_data::dataset::shard::ShardReader;
 use medirl_data::dataset::{shard_stats, TEST_SHARD, TRAIN_SHARD};
-use medirl_data::ground_truth::UNKNOWN;
-use medirl_data::shard::ShardReader;
+use medirl_data::log::ground_truth::UNKNOWN;
 use std::collections::HashMap;
 use std::process::Command;
 

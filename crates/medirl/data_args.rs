@@ -4,10 +4,11 @@
 use crate::input_error::InputError;
 use clap::Args;
 use medirl_data::dataset::apply_extrinsic_overrides;
+use medirl_data::dataset::sample::SampleConfig;
+use medirl_data::log::survey::{Survey, TopicSelection};
+use medirl_data::map::scan::EgoBox;
+use medirl_data::map::static_map::MapConfig;
 use medirl_data::pose::Transform;
-use medirl_data::sample::SampleConfig;
-use medirl_data::static_map::{EgoBox, MapConfig};
-use medirl_data::survey::{Survey, TopicSelection};
 use std::path::Path;
 
 /// Wraps a library error (which already names file, channel and offset) as user input.

@@ -8,17 +8,17 @@ use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use medirl_core::picture::Image;
 use medirl_core::FastCpuBackend;
+use medirl_data::dataset::demonstration::DemoConfig;
+use medirl_data::dataset::export::export_npz;
+use medirl_data::dataset::learnability::{measure, Learnability};
 use medirl_data::dataset::partition::{merge_parts, MergeError, Part, PartBy};
+use medirl_data::dataset::shard::ShardError;
+use medirl_data::dataset::shard::ShardReader;
+use medirl_data::dataset::training::read_training_set;
 use medirl_data::dataset::{
     build_dataset, mechanism_totals, shard_stats, DatasetConfig, DatasetError, Progress,
     TEST_SHARD, TRAIN_SHARD,
 };
-use medirl_data::demonstration::DemoConfig;
-use medirl_data::export::export_npz;
-use medirl_data::learnability::{measure, Learnability};
-use medirl_data::shard::ShardError;
-use medirl_data::shard::ShardReader;
-use medirl_data::training::read_training_set;
 use std::path::{Path, PathBuf};
 
 #[derive(Subcommand, Debug)]
@@ -400,7 +400,7 @@ fn draw_samples(shard: &Path, samples: u64, png: &Path, shown: &Path) -> Result<
     let truth_column = drawn.iter().any(|s| s.ground_truth.is_some());
     let columns = h.channel_names.len() + usize::from(truth_column);
     for s in drawn {
-        let map = medirl_data::static_map::StaticMap {
+        let map = medirl_data::map::static_map::StaticMap {
             rows: h.rows,
             cols: h.cols,
             channels: s.features.clone(),
@@ -470,7 +470,7 @@ fn export(args: ExportArgs) -> Result<()> {
     Ok(())
 }
 
-/// A split's learnability (`medirl_data::learnability`), on the fast CPU path.
+/// A split's learnability (`medirl_data::dataset::learnability`), on the fast CPU path.
 fn learnability_of(args: &InspectArgs, shard: &Path) -> Result<Option<Learnability>> {
     let mut set = read_training_set(shard).map_err(user_error)?;
     if let Some(n) = args.learnability_samples {

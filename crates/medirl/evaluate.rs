@@ -19,7 +19,7 @@ use medirl_core::evaluation::{
 use medirl_core::figure::{ColourScale, MapFigure};
 use medirl_core::train::TrainingBackend;
 use medirl_core::BackendError;
-use medirl_data::training::read_training_set;
+use medirl_data::dataset::training::read_training_set;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -163,7 +163,9 @@ fn evaluate_on<B: TrainingBackend>(
     let shard = args.shard.display().to_string();
     // The shard's errors name the file themselves.
     let set = read_training_set(&args.shard).map_err(crate::data_args::user_error)?;
-    if let Some(notice) = medirl_data::shard::unchecked_notice(&args.shard, set.format_version) {
+    if let Some(notice) =
+        medirl_data::dataset::shard::unchecked_notice(&args.shard, set.format_version)
+    {
         eprintln!("{notice}");
     }
     if set.dataset.samples.is_empty() {

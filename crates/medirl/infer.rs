@@ -339,8 +339,8 @@ fn read_shard_features(
     standardisation: Option<&Standardisation>,
 ) -> Result<(Shape4, Vec<f32>, Vec<Drawn>, f64)> {
     // The shard's errors name the file and sample already.
-    let mut set = medirl_data::training::read_training_set(path).map_err(user_error)?;
-    if let Some(notice) = medirl_data::shard::unchecked_notice(path, set.format_version) {
+    let mut set = medirl_data::dataset::training::read_training_set(path).map_err(user_error)?;
+    if let Some(notice) = medirl_data::dataset::shard::unchecked_notice(path, set.format_version) {
         eprintln!("{notice}");
     }
     let planes = trained_planes(path, &set.channel_names, standardisation)?;

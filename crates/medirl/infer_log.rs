@@ -1,7 +1,7 @@
 //! `medirl infer --log REC --weights W --out COSTS.mcap`: cost maps along a recording,
 //! each from the scans before its time only (what the vehicle had then), written as an
-//! MCAP to open beside the recording (`medirl_data::online_map` → the network →
-//! `medirl_data::cost_log`).
+//! MCAP to open beside the recording (`medirl_data::map::online_map` → the network →
+//! `medirl_data::map::cost_log`).
 
 use crate::data_args::{user_error, GridArgs, InputArgs};
 use crate::infer::{min_map_size, warn_on_unfamiliar_channels};
@@ -13,12 +13,12 @@ use medirl_core::nn::weights::Standardisation;
 use medirl_core::nn::{LayerBackend, Network, Shape4};
 use medirl_core::train::dataset::{input_planes, select_planes};
 use medirl_core::Backend;
-use medirl_data::cost_log::{CostLogError, CostLogWriter, CostMap, Frames};
 use medirl_data::dataset::check_scans_placeable;
+use medirl_data::log::survey::survey;
 use medirl_data::log::Log;
-use medirl_data::online_map::{for_each_online_map, OnlineMapConfig, OnlineMapError};
-use medirl_data::static_map::{CHANNEL_NAMES, INTENSITY_CHANNEL};
-use medirl_data::survey::survey;
+use medirl_data::map::cost_log::{CostLogError, CostLogWriter, CostMap, Frames};
+use medirl_data::map::online_map::{for_each_online_map, OnlineMapConfig, OnlineMapError};
+use medirl_data::map::static_map::{CHANNEL_NAMES, INTENSITY_CHANNEL};
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Instant;

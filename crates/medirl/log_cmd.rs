@@ -3,10 +3,10 @@
 use crate::data_args::{user_error, InputArgs};
 use anyhow::Result;
 use clap::{Args, Subcommand};
-use medirl_data::ground::{check_ground, GroundCheck};
+use medirl_data::dataset::sample::{map_at, SampleConfig};
+use medirl_data::log::survey::{survey, Survey};
 use medirl_data::log::{ChannelKind, Log};
-use medirl_data::sample::{map_at, SampleConfig};
-use medirl_data::survey::{survey, Survey};
+use medirl_data::map::ground::{check_ground, GroundCheck};
 use std::path::PathBuf;
 
 #[derive(Subcommand, Debug)]

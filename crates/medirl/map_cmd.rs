@@ -6,12 +6,12 @@ use anyhow::{Context, Result};
 use clap::Args;
 use medirl_core::figure::{ColourScale, MapFigure};
 use medirl_core::picture::Image;
-use medirl_data::ground::check_ground;
+use medirl_data::dataset::sample::{map_at, SampleConfig};
+use medirl_data::log::survey::{survey, Survey};
+use medirl_data::log::warnings::Warnings;
 use medirl_data::log::Log;
-use medirl_data::sample::{map_at, SampleConfig};
-use medirl_data::scan::Warnings;
-use medirl_data::static_map::StaticMap;
-use medirl_data::survey::{survey, Survey};
+use medirl_data::map::ground::check_ground;
+use medirl_data::map::static_map::StaticMap;
 use std::path::{Path, PathBuf};
 
 #[derive(Args, Debug)]
@@ -146,8 +146,8 @@ pub fn run_calibrate(args: CalibrateArgs) -> Result<()> {
             "{}: fewer than {} seen cells within {} m of the vehicle at --at {}: no ground \
              to fit",
             args.log.display(),
-            medirl_data::ground::MIN_CELLS,
-            medirl_data::ground::FIT_RADIUS_M,
+            medirl_data::map::ground::MIN_CELLS,
+            medirl_data::map::ground::FIT_RADIUS_M,
             args.at
         );
     };
@@ -168,8 +168,8 @@ pub fn run_calibrate(args: CalibrateArgs) -> Result<()> {
         Some(arg) => println!("--extrinsic {arg}"),
         None => println!(
             "level: within {} m of height 0 and {}° of level; no change",
-            medirl_data::ground::HEIGHT_WARNING_M,
-            medirl_data::ground::TILT_WARNING_DEG
+            medirl_data::map::ground::HEIGHT_WARNING_M,
+            medirl_data::map::ground::TILT_WARNING_DEG
         ),
     }
     Ok(())

@@ -3,7 +3,7 @@
 //! cannot be created is one line naming the path (exit 2). Output directories then appear
 //! whole or not at all: files are written into a temporary sibling directory, which is
 //! renamed into place once everything is on disk (`infer --log`'s MCAP file does the same
-//! with a temporary sibling file, `medirl_data::cost_log`).
+//! with a temporary sibling file, `medirl_data::map::cost_log`).
 
 use crate::input_bail;
 use crate::input_error::input;

@@ -158,7 +158,7 @@ fn check_drivers(args: CheckArgs) -> Result<()> {
         iterations: args.iterations,
         window: 100,
         logs: Some(logs),
-        search: medirl_data::learnability::search_options(),
+        search: medirl_data::dataset::learnability::search_options(),
     };
     let report =
         check::check_drivers(&config, &options, &|| bar.inc(1)).context("scoring the drivers")?;

@@ -34,7 +34,7 @@ use medirl_core::train::{
     CheckpointInfo, Dataset, EpochReport, StepReport, TrainConfig, Trainer, TrainingBackend,
 };
 use medirl_core::{BackendError, BackendInfo};
-use medirl_data::training::read_training_set;
+use medirl_data::dataset::training::read_training_set;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -289,7 +289,9 @@ fn shards(dir: &Path, file: &TrainFile, name: &str) -> Result<Prepared> {
         let path = dir.join(format!("{split}.shard"));
         let set =
             read_training_set(&path).map_err(input(format!("--dataset {}", dir.display())))?;
-        if let Some(notice) = medirl_data::shard::unchecked_notice(&path, set.format_version) {
+        if let Some(notice) =
+            medirl_data::dataset::shard::unchecked_notice(&path, set.format_version)
+        {
             eprintln!("{notice}");
         }
         Ok::<_, anyhow::Error>(set)

@@ -49,7 +49,7 @@ pub fn untrained_weights(dir: &Path, input_channels: usize) -> std::path::PathBu
     let arch = Architecture::preset("fcn", input_channels).unwrap();
     let net = Network::initialise(&cpu, arch, 11).unwrap();
     // The static map's channels, the optional mean intensity fifth.
-    let names = medirl_data::static_map::MapConfig {
+    let names = medirl_data::map::static_map::MapConfig {
         intensity: true,
         ..Default::default()
     }

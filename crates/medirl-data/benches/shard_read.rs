@@ -5,7 +5,7 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use medirl_core::Cell;
-use medirl_data::shard::{ShardHeader, ShardReader, ShardSample, ShardWriter, VERSION};
+use medirl_data::dataset::shard::{ShardHeader, ShardReader, ShardSample, ShardWriter, VERSION};
 use std::path::Path;
 
 /// 32 samples of the default 4 × 100 × 100 grid, as `dataset build` writes them.

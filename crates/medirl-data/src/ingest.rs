@@ -3,10 +3,12 @@
 //! of mapping, and peak memory, on synthetic logs or given ones.
 
 use crate::error::LogError;
+use crate::log::extrinsics::Extrinsics;
+use crate::log::warnings::Warnings;
 use crate::log::Log;
+use crate::map::scan::{Placer, Returns};
+use crate::map::static_map::{MapConfig, StaticMapBuilder};
 use crate::pose::Transform;
-use crate::scan::{Extrinsics, Placer, Returns, Warnings};
-use crate::static_map::{MapConfig, StaticMapBuilder};
 use crate::testlog::{CloudLayout, SyntheticDrive, TestLogWriter};
 use serde::Serialize;
 use std::path::Path;

@@ -2,9 +2,9 @@
 //! (PointCloud2 with x, y, z, intensity f32, ring u16, time f32; `/tf_static`, `/tf`,
 //! `nav_msgs/Odometry`, zstd chunks, a JSON ground-truth channel), for tests and benchmarks.
 
-use crate::cdr::CdrWriter;
 use crate::pose::Transform;
-use crate::protobuf::ProtoWriter;
+use crate::wire::cdr::CdrWriter;
+use crate::wire::protobuf::ProtoWriter;
 use mcap::records::MessageHeader;
 use mcap::{McapResult, WriteOptions, Writer};
 use std::collections::{BTreeMap, HashMap};

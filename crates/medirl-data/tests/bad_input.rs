@@ -1,13 +1,13 @@
 //! Bad input, each case: a clear error naming file, channel and offset, or a counted
 //! warning when the sample can still be built. Never a panic.
 
-use medirl_data::cdr::CdrWriter;
+use medirl_data::dataset::sample::{map_at, SampleConfig};
 use medirl_data::dataset::{build_dataset, DatasetConfig};
+use medirl_data::log::survey::{survey, TopicSelection};
 use medirl_data::log::Log;
 use medirl_data::pose::Transform;
-use medirl_data::sample::{map_at, SampleConfig};
-use medirl_data::survey::{survey, TopicSelection};
 use medirl_data::testlog::{CloudEncoding, CloudLayout, SyntheticDrive, TestLogWriter};
+use medirl_data::wire::cdr::CdrWriter;
 use medirl_data::LogError;
 use std::path::{Path, PathBuf};
 

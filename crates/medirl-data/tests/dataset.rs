@@ -1,8 +1,8 @@
 //! Log → dataset: shards, split, manifest, statistics and the `.npz` export.
 
+use medirl_data::dataset::export::export_npz;
+use medirl_data::dataset::shard::ShardReader;
 use medirl_data::dataset::{build_dataset, shard_stats, DatasetConfig, TEST_SHARD, TRAIN_SHARD};
-use medirl_data::export::export_npz;
-use medirl_data::shard::ShardReader;
 use medirl_data::testlog::{CloudEncoding, CloudLayout, SyntheticDrive};
 
 #[test]
@@ -22,7 +22,7 @@ fn two_logs_become_a_split_dataset_that_reads_back() {
         logs.push(path);
     }
     let config = DatasetConfig {
-        sample: medirl_data::sample::SampleConfig {
+        sample: medirl_data::dataset::sample::SampleConfig {
             spacing_m: 1.0,
             ..Default::default()
         },
@@ -71,7 +71,7 @@ fn two_logs_become_a_split_dataset_that_reads_back() {
     export_npz(&out.join(TRAIN_SHARD), &npz).unwrap();
     let bytes = std::fs::read(&npz).unwrap();
     assert_eq!(&bytes[..4], b"PK\x03\x04");
-    for name in medirl_data::export::NPZ_ARRAYS {
+    for name in medirl_data::dataset::export::NPZ_ARRAYS {
         let member = format!("{name}.npy");
         assert!(
             bytes.windows(member.len()).any(|w| w == member.as_bytes()),

@@ -1,10 +1,10 @@
 //! Property-based fuzzing of the decoders and the shard reader: arbitrary bytes, and valid
 //! messages or shards with bytes flipped or cut, must give a value or an error, never a panic.
 
-use medirl_data::cdr::{read_header, CdrReader};
-use medirl_data::pointcloud::{decode_foxglove_point_cloud, decode_point_cloud2};
-use medirl_data::pose::{decode_frame_transform, decode_odometry, decode_tf_message};
 use medirl_data::testlog::{encode_foxglove_point_cloud, encode_point_cloud2, CloudLayout};
+use medirl_data::wire::cdr::{read_header, CdrReader};
+use medirl_data::wire::pointcloud::{decode_foxglove_point_cloud, decode_point_cloud2};
+use medirl_data::wire::pose_msgs::{decode_frame_transform, decode_odometry, decode_tf_message};
 use proptest::prelude::*;
 
 fn valid_cloud() -> Vec<u8> {
@@ -60,7 +60,7 @@ proptest! {
 
 fn valid_shard() -> Vec<u8> {
     use medirl_core::Cell;
-    use medirl_data::shard::{ShardHeader, ShardSample, ShardWriter};
+    use medirl_data::dataset::shard::{ShardHeader, ShardSample, ShardWriter};
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("s.shard");
     let header = ShardHeader {
@@ -78,7 +78,7 @@ fn valid_shard() -> Vec<u8> {
             source_log: "log.mcap".into(),
             driver_id: String::new(),
             cut: false,
-            ground_truth: (i == 1).then(|| medirl_data::ground_truth::SampleTruth {
+            ground_truth: (i == 1).then(|| medirl_data::dataset::sample_truth::SampleTruth {
                 hidden_cost: vec![1.5; 16],
                 traversable: vec![1; 16],
             }),
@@ -104,7 +104,7 @@ proptest! {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("m.shard");
         std::fs::write(&path, &bytes).unwrap();
-        if let Ok(mut reader) = medirl_data::shard::ShardReader::open(&path) {
+        if let Ok(mut reader) = medirl_data::dataset::shard::ShardReader::open(&path) {
             for sample in reader.samples() {
                 let _ = sample;
             }
@@ -149,8 +149,8 @@ proptest! {
         cut in proptest::option::of(any::<usize>()),
     ) {
         use medirl_data::log::Log;
-        use medirl_data::sample::{map_at, SampleConfig};
-        use medirl_data::survey::{survey, TopicSelection};
+        use medirl_data::dataset::sample::{map_at, SampleConfig};
+        use medirl_data::log::survey::{survey, TopicSelection};
         let mut bytes = small_log(zstd);
         for (at, value) in &flips {
             let i = at % bytes.len();

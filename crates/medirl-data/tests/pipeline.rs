@@ -2,11 +2,11 @@
 //! real nuScenes sweep when `../shared/data/real` (from the workspace root) exists.
 
 use medirl_core::Cell;
+use medirl_data::dataset::sample::{build_samples, map_at, Sample, SampleConfig};
+use medirl_data::log::survey::{survey, TopicSelection};
+use medirl_data::log::warnings::Warnings;
 use medirl_data::log::Log;
-use medirl_data::sample::{build_samples, map_at, Sample, SampleConfig};
-use medirl_data::scan::Warnings;
-use medirl_data::static_map::{MapConfig, StaticMap};
-use medirl_data::survey::{survey, TopicSelection};
+use medirl_data::map::static_map::{MapConfig, StaticMap};
 use medirl_data::testlog::{CloudEncoding, CloudLayout, SyntheticDrive};
 use std::path::{Path, PathBuf};
 
@@ -155,7 +155,7 @@ fn the_real_sweep_is_a_street_with_ground_near_minus_1_8_m() {
         let config = SampleConfig {
             map: MapConfig {
                 ego_row: 50,
-                ego_box: Some(medirl_data::static_map::EgoBox {
+                ego_box: Some(medirl_data::map::scan::EgoBox {
                     x_min_m: -0.65,
                     x_max_m: 0.65,
                     y_min_m: -1.13,

@@ -3,8 +3,8 @@
 //! file, and the sample when the damage lies inside a record.
 
 use medirl_core::Cell;
-use medirl_data::ground_truth::SampleTruth;
-use medirl_data::shard::{ShardError, ShardHeader, ShardReader, ShardSample, ShardWriter};
+use medirl_data::dataset::sample_truth::SampleTruth;
+use medirl_data::dataset::shard::{ShardError, ShardHeader, ShardReader, ShardSample, ShardWriter};
 use proptest::prelude::*;
 use std::path::Path;
 

@@ -10,7 +10,7 @@ use crate::scene::Scene;
 use crate::simulate::nominal_mount;
 use crate::world::generate::generate;
 use medirl_core::picture::Image;
-use medirl_data::pointcloud::{parse_point_cloud2, PointField};
+use medirl_data::wire::pointcloud::{parse_point_cloud2, PointField};
 use serde::Serialize;
 use std::time::Instant;
 use thiserror::Error;

@@ -2,18 +2,27 @@
 //! number of logs. Each log is read twice (survey, then samples), streamed both times.
 //! A build may be one part of N ([`partition`]), and parts merge into the whole build.
 
+pub mod demonstration;
+pub mod export;
+pub mod learnability;
 pub mod partition;
+pub mod sample;
+pub mod sample_truth;
+pub mod shard;
+pub mod split;
+pub mod training;
 
+use crate::dataset::sample::{build_owned_samples, SampleConfig, SampleCounts};
+use crate::dataset::shard::{ShardError, ShardHeader, ShardReader, ShardSample, ShardWriter};
+use crate::dataset::split::is_test_sample;
 use crate::error::LogError;
-use crate::ground_truth::{PoseSource, UNKNOWN};
+use crate::log::ground_truth::UNKNOWN;
+use crate::log::survey::{survey, Survey, TopicSelection};
+use crate::log::warnings::Warnings;
 use crate::log::Log;
 use crate::pose::Transform;
-use crate::sample::{build_owned_samples, SampleConfig, SampleCounts};
-use crate::scan::Warnings;
-use crate::shard::{ShardError, ShardHeader, ShardReader, ShardSample, ShardWriter};
-use crate::split::is_test_sample;
-use crate::survey::{survey, Survey, TopicSelection};
 use partition::{log_bytes, Part, PartBy, PartInfo, PartLog};
+use sample_truth::PoseSource;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use thiserror::Error;
@@ -385,7 +394,7 @@ pub fn build_dataset(
         return Err(DatasetError::NoSamples(why.join("; ")));
     }
     let report = BuildReport {
-        format_version: crate::shard::VERSION,
+        format_version: crate::dataset::shard::VERSION,
         seed: config.seed,
         test_percent: config.test_percent,
         train_samples: train.len() as u64,

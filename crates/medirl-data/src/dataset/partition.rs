@@ -16,10 +16,10 @@ use super::{
     why_no_samples, write_manifest, BuildReport, DatasetConfig, DatasetError, LogReport,
     TruthReport, MANIFEST, TEST_SHARD, TRAIN_SHARD,
 };
-use crate::sample::SampleCounts;
-use crate::scan::Warnings;
-use crate::shard::{ShardError, ShardReader, ShardWriter};
-use crate::split::stable_hash;
+use crate::dataset::sample::SampleCounts;
+use crate::dataset::shard::{ShardError, ShardReader, ShardWriter};
+use crate::dataset::split::stable_hash;
+use crate::log::warnings::Warnings;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use thiserror::Error;

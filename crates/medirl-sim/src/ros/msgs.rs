@@ -4,7 +4,7 @@
 
 use crate::lidar::Point;
 use crate::pose::Pose3;
-use medirl_data::cdr::CdrWriter;
+use medirl_data::wire::cdr::CdrWriter;
 
 /// Bytes per point: x, y, z, intensity (f32), ring (u16), time (f32), packed.
 pub const POINT_STEP: usize = 22;

@@ -2,10 +2,11 @@
 //! sensors' extrinsics. Clouds are only counted here, never decoded.
 
 use crate::error::LogError;
-use crate::ground_truth::GroundTruth;
+use crate::log::extrinsics::Extrinsics;
+use crate::log::ground_truth::GroundTruth;
+use crate::log::warnings::Warnings;
 use crate::log::{ChannelKind, Log};
 use crate::pose::{StampedTransform, Trajectory};
-use crate::scan::{Extrinsics, Warnings};
 use serde::Serialize;
 use std::collections::BTreeMap;
 

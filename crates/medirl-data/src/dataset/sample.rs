@@ -2,13 +2,14 @@
 //! accumulating its static map in its own ego-aligned frame. Windows open and close as the
 //! log goes by, so memory depends on the window length, not the log length.
 
-use crate::demonstration::{demonstration_at, DemoConfig, DemoSkip};
+use crate::dataset::demonstration::{demonstration_at, DemoConfig, DemoSkip};
 use crate::error::LogError;
+use crate::log::survey::{Survey, TopicSelection};
+use crate::log::warnings::Warnings;
 use crate::log::Log;
+use crate::map::scan::{PlaceError, Placer, Returns};
+use crate::map::static_map::{MapConfig, StaticMap, StaticMapBuilder};
 use crate::pose::Transform;
-use crate::scan::{PlaceError, Placer, Returns, Warnings};
-use crate::static_map::{MapConfig, StaticMap, StaticMapBuilder};
-use crate::survey::{Survey, TopicSelection};
 use medirl_core::Demonstration;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;

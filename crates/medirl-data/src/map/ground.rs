@@ -10,9 +10,9 @@
 //! least-squares plane `h = a + b·x + c·y` (x forward, y left, metres) through them, then
 //! again through those within [`SECOND_BAND_M`] of that plane.
 
+use crate::log::survey::Survey;
+use crate::map::static_map::{MapConfig, StaticMap};
 use crate::pose::Transform;
-use crate::static_map::{MapConfig, StaticMap};
-use crate::survey::Survey;
 use glam::{DQuat, DVec3, EulerRot};
 use serde::Serialize;
 

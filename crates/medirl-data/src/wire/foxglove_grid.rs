@@ -6,7 +6,7 @@
 //! code generator enters the build.
 
 use crate::pose::Transform;
-use crate::protobuf::ProtoWriter;
+use crate::wire::protobuf::ProtoWriter;
 
 /// The schema name of the message, as Foxglove recognises it.
 pub const GRID_SCHEMA_NAME: &str = "foxglove.Grid";
@@ -328,7 +328,7 @@ pub fn encode_grid(grid: &GridMessage<'_>) -> Vec<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::protobuf::{FieldIter, WireValue};
+    use crate::wire::protobuf::{FieldIter, WireValue};
 
     fn fields(bytes: &[u8]) -> Vec<(u32, WireValue<'_>)> {
         FieldIter::new(bytes).collect::<Result<_, _>>().unwrap()

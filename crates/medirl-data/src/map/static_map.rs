@@ -8,7 +8,7 @@
 //! within `ground_clearance_m` of the cell's lowest return, where grazing rays would
 //! otherwise erase the ground.
 
-use crate::scan::Returns;
+use crate::map::scan::{EgoBox, Returns};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -27,29 +27,6 @@ pub const CHANNEL_NAMES: [&str; 4] = [
 /// The optional fifth channel: the mean intensity of a cell's returns, in the clouds' own
 /// units (0–255 for Velodyne and the simulator), 0 where no return carried an intensity.
 pub const INTENSITY_CHANNEL: &str = "mean_intensity";
-
-/// A box in the vehicle (base) frame whose returns are the vehicle itself and are dropped.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct EgoBox {
-    pub x_min_m: f64,
-    pub x_max_m: f64,
-    pub y_min_m: f64,
-    pub y_max_m: f64,
-}
-
-impl EgoBox {
-    /// The project's cart: 2.6 m × 1.4 m centred on the base frame.
-    pub const CART: EgoBox = EgoBox {
-        x_min_m: -1.3,
-        x_max_m: 1.3,
-        y_min_m: -0.7,
-        y_max_m: 0.7,
-    };
-
-    pub fn contains(&self, x: f64, y: f64) -> bool {
-        x >= self.x_min_m && x <= self.x_max_m && y >= self.y_min_m && y <= self.y_max_m
-    }
-}
 
 /// Geometry and statistics settings of a static map.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -2,9 +2,10 @@
 //! [`train::Dataset`](medirl_core::train::Dataset), each sample on its own feature map,
 //! with the ground truth kept beside it for evaluation only.
 
-use crate::demonstration::cut_at_first_goal_visit;
-use crate::ground_truth::{SampleTruth, UNKNOWN};
-use crate::shard::{ShardError, ShardReader};
+use crate::dataset::demonstration::cut_at_first_goal_visit;
+use crate::dataset::sample_truth::SampleTruth;
+use crate::dataset::shard::{ShardError, ShardReader};
+use crate::log::ground_truth::UNKNOWN;
 use medirl_core::train::dataset::channel_indices;
 use medirl_core::train::{Dataset, Sample};
 use medirl_core::{Demonstration, GridShape};
@@ -23,7 +24,7 @@ pub struct TrainingSet {
     /// the start), so that ending it at the first visit leaves no move.
     pub dropped_loops: usize,
     /// The shard's format version; before version 3 its reads were not checked
-    /// ([`crate::shard::unchecked_notice`]).
+    /// ([`crate::dataset::shard::unchecked_notice`]).
     pub format_version: u32,
 }
 
@@ -155,7 +156,7 @@ pub fn known_cells(truth: &SampleTruth) -> impl Iterator<Item = usize> + '_ {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::shard::{ShardHeader, ShardSample, ShardWriter};
+    use crate::dataset::shard::{ShardHeader, ShardSample, ShardWriter};
     use medirl_core::Cell;
 
     fn header() -> ShardHeader {

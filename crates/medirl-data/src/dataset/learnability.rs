@@ -10,8 +10,8 @@
 //! obstacle price ([`medirl_core::evaluation::obstacle_price`]) says how dear they say an
 //! obstacle is, and how many demonstrations a map priced so refuses at FPR 0.
 
-use crate::ground_truth::SampleTruth;
-use crate::training::{is_known, known_cells, TrainingSet};
+use crate::dataset::sample_truth::SampleTruth;
+use crate::dataset::training::{is_known, known_cells, TrainingSet};
 use medirl_core::evaluation::obstacle_price::{obstacle_price, ObstaclePrice};
 use medirl_core::evaluation::reference::{
     best_constant_cost, obstacle_ablated_nll, oracle, ConstantReference, HeldOut, OracleReference,

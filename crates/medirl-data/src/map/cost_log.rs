@@ -11,13 +11,15 @@
 //! (grid row `j` is map row `rows − 1 − j`), and the corner is the outer corner of map
 //! cell (`rows − 1`, 0), behind the vehicle on its left.
 
-use crate::foxglove_grid::{encode_grid, grid_file_descriptor_set, GridMessage, GRID_SCHEMA_NAME};
+use crate::map::static_map::MapConfig;
 use crate::pose::Transform;
-use crate::ros2_msgs::{
+use crate::wire::foxglove_grid::{
+    encode_grid, grid_file_descriptor_set, GridMessage, GRID_SCHEMA_NAME,
+};
+use crate::wire::ros2_msgs::{
     encode_occupancy_grid, encode_tf_message, occupancy_grid_schema, offered_qos_profiles,
     tf_message_schema, OccupancyGrid, StampedPose, OCCUPANCY_GRID, TF_MESSAGE,
 };
-use crate::static_map::MapConfig;
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{WriteOptions, Writer};
 use std::collections::BTreeMap;

@@ -2,170 +2,32 @@
 //! extrinsics, the vehicle's own returns masked, then vehicle → world → map through the
 //! trajectory, deskewed by per-point time.
 
-use crate::pointcloud::Cloud;
-use crate::pose::{Affine, StampedTransform, Trajectory, Transform};
-use crate::static_map::EgoBox;
+use crate::log::extrinsics::Extrinsics;
+use crate::log::warnings::Warnings;
+use crate::pose::{Affine, Trajectory, Transform};
+use crate::wire::pointcloud::Cloud;
 use serde::{Deserialize, Serialize};
-use std::collections::HashMap;
 
-/// Counted, non-fatal problems met while reading a log; reported with every build.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct Warnings {
-    /// Points with a NaN or infinite coordinate, skipped.
-    pub non_finite_points: u64,
-    /// Returns inside the ego box, dropped.
-    pub ego_points: u64,
-    /// Poses whose stamp was not after the previous pose's, dropped.
-    pub backwards_poses: u64,
-    /// Clouds whose stamp was before the previous cloud's on the same topic, dropped.
-    pub backwards_clouds: u64,
-    /// Clouds outside the trajectory's time span, so without a pose.
-    pub clouds_without_pose: u64,
-    /// Clouds mapped in their own sensor frame because no extrinsics and no odometry exist.
-    pub clouds_in_sensor_frame: u64,
-    /// Channels whose schema the pipeline does not read, by topic.
-    pub unrecognised_channels: Vec<String>,
+/// A box in the vehicle (base) frame whose returns are the vehicle itself and are dropped.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EgoBox {
+    pub x_min_m: f64,
+    pub x_max_m: f64,
+    pub y_min_m: f64,
+    pub y_max_m: f64,
 }
 
-impl Warnings {
-    /// Adds `other`'s counts to these, minus `base`'s: what a part of a build counted
-    /// beyond the survey every part of it shares. The channel list stays these.
-    pub fn add_beyond(&mut self, other: &Warnings, base: &Warnings) {
-        let add = |mine: &mut u64, theirs: u64, shared: u64| {
-            *mine += theirs.saturating_sub(shared);
-        };
-        add(
-            &mut self.non_finite_points,
-            other.non_finite_points,
-            base.non_finite_points,
-        );
-        add(&mut self.ego_points, other.ego_points, base.ego_points);
-        add(
-            &mut self.backwards_poses,
-            other.backwards_poses,
-            base.backwards_poses,
-        );
-        add(
-            &mut self.backwards_clouds,
-            other.backwards_clouds,
-            base.backwards_clouds,
-        );
-        add(
-            &mut self.clouds_without_pose,
-            other.clouds_without_pose,
-            base.clouds_without_pose,
-        );
-        add(
-            &mut self.clouds_in_sensor_frame,
-            other.clouds_in_sensor_frame,
-            base.clouds_in_sensor_frame,
-        );
-    }
+impl EgoBox {
+    /// The project's cart: 2.6 m × 1.4 m centred on the base frame.
+    pub const CART: EgoBox = EgoBox {
+        x_min_m: -1.3,
+        x_max_m: 1.3,
+        y_min_m: -0.7,
+        y_max_m: 0.7,
+    };
 
-    /// One sentence per non-zero count, for people (empty: nothing to warn about).
-    pub fn lines(&self) -> Vec<String> {
-        let mut lines = Vec::new();
-        let mut count = |n: u64, what: &str| {
-            if n > 0 {
-                lines.push(format!("{n} {what}"));
-            }
-        };
-        count(
-            self.non_finite_points,
-            "points with a NaN or infinite coordinate, skipped",
-        );
-        count(self.ego_points, "returns inside the ego box, dropped");
-        count(
-            self.backwards_poses,
-            "poses stamped before the previous one, dropped",
-        );
-        count(
-            self.backwards_clouds,
-            "clouds stamped before the previous one on their topic, dropped",
-        );
-        count(
-            self.clouds_without_pose,
-            "clouds outside the trajectory's time span, dropped",
-        );
-        count(
-            self.clouds_in_sensor_frame,
-            "clouds mapped in their own sensor frame (no odometry, no extrinsics)",
-        );
-        if !self.unrecognised_channels.is_empty() {
-            lines.push(format!(
-                "channels of a schema medirl does not read, ignored: {}",
-                self.unrecognised_channels.join(", ")
-            ));
-        }
-        lines
-    }
-}
-
-/// Sensor-to-vehicle transforms, from `/tf_static` and command-line overrides.
-#[derive(Clone, Debug, Default)]
-pub struct Extrinsics {
-    base_frame: String,
-    /// child frame → (parent frame, parent_from_child)
-    edges: HashMap<String, (String, Transform)>,
-    overrides: HashMap<String, Transform>,
-}
-
-impl Extrinsics {
-    pub fn new(base_frame: &str) -> Self {
-        Self {
-            base_frame: base_frame.to_string(),
-            ..Self::default()
-        }
-    }
-
-    pub fn base_frame(&self) -> &str {
-        &self.base_frame
-    }
-
-    /// Every frame with a known way to the base frame, sorted.
-    pub fn frames(&self) -> Vec<String> {
-        let mut frames: Vec<String> = self
-            .edges
-            .keys()
-            .chain(self.overrides.keys())
-            .filter(|f| self.lookup(f).is_some())
-            .cloned()
-            .collect();
-        frames.sort();
-        frames.dedup();
-        frames
-    }
-
-    /// Adds static transforms (parent ← child edges of the tf tree).
-    pub fn add_static(&mut self, transforms: &[StampedTransform]) {
-        for t in transforms {
-            self.edges
-                .insert(t.child_frame.clone(), (t.parent_frame.clone(), t.transform));
-        }
-    }
-
-    /// Replaces whatever the log says for `frame` by `base_from_frame` (calibration experiments).
-    pub fn set_override(&mut self, frame: &str, base_from_frame: Transform) {
-        self.overrides.insert(frame.to_string(), base_from_frame);
-    }
-
-    /// `base_from_frame`, walking the tf tree up to the base frame.
-    pub fn lookup(&self, frame: &str) -> Option<Transform> {
-        if let Some(t) = self.overrides.get(frame) {
-            return Some(*t);
-        }
-        let mut current = frame;
-        let mut total = Transform::IDENTITY;
-        // A tf tree deeper than this is a cycle.
-        for _ in 0..32 {
-            if current == self.base_frame {
-                return Some(total);
-            }
-            let (parent, parent_from_child) = self.edges.get(current)?;
-            total = parent_from_child.compose(&total);
-            current = parent;
-        }
-        None
+    pub fn contains(&self, x: f64, y: f64) -> bool {
+        x >= self.x_min_m && x <= self.x_max_m && y >= self.y_min_m && y <= self.y_max_m
     }
 }
 
@@ -282,29 +144,6 @@ impl Placer<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn extrinsics_walk_the_tree_and_overrides_win() {
-        let mut e = Extrinsics::new("base_link");
-        e.add_static(&[
-            StampedTransform {
-                stamp_ns: 0,
-                parent_frame: "base_link".into(),
-                child_frame: "mount".into(),
-                transform: Transform::from_xyz_rpy([1.0, 0.0, 0.0], 0.0, 0.0, 0.0),
-            },
-            StampedTransform {
-                stamp_ns: 0,
-                parent_frame: "mount".into(),
-                child_frame: "lidar".into(),
-                transform: Transform::from_xyz_rpy([0.0, 0.0, 2.0], 0.0, 0.0, 0.0),
-            },
-        ]);
-        assert_eq!(e.lookup("lidar").unwrap().translation, [1.0, 0.0, 2.0]);
-        assert!(e.lookup("camera").is_none());
-        e.set_override("lidar", Transform::IDENTITY);
-        assert_eq!(e.lookup("lidar"), Some(Transform::IDENTITY));
-    }
 
     #[test]
     fn deskew_places_late_points_with_the_later_pose() {

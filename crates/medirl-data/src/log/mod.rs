@@ -1,13 +1,21 @@
 //! Reading logs: one MCAP file, or a rosbag2 directory (`metadata.yaml` + split `*.mcap`
 //! or sqlite3 `*.db3` files, `rosbag2_sqlite`), streamed message by message — MCAP through
 //! mcap's incremental reader, so memory is bounded by the largest chunk, never the file.
-//! Channels are recognised by schema and encoding.
+//! Channels are recognised by schema and encoding. The survey ([`survey`]) is the first
+//! pass over a log; [`extrinsics`], [`ground_truth`] and [`warnings`] are what it reads
+//! and counts.
+
+pub mod extrinsics;
+pub mod ground_truth;
+pub mod rosbag2_sqlite;
+pub mod survey;
+pub mod warnings;
 
 use crate::error::{DecodeError, LogError, MessageError};
-use crate::pointcloud::{decode_foxglove_point_cloud, decode_point_cloud2, Cloud};
-use crate::pose::{
+use crate::pose::StampedTransform;
+use crate::wire::pointcloud::{decode_foxglove_point_cloud, decode_point_cloud2, Cloud};
+use crate::wire::pose_msgs::{
     decode_frame_transform, decode_odometry, decode_pose_stamped, decode_tf_message,
-    StampedTransform,
 };
 use std::cell::Cell;
 use std::io::{BufReader, Read};
@@ -39,10 +47,10 @@ impl ChannelKind {
             "cdr" if ros("nav_msgs/msg/Odometry") => ChannelKind::Odometry,
             "cdr" if ros("geometry_msgs/msg/PoseStamped") => ChannelKind::PoseStamped,
             "cdr" if ros("tf2_msgs/msg/TFMessage") => ChannelKind::TfMessage,
-            "json" if schema_name == crate::ground_truth::WORLD_SCHEMA_NAME => {
+            "json" if schema_name == crate::log::ground_truth::WORLD_SCHEMA_NAME => {
                 ChannelKind::GroundTruthWorld
             }
-            "json" if schema_name == crate::ground_truth::SEGMENT_SCHEMA_NAME => {
+            "json" if schema_name == crate::log::ground_truth::SEGMENT_SCHEMA_NAME => {
                 ChannelKind::GroundTruthSegment
             }
             "protobuf" if schema_name == "foxglove.PointCloud" => ChannelKind::FoxglovePointCloud,
@@ -198,8 +206,8 @@ impl Log {
         mut visit: impl FnMut(&LogMessage<'_>) -> Result<(), LogError>,
     ) -> Result<(), LogError> {
         for file in &self.files {
-            if crate::rosbag2_sqlite::is_sqlite_file(file) {
-                crate::rosbag2_sqlite::for_each_message(file, &mut visit)?;
+            if crate::log::rosbag2_sqlite::is_sqlite_file(file) {
+                crate::log::rosbag2_sqlite::for_each_message(file, &mut visit)?;
             } else {
                 for_each_mcap_message(file, &mut visit)?;
             }

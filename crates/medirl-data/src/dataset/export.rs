@@ -1,7 +1,7 @@
 //! `dataset export --npz`: each shard as a NumPy `.npz` (an uncompressed zip of `.npy`
 //! arrays) for Python users. Written streaming, one sample at a time, atomically.
 
-use crate::shard::{ShardError, ShardReader};
+use crate::dataset::shard::{ShardError, ShardReader};
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -192,8 +192,8 @@ pub fn export_npz(shard: &Path, out: &Path) -> Result<(), ShardError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ground_truth::SampleTruth;
-    use crate::shard::{ShardHeader, ShardSample, ShardWriter};
+    use crate::dataset::sample_truth::SampleTruth;
+    use crate::dataset::shard::{ShardHeader, ShardSample, ShardWriter};
     use medirl_core::Cell;
     use std::io::Read;
 

@@ -4,7 +4,7 @@
 //!
 //! Each map is made when the first scan stamped at or after its tick arrives, at that
 //! scan's stamp, from the clouds already read whose stamps lie in `[stamp − window_s,
-//! stamp]`, placed and accumulated in reading order exactly as [`crate::sample::map_at`]
+//! stamp]`, placed and accumulated in reading order exactly as [`crate::dataset::sample::map_at`]
 //! does (so `medirl map --at` with `--window-before window_s --window-after 0` gives the
 //! same map). Only the clouds of the last window are held, so memory does not grow with
 //! the log.
@@ -15,11 +15,12 @@
 //! older clouds, taken from where the vehicle no longer is, are left out.
 
 use crate::error::LogError;
+use crate::log::survey::{Survey, TopicSelection};
+use crate::log::warnings::Warnings;
 use crate::log::{CloudMessage, Log};
+use crate::map::scan::{PlaceError, Placer, Returns};
+use crate::map::static_map::{MapConfig, StaticMap, StaticMapBuilder};
 use crate::pose::Transform;
-use crate::scan::{PlaceError, Placer, Returns, Warnings};
-use crate::static_map::{MapConfig, StaticMap, StaticMapBuilder};
-use crate::survey::{Survey, TopicSelection};
 use std::collections::{HashMap, VecDeque};
 
 /// How often maps are made, and from how much of the past.
@@ -182,8 +183,8 @@ pub fn for_each_online_map<E>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sample::{map_at, SampleConfig};
-    use crate::survey::survey;
+    use crate::dataset::sample::{map_at, SampleConfig};
+    use crate::log::survey::survey;
     use crate::testlog::{CloudEncoding, CloudLayout, SyntheticDrive};
 
     fn drive_log(dir: &std::path::Path) -> Log {

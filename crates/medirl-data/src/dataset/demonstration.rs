@@ -7,8 +7,8 @@
 //! backing up starts: the MDP has no reverse move, and a manoeuvre says nothing of the
 //! route the driver chose; it is dropped when what is left is shorter than `min_length_m`.
 
+use crate::map::static_map::MapConfig;
 use crate::pose::{Trajectory, Transform};
-use crate::static_map::MapConfig;
 use medirl_core::grid::thin_corners;
 use medirl_core::{Cell, Demonstration, GridShape, Move};
 use serde::{Deserialize, Serialize};

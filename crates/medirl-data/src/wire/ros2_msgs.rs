@@ -3,8 +3,8 @@
 //! concatenated form rosbag2's MCAP writer stores (the message, then each type it uses
 //! after a line of `=` and `MSG: package/Type`).
 
-use crate::cdr::CdrWriter;
 use crate::pose::Transform;
+use crate::wire::cdr::CdrWriter;
 
 const SEPARATOR: &str =
     "\n================================================================================\n";
@@ -122,8 +122,8 @@ pub fn encode_tf_message(transforms: &[StampedPose<'_>]) -> Vec<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cdr::{read_header, CdrReader};
-    use crate::pose::decode_tf_message;
+    use crate::wire::cdr::{read_header, CdrReader};
+    use crate::wire::pose_msgs::decode_tf_message;
 
     #[test]
     fn a_tf_message_reads_back_with_the_pipeline_decoder() {

@@ -2,10 +2,10 @@
 //! (protobuf). The layout always comes from the message's own field list, so any field
 //! order, extra fields, padded point steps, organised clouds and either byte order decode.
 
-use crate::cdr::{read_header, CdrReader};
 use crate::error::DecodeError;
 use crate::pose::Transform;
-use crate::protobuf::{FieldIter, WireValue};
+use crate::wire::cdr::{read_header, CdrReader};
+use crate::wire::protobuf::{FieldIter, WireValue};
 
 /// The numeric type of one field of a point.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -432,9 +432,11 @@ pub fn decode_foxglove_point_cloud(message: &[u8]) -> Result<Cloud, DecodeError>
     let mut data: &[u8] = &[];
     for item in FieldIter::new(message) {
         match item? {
-            (1, WireValue::Bytes(b)) => stamp_ns = crate::pose::decode_proto_timestamp(b)?,
+            (1, WireValue::Bytes(b)) => {
+                stamp_ns = crate::wire::pose_msgs::decode_proto_timestamp(b)?
+            }
             (2, WireValue::Bytes(b)) => frame_id = String::from_utf8_lossy(b).into_owned(),
-            (3, WireValue::Bytes(b)) => pose = crate::pose::decode_proto_pose(b)?,
+            (3, WireValue::Bytes(b)) => pose = crate::wire::pose_msgs::decode_proto_pose(b)?,
             (4, v) => point_stride = v.as_u64() as usize,
             (5, WireValue::Bytes(b)) => {
                 let mut name = String::new();

@@ -5,7 +5,7 @@
 //! read, so a corrupted file is refused naming the sample instead of read as other data.
 //! Shards are written under a temporary name and renamed when complete.
 
-use crate::ground_truth::SampleTruth;
+use crate::dataset::sample_truth::SampleTruth;
 use medirl_core::Cell;
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom, Write};
