@@ -13,9 +13,7 @@ const KNOWN: &[(&str, &[&str])] = &[
     ("crates/medirl-gpu/src", &["backend", "mdp"]),
     ("crates/medirl-gpu/src", &["backend", "nn"]),
     ("crates/medirl-gpu/src", &["backend", "mdp", "nn"]),
-    ("crates/medirl", &["infer", "infer_log"]),
     ("crates/medirl", &["resume", "train"]),
-    ("crates/medirl", &["reproduce", "reproduce_report"]),
 ];
 
 const CRATES: &[&str] = &[

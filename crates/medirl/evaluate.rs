@@ -3,7 +3,7 @@
 //! truth, the oracle. The evaluation itself is `medirl_core::evaluation::evaluate`; this
 //! command reads the files, runs it, writes the pictures and serialises its report.
 
-use crate::infer::{cost_figure, read_network, trained_planes, write_figure};
+use crate::data_args::user_error;
 use crate::input_error::input;
 use crate::output::StagedDir;
 use crate::select::NetworkBackendArgs;
@@ -16,7 +16,8 @@ use medirl_core::evaluation::{
     evaluate, EvaluationData, EvaluationError, EvaluationOptions, EvaluationReport,
     FittedReferences, Learned, PictureMap, Progress, TruthView,
 };
-use medirl_core::figure::{ColourScale, MapFigure};
+use medirl_core::figure::{cost_figure, ColourScale, MapFigure};
+use medirl_core::nn::model::{trained_planes, Model};
 use medirl_core::train::TrainingBackend;
 use medirl_core::BackendError;
 use medirl_data::dataset::training::read_training_set;
@@ -159,7 +160,10 @@ fn evaluate_on<B: TrainingBackend>(
     args: &EvaluateArgs,
     baseline: Handcrafted,
 ) -> Result<()> {
-    let (mut network, standardisation) = read_network(backend, &args.weights)?;
+    let Model {
+        mut network,
+        standardisation,
+    } = Model::load(backend, &args.weights).map_err(user_error)?;
     let shard = args.shard.display().to_string();
     // The shard's errors name the file themselves.
     let set = read_training_set(&args.shard).map_err(crate::data_args::user_error)?;
@@ -172,7 +176,8 @@ fn evaluate_on<B: TrainingBackend>(
         input_bail!("{shard}: the shard holds no samples");
     }
     // The network reads these; the handcrafted map the shard's own.
-    let read = trained_planes(&args.shard, &set.channel_names, standardisation.as_ref())?;
+    let read = trained_planes(&args.shard, &set.channel_names, standardisation.as_ref())
+        .map_err(user_error)?;
     if read.len() != network.architecture().input_channels {
         input_bail!(
             "{shard}: {} feature channels, but {} expects {}",
@@ -249,7 +254,7 @@ fn evaluate_on<B: TrainingBackend>(
             demonstration: Some(&p.demonstration),
             ..cost_figure(title, &p.cost, (h, w), cell_m, scale)
         };
-        write_figure(&out, &p.name, &figure)?;
+        out.write_figure(&p.name, &figure)?;
     }
     let summary = Summary {
         weights: args.weights.display().to_string(),

@@ -9,13 +9,12 @@ use crate::npy::read_float_array;
 use crate::output::StagedDir;
 use crate::select::NetworkBackendArgs;
 use crate::{input_bail, with_backend};
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
-use medirl_core::figure::{ColourScale, MapFigure};
-use medirl_core::nn::architecture::{Graph, Op};
-use medirl_core::nn::weights::{self, Standardisation};
-use medirl_core::nn::{LayerBackend, Network, Shape4};
-use medirl_core::train::dataset::input_planes;
+use medirl_core::figure::{cost_figure, ColourScale, MapFigure};
+use medirl_core::nn::model::{min_map_size, trained_planes, unfamiliar_channels, Model};
+use medirl_core::nn::weights::Standardisation;
+use medirl_core::nn::{LayerBackend, Shape4};
 use medirl_core::Backend;
 use std::path::{Path, PathBuf};
 
@@ -57,28 +56,6 @@ pub struct InferArgs {
     force: bool,
     #[command(flatten)]
     along_log: LogInferArgs,
-}
-
-/// Reads a network and the input standardisation it was trained with (if any) from a
-/// safetensors file; every problem with the file exits with code 2.
-pub fn read_network<B: LayerBackend>(
-    backend: &B,
-    path: &Path,
-) -> Result<(Network<B>, Option<Standardisation>)> {
-    let name = path.display();
-    let bytes = std::fs::read(path).map_err(input(format!("{name}: cannot read")))?;
-    let network = weights::from_safetensors(backend, &bytes).map_err(input(&name))?;
-    let standardisation = weights::read_standardisation(&bytes).map_err(input(&name))?;
-    if let Some(s) = &standardisation {
-        let channels = network.architecture().input_channels;
-        if s.mean.len() != channels {
-            input_bail!(
-                "{name}: the input standardisation has {} channels, the network {channels}",
-                s.mean.len()
-            );
-        }
-    }
-    Ok((network, standardisation))
 }
 
 /// Reads `[C][H][W]` or `[N][C][H][W]` features, refusing non-finite values.
@@ -181,7 +158,7 @@ fn read_named_features(
                 names.len()
             );
         }
-        let planes = trained_planes(&path, &names, standardisation)?;
+        let planes = trained_planes(&path, &names, standardisation).map_err(user_error)?;
         if planes.len() != shape.channels || planes.iter().enumerate().any(|(i, &p)| i != p) {
             data = medirl_core::train::dataset::select_planes(
                 &data,
@@ -201,136 +178,8 @@ fn read_named_features(
     })
 }
 
-/// The smallest rows and columns a map may have for `graph`: every k×k conv needs at least
-/// k/2 cells along each axis at its scale (`ceil(n / 2^level)` after `level` poolings),
-/// or its zero padding would reach past a whole side of the map.
-pub fn min_map_size(graph: &Graph) -> usize {
-    let mut level = vec![0u32];
-    let mut min = 1;
-    for node in &graph.nodes {
-        let input = level[node.inputs[0]];
-        let own = match node.op {
-            Op::Conv { kernel_size, .. } => {
-                let half = kernel_size / 2;
-                if half > 0 {
-                    min = min.max((half - 1) * (1 << input) + 1);
-                }
-                input
-            }
-            Op::MaxPool2 => input + 1,
-            Op::Upsample2 { .. } => input.saturating_sub(1),
-            Op::Concat => input,
-        };
-        level.push(own);
-    }
-    min
-}
-
-/// Warns about each input channel whose mean lies more than 3 training standard deviations
-/// from the mean the network was trained on: features from another frame or scale (a map
-/// in the sensor frame puts the ground near −1.7 m, training data near 0). The statistics
-/// of the returns (heights, variance, intensity) are averaged over the seen cells when the
-/// input has a `visibility` channel: unseen cells hold 0, which would dilute a sensor-frame
-/// ground into a plausible mean.
-pub fn warn_on_unfamiliar_channels(features: &[f32], shape: Shape4, s: &Standardisation) {
-    let plane = shape.plane();
-    let visibility = s.channels.iter().position(|c| c == "visibility");
-    let maps = || features.chunks(plane * shape.channels);
-    for c in 0..shape.channels {
-        let name = s.channels.get(c).cloned().unwrap_or_else(|| format!("{c}"));
-        let seen_only = visibility.filter(|_| {
-            matches!(
-                name.as_str(),
-                "mean_height" | "height_variance" | "mean_intensity"
-            )
-        });
-        let (sum, n) = maps().fold((0f64, 0usize), |(sum, n), map| {
-            let values = &map[c * plane..(c + 1) * plane];
-            match seen_only {
-                Some(v) => {
-                    let seen = &map[v * plane..(v + 1) * plane];
-                    values
-                        .iter()
-                        .zip(seen)
-                        .filter(|(_, &s)| s > 0.0)
-                        .fold((sum, n), |(sum, n), (&x, _)| (sum + f64::from(x), n + 1))
-                }
-                None => (
-                    sum + values.iter().map(|&x| f64::from(x)).sum::<f64>(),
-                    n + values.len(),
-                ),
-            }
-        });
-        if n == 0 {
-            continue;
-        }
-        let mean = sum / n as f64;
-        let (trained, spread) = (f64::from(s.mean[c]), f64::from(s.std[c]));
-        let off = (mean - trained) / spread;
-        if off.abs() > 3.0 {
-            let over = if seen_only.is_some() {
-                "the seen cells"
-            } else {
-                "the input"
-            };
-            eprintln!(
-                "warning: channel {name}: mean {mean:.4} over {over}, {off:.1} training \
-                 standard deviations from the mean it was trained on ({trained:.4} ± {spread:.4}); \
-                 the costs there mean little (a map in the sensor frame, not the vehicle's? \
-                 see docs/own-data.md)"
-            );
-        }
-    }
-}
-
 /// Cells of a demonstration, to draw.
 type Drawn = Vec<(usize, usize)>;
-
-/// The planes of a shard (channels `channels`) the network reads: those its weights were
-/// trained on when they name them (in the weights' order), else all of them. Refuses a
-/// shard that lacks one.
-pub fn trained_planes(
-    path: &Path,
-    channels: &[String],
-    standardisation: Option<&Standardisation>,
-) -> Result<Vec<usize>> {
-    match input_planes(standardisation, channels) {
-        Ok(planes) => Ok(planes),
-        Err(missing) => input_bail!(
-            "{}: channels {channels:?}, but the network was trained on {:?} ({missing:?} is \
-             missing)",
-            path.display(),
-            standardisation.map_or(&[][..], |s| &s.channels[..])
-        ),
-    }
-}
-
-/// What the colours of every cost picture measure: the MDP charges a move `len(a)·cost(s)`
-/// nats of log-likelihood, `len` in cells (docs/mdp.md).
-pub const COST_UNIT: &str = "cost, nats per cell length";
-
-/// A cost map's figure: `cost` (`rows × cols`) on `scale`, its colour bar in [`COST_UNIT`],
-/// metre scale at `cell_size_m`; set `demonstration` or `planned` on it to draw a path.
-pub fn cost_figure<'a>(
-    title: String,
-    cost: &'a [f32],
-    shape: (usize, usize),
-    cell_size_m: f64,
-    scale: ColourScale,
-) -> MapFigure<'a> {
-    MapFigure {
-        cell_size_m: Some(cell_size_m),
-        ..MapFigure::new(title, cost, shape, scale, COST_UNIT)
-    }
-}
-
-/// Writes `figure` as `file` in `out`.
-pub fn write_figure(out: &StagedDir, file: &str, figure: &MapFigure<'_>) -> Result<()> {
-    figure
-        .render()
-        .write_png(&out.path(file))
-        .with_context(|| format!("writing {file}"))
-}
 
 /// Features of every sample of a shard, `[N][C][H][W]`, checked against the channel names
 /// the network was trained on when the weights record them, and the demonstrations.
@@ -343,7 +192,7 @@ fn read_shard_features(
     if let Some(notice) = medirl_data::dataset::shard::unchecked_notice(path, set.format_version) {
         eprintln!("{notice}");
     }
-    let planes = trained_planes(path, &set.channel_names, standardisation)?;
+    let planes = trained_planes(path, &set.channel_names, standardisation).map_err(user_error)?;
     set.dataset.select_channels(&planes);
     let d = &set.dataset;
     if d.maps.is_empty() {
@@ -370,7 +219,10 @@ pub fn run(args: InferArgs) -> Result<()> {
 }
 
 fn infer_on<B: LayerBackend<Scalar = f32> + Backend>(backend: &B, args: &InferArgs) -> Result<()> {
-    let (mut network, standardisation) = read_network(backend, &args.weights)?;
+    let Model {
+        mut network,
+        standardisation,
+    } = Model::load(backend, &args.weights).map_err(user_error)?;
     if let Some(log) = &args.log {
         let paths = LogInferPaths {
             log,
@@ -439,7 +291,9 @@ fn infer_on<B: LayerBackend<Scalar = f32> + Backend>(backend: &B, args: &InferAr
     // Raw features, as `dataset export` and the shards hold them: standardised as in
     // training.
     if let Some(s) = &standardisation {
-        warn_on_unfamiliar_channels(&features, shape, s);
+        for line in unfamiliar_channels(&features, shape, s) {
+            eprintln!("warning: {line}");
+        }
         s.apply(&mut features, shape.plane());
     }
     let out = StagedDir::new(&args.out, args.force)?;
@@ -478,7 +332,7 @@ fn infer_on<B: LayerBackend<Scalar = f32> + Backend>(backend: &B, args: &InferAr
             demonstration: demos.get(i).map(Vec::as_slice),
             ..cost_figure(title, map, (shape.height, shape.width), cell_m, scale)
         };
-        write_figure(&out, &file, &figure)?;
+        out.write_figure(&file, &figure)?;
     }
     let dir = out.commit()?;
     let info = backend.info();

@@ -4,14 +4,14 @@
 //! `medirl_data::map::cost_log`).
 
 use crate::data_args::{user_error, GridArgs, InputArgs};
-use crate::infer::{min_map_size, warn_on_unfamiliar_channels};
 use crate::input_bail;
 use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
+use medirl_core::nn::model::{input_planes, min_map_size, unfamiliar_channels};
 use medirl_core::nn::weights::Standardisation;
 use medirl_core::nn::{LayerBackend, Network, Shape4};
-use medirl_core::train::dataset::{input_planes, select_planes};
+use medirl_core::train::dataset::select_planes;
 use medirl_core::Backend;
 use medirl_data::dataset::check_scans_placeable;
 use medirl_data::log::survey::survey;
@@ -202,7 +202,9 @@ pub fn infer_log<B: LayerBackend<Scalar = f32> + Backend>(
         let mut features = select_planes(&m.map.channels, channels.len(), rows * cols, &planes);
         if let Some(s) = standardisation {
             if out.maps() == 0 {
-                warn_on_unfamiliar_channels(&features, shape, s);
+                for line in unfamiliar_channels(&features, shape, s) {
+                    eprintln!("warning: {line}");
+                }
             }
             s.apply(&mut features, shape.plane());
         }

@@ -19,6 +19,7 @@ mod output;
 mod pipe;
 mod plan;
 mod reproduce;
+mod reproduce_ledger;
 mod reproduce_plan;
 mod reproduce_report;
 mod resume;

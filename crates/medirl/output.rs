@@ -69,6 +69,18 @@ pub struct StagedDir {
 }
 
 impl StagedDir {
+    /// Writes `figure` as `file` in the directory.
+    pub fn write_figure(
+        &self,
+        file: &str,
+        figure: &medirl_core::figure::MapFigure<'_>,
+    ) -> Result<()> {
+        figure
+            .render()
+            .write_png(&self.path(file))
+            .with_context(|| format!("writing {file}"))
+    }
+
     /// Prepares to write `target`. An existing non-empty `target` is refused unless `force`.
     pub fn new(target: &Path, force: bool) -> Result<Self> {
         let parent = claim(target, force, OutputKind::Dir)?;

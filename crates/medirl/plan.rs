@@ -1,13 +1,13 @@
 //! `medirl plan`: the cheapest 8-connected path on a cost map (`medirl_core::planner`),
 //! written as `path.json` and a picture.
 
-use crate::infer::{cost_figure, write_figure};
 use crate::input_bail;
 use crate::input_error::input;
 use crate::npy::read_float_array;
 use crate::output::StagedDir;
 use anyhow::Result;
 use clap::Args;
+use medirl_core::figure::cost_figure;
 use medirl_core::figure::{ColourScale, MapFigure};
 use medirl_core::planner::plan;
 use medirl_core::{Cell, GridShape};
@@ -113,7 +113,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
         planned: Some(&drawn),
         ..cost_figure(title, &costs, (height, width), args.cell_size, scale)
     };
-    write_figure(&out, "path.png", &figure)?;
+    out.write_figure("path.png", &figure)?;
     let dir = out.commit()?;
     println!(
         "{}: {} cells from {start} to {goal}, cost {:.6}",

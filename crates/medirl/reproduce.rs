@@ -7,13 +7,13 @@
 
 use crate::input_bail;
 use crate::input_error::{is_input, InputError};
+use crate::reproduce_ledger::{Finished, Ledger, LEDGER};
 use crate::reproduce_plan::{backend_flags, mcap_files, Plan, StageKind};
 use crate::run_dir::write_whole;
 use crate::select::NetworkBackendArgs;
 use anyhow::{Context, Result};
 use clap::Args;
 use medirl_core::evaluation::reproduction::duration;
-use serde::{Deserialize, Serialize};
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -38,49 +38,6 @@ pub struct ReproduceArgs {
     force: bool,
     #[command(flatten)]
     backend: NetworkBackendArgs,
-}
-
-/// The record of finished stages.
-const LEDGER: &str = "stages.json";
-
-/// `DIR/stages.json`: the stages finished so far, written whole after each.
-#[derive(Debug, Default, Serialize, Deserialize)]
-pub struct Ledger {
-    pub finished: Vec<Finished>,
-}
-
-/// One finished stage.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct Finished {
-    pub stage: String,
-    /// As the report shows it.
-    pub command: String,
-    /// Of its command and configs (`Stage::fingerprint`): a change reruns it.
-    pub fingerprint: String,
-    pub wall_s: f64,
-}
-
-impl Ledger {
-    fn read(path: &Path) -> Result<Ledger> {
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        serde_json::from_str(&text).map_err(|e| {
-            anyhow::Error::new(InputError(format!(
-                "{}: {e}; pass --force to start over",
-                path.display()
-            )))
-        })
-    }
-
-    fn write(&self, path: &Path) -> Result<()> {
-        let mut text = serde_json::to_string_pretty(self)?;
-        text.push('\n');
-        write_whole(path, text.as_bytes())
-    }
-
-    pub fn get(&self, stage: &str) -> Option<&Finished> {
-        self.finished.iter().find(|f| f.stage == stage)
-    }
 }
 
 /// Makes `out` ready: created when new, refused when it holds something else.

@@ -3,7 +3,7 @@
 //! the learnability in `inspect/inspect.json`, the ledger's wall times, the pictures, and
 //! the machine.
 
-use crate::reproduce::Ledger;
+use crate::reproduce_ledger::Ledger;
 use crate::reproduce_plan::{Plan, World};
 use anyhow::{Context, Result};
 use medirl_core::evaluation::reproduction::{

@@ -585,6 +585,25 @@ fn dashed_line(image: &mut Image, from: (f64, f64), to: (f64, f64), colour: [u8;
     }
 }
 
+/// What the colours of every cost picture measure: the MDP charges a move `len(a)·cost(s)`
+/// nats of log-likelihood, `len` in cells (docs/mdp.md).
+pub const COST_UNIT: &str = "cost, nats per cell length";
+
+/// A cost map's figure: `cost` (`rows × cols`) on `scale`, its colour bar in [`COST_UNIT`],
+/// metre scale at `cell_size_m`; set `demonstration` or `planned` on it to draw a path.
+pub fn cost_figure<'a>(
+    title: String,
+    cost: &'a [f32],
+    shape: (usize, usize),
+    cell_size_m: f64,
+    scale: ColourScale,
+) -> MapFigure<'a> {
+    MapFigure {
+        cell_size_m: Some(cell_size_m),
+        ..MapFigure::new(title, cost, shape, scale, COST_UNIT)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -31,10 +31,11 @@ use crate::metrics::{
     area_under_curve, collision_trajectories, mean_sampled_mhd, path_cost, rank_correlation,
     TrajectoryFigures,
 };
+use crate::nn::model::input_planes;
 use crate::nn::weights::Standardisation;
 use crate::nn::{LayerBackend, Network, NnError, Shape4};
 use crate::problem::{MapTask, ProblemError, ProblemSpec};
-use crate::train::dataset::{input_planes, select_planes};
+use crate::train::dataset::select_planes;
 use crate::train::{Dataset, TrainingBackend};
 use serde::{Deserialize, Serialize};
 

@@ -11,6 +11,7 @@ pub mod cpu_layers;
 pub mod gemm_conv;
 pub mod kernels;
 pub mod layer_backend;
+pub mod model;
 pub mod network;
 pub mod tensor;
 pub mod weights;

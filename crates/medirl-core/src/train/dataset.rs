@@ -287,36 +287,6 @@ impl Dataset {
     }
 }
 
-/// Where each of the channels `wanted` stands among `available`, in `wanted`'s order; the
-/// error names the first one `available` lacks.
-pub fn channel_indices<A: AsRef<str>, W: AsRef<str>>(
-    available: &[A],
-    wanted: &[W],
-) -> Result<Vec<usize>, String> {
-    wanted
-        .iter()
-        .map(|w| {
-            available
-                .iter()
-                .position(|a| a.as_ref() == w.as_ref())
-                .ok_or_else(|| w.as_ref().to_string())
-        })
-        .collect()
-}
-
-/// The planes of maps with the channels `available` that a network reads, in its order:
-/// the channels its weights' standardisation names when it names them, else all of them.
-/// The error names the first one `available` lacks.
-pub fn input_planes<S: AsRef<str>>(
-    standardisation: Option<&Standardisation>,
-    available: &[S],
-) -> Result<Vec<usize>, String> {
-    match standardisation.filter(|s| !s.channels.is_empty()) {
-        Some(s) => channel_indices(available, &s.channels),
-        None => Ok((0..available.len()).collect()),
-    }
-}
-
 /// The planes `indices`, in that order, of every map in `features` (maps of `channels`
 /// planes of `plane` cells each, one after another).
 pub fn select_planes(
@@ -343,6 +313,7 @@ pub fn select_planes(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::nn::model::{channel_indices, input_planes};
 
     #[test]
     fn channels_are_selected_by_name_in_the_order_asked() {

@@ -6,7 +6,7 @@ use crate::dataset::demonstration::cut_at_first_goal_visit;
 use crate::dataset::sample_truth::SampleTruth;
 use crate::dataset::shard::{ShardError, ShardReader};
 use crate::log::ground_truth::UNKNOWN;
-use medirl_core::train::dataset::channel_indices;
+use medirl_core::nn::model::channel_indices;
 use medirl_core::train::{Dataset, Sample};
 use medirl_core::{Demonstration, GridShape};
 use std::path::Path;
