@@ -3,7 +3,7 @@ test split (`medirl dataset export --npz`) and cost maps (`medirl infer`'s cost.
 [H][W] map per sample in the split's order) and prints, as JSON, what `medirl evaluate`
 reports under `fnr`, `fnr_at_fpr5`, `trajectory_auc` and `collision_miss_rate`.
 
-    python3 scripts/classify.py D/test.npz COST/cost.npy [--cheapest 10 [--fit A,S]]
+    python3 analysis/classify.py D/test.npz COST/cost.npy [--cheapest 10 [--fit A,S]]
 
 With `--cheapest N` it also prints, for the N cheapest collision trajectories (those that
 decide the FNR at FPR 0), their sample, length and non-traversable cells, and the mean

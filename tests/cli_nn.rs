@@ -138,7 +138,7 @@ fn an_independent_reading_of_the_weights_gives_the_same_cost() {
             .arg("--out")
             .arg(&out),
     );
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/verify_weights.py");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/verify_weights.py");
     let report = run_ok(
         Command::new("python3")
             .arg(script)
@@ -150,7 +150,7 @@ fn an_independent_reading_of_the_weights_gives_the_same_cost() {
     pytorch_roundtrip(&weights, &f, &out.join("cost.npy"));
 }
 
-/// `scripts/pytorch_roundtrip.py` (exit 1 on a cell over 1e-4 relative) when python3 can
+/// `tests/python/pytorch_roundtrip.py` (exit 1 on a cell over 1e-4 relative) when python3 can
 /// import torch, numpy and safetensors; a notice otherwise.
 fn pytorch_roundtrip(weights: &Path, features: &Path, cost: &Path) {
     let has_torch = Command::new("python3")
@@ -158,10 +158,10 @@ fn pytorch_roundtrip(weights: &Path, features: &Path, cost: &Path) {
         .output()
         .is_ok_and(|o| o.status.success());
     if !has_torch {
-        eprintln!("python3 cannot import torch, numpy and safetensors: skipping scripts/pytorch_roundtrip.py");
+        eprintln!("python3 cannot import torch, numpy and safetensors: skipping tests/python/pytorch_roundtrip.py");
         return;
     }
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/pytorch_roundtrip.py");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/pytorch_roundtrip.py");
     let report = run_ok(
         Command::new("python3")
             .arg(script)
@@ -578,10 +578,10 @@ fn train_on_shards_records_the_standardisation_infer_applies_and_scores_the_hidd
         .unwrap();
     let expected = cpu.to_host(&net.cost(&cpu, x).unwrap()).unwrap();
     assert_eq!(cost, expected);
-    // So does the independent Python reading (scripts/verify_weights.py, exit 1 on a
+    // So does the independent Python reading (tests/python/verify_weights.py, exit 1 on a
     // difference over 1e-4), when python3 is there (scripts/test.sh makes sure it is).
     if Command::new("python3").arg("--version").output().is_ok() {
-        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/verify_weights.py");
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/verify_weights.py");
         let report = run_ok(
             Command::new("python3")
                 .arg(script)

@@ -5,7 +5,7 @@
 # The variants compute wrong numbers on purpose: they exist only to time the parts.
 # The shaders are restored on exit; run it on a clean checkout. Used by docs/benchmarks.md.
 set -euo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.."
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
 SVI=shaders/mdp/soft_value_iteration.wgsl
 EV=shaders/mdp/expected_visitation.wgsl
