@@ -5,7 +5,8 @@
 //! simulator puts it (base_link is on the ground: height 0 in the vehicle frame).
 
 use medirl_data::dataset::shard::ShardReader;
-use medirl_data::dataset::{shard_stats, TEST_SHARD, TRAIN_SHARD};
+use medirl_data::dataset::stats::shard_stats;
+use medirl_data::dataset::{TEST_SHARD, TRAIN_SHARD};
 use medirl_data::log::ground_truth::UNKNOWN;
 use std::collections::HashMap;
 use std::process::Command;

@@ -14,10 +14,10 @@ use medirl_data::dataset::learnability::{measure, Learnability};
 use medirl_data::dataset::partition::{merge_parts, MergeError, Part, PartBy};
 use medirl_data::dataset::shard::ShardError;
 use medirl_data::dataset::shard::ShardReader;
+use medirl_data::dataset::stats::shard_stats;
 use medirl_data::dataset::training::read_training_set;
 use medirl_data::dataset::{
-    build_dataset, mechanism_totals, shard_stats, DatasetConfig, DatasetError, Progress,
-    TEST_SHARD, TRAIN_SHARD,
+    build_dataset, mechanism_totals, DatasetConfig, DatasetError, Progress, TEST_SHARD, TRAIN_SHARD,
 };
 use std::path::{Path, PathBuf};
 

@@ -2,7 +2,8 @@
 
 use medirl_data::dataset::export::export_npz;
 use medirl_data::dataset::shard::ShardReader;
-use medirl_data::dataset::{build_dataset, shard_stats, DatasetConfig, TEST_SHARD, TRAIN_SHARD};
+use medirl_data::dataset::stats::shard_stats;
+use medirl_data::dataset::{build_dataset, DatasetConfig, TEST_SHARD, TRAIN_SHARD};
 use medirl_data::testlog::{CloudEncoding, CloudLayout, SyntheticDrive};
 
 #[test]

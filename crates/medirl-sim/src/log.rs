@@ -5,6 +5,8 @@
 use crate::ros::msgs;
 use mcap::records::MessageHeader;
 use mcap::{Compression, WriteOptions, Writer};
+use medirl_data::log::ground_truth::{SEGMENT_SCHEMA_NAME, WORLD_SCHEMA_NAME};
+use medirl_data::wire::ros2_schemas::{ODOMETRY, POINT_CLOUD2, TF_MESSAGE};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
@@ -49,27 +51,19 @@ impl LogWriter {
             .chunk_size(Some(4 << 20))
             .create(file)?;
         let pc2 = writer.add_schema(
-            "sensor_msgs/msg/PointCloud2",
+            POINT_CLOUD2,
             "ros2msg",
             msgs::point_cloud2_schema().as_bytes(),
         )?;
-        let tf = writer.add_schema(
-            "tf2_msgs/msg/TFMessage",
-            "ros2msg",
-            msgs::tf_message_schema().as_bytes(),
-        )?;
-        let odom = writer.add_schema(
-            "nav_msgs/msg/Odometry",
-            "ros2msg",
-            msgs::odometry_schema().as_bytes(),
-        )?;
+        let tf = writer.add_schema(TF_MESSAGE, "ros2msg", msgs::tf_message_schema().as_bytes())?;
+        let odom = writer.add_schema(ODOMETRY, "ros2msg", msgs::odometry_schema().as_bytes())?;
         let gt_world = writer.add_schema(
-            "medirl_sim/GroundTruthWorld",
+            WORLD_SCHEMA_NAME,
             "jsonschema",
             crate::ground_truth::WORLD_SCHEMA.as_bytes(),
         )?;
         let gt_seg = writer.add_schema(
-            "medirl_sim/GroundTruthSegment",
+            SEGMENT_SCHEMA_NAME,
             "jsonschema",
             crate::ground_truth::SEGMENT_SCHEMA.as_bytes(),
         )?;

@@ -46,7 +46,7 @@ pub fn read_first_cloud(mcap_bytes: &[u8]) -> Result<RealCloud, RealismError> {
                 .channel
                 .schema
                 .as_ref()
-                .is_some_and(|s| s.name == "sensor_msgs/msg/PointCloud2");
+                .is_some_and(|s| s.name == medirl_data::wire::ros2_schemas::POINT_CLOUD2);
         if is_cloud {
             let (frame_id, fields, points) = decode_point_cloud2(&message.data)?;
             return Ok(RealCloud {

@@ -17,8 +17,10 @@ use crate::wire::foxglove_grid::{
     encode_grid, grid_file_descriptor_set, GridMessage, GRID_SCHEMA_NAME,
 };
 use crate::wire::ros2_msgs::{
-    encode_occupancy_grid, encode_tf_message, occupancy_grid_schema, offered_qos_profiles,
-    tf_message_schema, OccupancyGrid, StampedPose, OCCUPANCY_GRID, TF_MESSAGE,
+    encode_occupancy_grid, encode_tf_message, OccupancyGrid, StampedPose,
+};
+use crate::wire::ros2_schemas::{
+    occupancy_grid_schema, offered_qos_profiles, tf_message_schema, OCCUPANCY_GRID, TF_MESSAGE,
 };
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{WriteOptions, Writer};
@@ -159,7 +161,10 @@ impl CostLogWriter {
         let tf_schema = writer
             .add_schema(TF_MESSAGE, "ros2msg", tf_message_schema().as_bytes())
             .map_err(mcap)?;
-        let qos = BTreeMap::from([("offered_qos_profiles".to_string(), offered_qos_profiles())]);
+        let qos = BTreeMap::from([(
+            "offered_qos_profiles".to_string(),
+            offered_qos_profiles(false),
+        )]);
         let channels = [
             writer
                 .add_channel(grid_schema, COST_TOPIC, "protobuf", &BTreeMap::new())

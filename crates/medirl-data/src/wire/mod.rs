@@ -8,3 +8,4 @@ pub mod pointcloud;
 pub mod pose_msgs;
 pub mod protobuf;
 pub mod ros2_msgs;
+pub mod ros2_schemas;

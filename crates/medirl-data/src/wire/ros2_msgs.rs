@@ -1,68 +1,9 @@
 //! The ROS 2 messages `medirl infer --log` writes — `nav_msgs/msg/OccupancyGrid` and
-//! `tf2_msgs/msg/TFMessage` — as CDR, with their `ros2msg` schema texts in the
-//! concatenated form rosbag2's MCAP writer stores (the message, then each type it uses
-//! after a line of `=` and `MSG: package/Type`).
+//! `tf2_msgs/msg/TFMessage` — as CDR; their schema texts are in
+//! [`crate::wire::ros2_schemas`].
 
 use crate::pose::Transform;
 use crate::wire::cdr::CdrWriter;
-
-const SEPARATOR: &str =
-    "\n================================================================================\n";
-const TIME: &str = "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec";
-const HEADER: &str = "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id";
-const VECTOR3: &str = "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z";
-const POINT: &str = "MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z";
-const QUATERNION: &str =
-    "MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1";
-
-pub const OCCUPANCY_GRID: &str = "nav_msgs/msg/OccupancyGrid";
-pub const TF_MESSAGE: &str = "tf2_msgs/msg/TFMessage";
-
-fn concatenated(main: &str, dependencies: &[&str]) -> String {
-    let mut s = main.to_string();
-    for d in dependencies {
-        s.push_str(SEPARATOR);
-        s.push_str(d);
-    }
-    s.push('\n');
-    s
-}
-
-/// The `ros2msg` text of `nav_msgs/msg/OccupancyGrid` and the types it uses.
-pub fn occupancy_grid_schema() -> String {
-    concatenated(
-        "std_msgs/Header header\nMapMetaData info\nint8[] data",
-        &[
-            HEADER,
-            TIME,
-            "MSG: nav_msgs/MapMetaData\nbuiltin_interfaces/Time map_load_time\nfloat32 resolution\nuint32 width\nuint32 height\ngeometry_msgs/Pose origin",
-            "MSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation",
-            POINT,
-            QUATERNION,
-        ],
-    )
-}
-
-/// The `ros2msg` text of `tf2_msgs/msg/TFMessage` and the types it uses.
-pub fn tf_message_schema() -> String {
-    concatenated(
-        "geometry_msgs/TransformStamped[] transforms",
-        &[
-            "MSG: geometry_msgs/TransformStamped\nstd_msgs/Header header\nstring child_frame_id\nTransform transform",
-            HEADER,
-            TIME,
-            "MSG: geometry_msgs/Transform\nVector3 translation\nQuaternion rotation",
-            VECTOR3,
-            QUATERNION,
-        ],
-    )
-}
-
-/// The `offered_qos_profiles` channel metadata rosbag2 (Humble) writes for a topic
-/// published reliable, keep-last 10, volatile, so `ros2 bag play` offers the same.
-pub fn offered_qos_profiles() -> String {
-    "- history: 3\n  depth: 10\n  reliability: 1\n  durability: 2\n  deadline:\n    sec: 2147483647\n    nsec: 4294967295\n  lifespan:\n    sec: 2147483647\n    nsec: 4294967295\n  liveliness: 1\n  liveliness_lease_duration:\n    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions: false".into()
-}
 
 fn pose(w: &mut CdrWriter, t: &Transform) {
     for v in t.translation.iter().chain(&t.rotation) {
@@ -177,18 +118,5 @@ mod tests {
             .collect();
         assert_eq!(cells, data);
         assert_eq!(r.position(), bytes.len());
-    }
-
-    #[test]
-    fn schemas_name_every_type_they_use() {
-        let grid = occupancy_grid_schema();
-        for t in [
-            "MSG: nav_msgs/MapMetaData",
-            "MSG: geometry_msgs/Pose\n",
-            "MSG: std_msgs/Header",
-        ] {
-            assert!(grid.contains(t), "{t}");
-        }
-        assert!(tf_message_schema().contains("MSG: geometry_msgs/TransformStamped"));
     }
 }

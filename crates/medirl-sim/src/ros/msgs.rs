@@ -1,6 +1,6 @@
 //! The messages medirl's logs carry — sensor_msgs/PointCloud2 (the Velodyne driver's
 //! x, y, z, intensity, ring, time layout), tf2_msgs/TFMessage and nav_msgs/Odometry —
-//! with their `ros2msg` schema texts as rosbag2 stores them.
+//! as CDR; their `ros2msg` schema texts are medirl-data's (`wire::ros2_schemas`).
 
 use crate::lidar::Point;
 use crate::pose::Pose3;
@@ -9,76 +9,9 @@ use medirl_data::wire::cdr::CdrWriter;
 /// Bytes per point: x, y, z, intensity (f32), ring (u16), time (f32), packed.
 pub const POINT_STEP: usize = 22;
 
-const SEPARATOR: &str =
-    "\n================================================================================\n";
-
-const TIME: &str = "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec";
-const HEADER: &str = "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id";
-const POINT_FIELD: &str = "MSG: sensor_msgs/PointField\nuint8 INT8    = 1\nuint8 UINT8   = 2\nuint8 INT16   = 3\nuint8 UINT16  = 4\nuint8 INT32   = 5\nuint8 UINT32  = 6\nuint8 FLOAT32 = 7\nuint8 FLOAT64 = 8\nstring name\nuint32 offset\nuint8  datatype\nuint32 count";
-const VECTOR3: &str = "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z";
-const QUATERNION: &str =
-    "MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w";
-const POINT: &str = "MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z";
-
-fn schema(main: &str, deps: &[&str]) -> String {
-    let mut s = main.to_string();
-    for d in deps {
-        s.push_str(SEPARATOR);
-        s.push_str(d);
-    }
-    s.push('\n');
-    s
-}
-
-/// `sensor_msgs/msg/PointCloud2` in rosbag2's concatenated `ros2msg` form.
-pub fn point_cloud2_schema() -> String {
-    schema(
-        "std_msgs/Header header\nuint32 height\nuint32 width\nPointField[] fields\nbool    is_bigendian\nuint32  point_step\nuint32  row_step\nuint8[] data\nbool is_dense",
-        &[HEADER, TIME, POINT_FIELD],
-    )
-}
-
-/// `tf2_msgs/msg/TFMessage`.
-pub fn tf_message_schema() -> String {
-    schema(
-        "geometry_msgs/TransformStamped[] transforms",
-        &[
-            "MSG: geometry_msgs/TransformStamped\nstd_msgs/Header header\nstring child_frame_id\nTransform transform",
-            HEADER,
-            TIME,
-            "MSG: geometry_msgs/Transform\nVector3 translation\nQuaternion rotation",
-            VECTOR3,
-            QUATERNION,
-        ],
-    )
-}
-
-/// `nav_msgs/msg/Odometry`.
-pub fn odometry_schema() -> String {
-    schema(
-        "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/PoseWithCovariance pose\ngeometry_msgs/TwistWithCovariance twist",
-        &[
-            HEADER,
-            TIME,
-            "MSG: geometry_msgs/PoseWithCovariance\nPose pose\nfloat64[36] covariance",
-            "MSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation",
-            POINT,
-            QUATERNION,
-            "MSG: geometry_msgs/TwistWithCovariance\nTwist twist\nfloat64[36] covariance",
-            "MSG: geometry_msgs/Twist\nVector3 linear\nVector3 angular",
-            VECTOR3,
-        ],
-    )
-}
-
-/// The `offered_qos_profiles` metadata rosbag2 (Humble) writes for a topic: reliable,
-/// keep-last, and transient-local durability for latched topics such as `/tf_static`.
-pub fn offered_qos_profiles(latched: bool) -> String {
-    let (history_depth, durability) = if latched { (1, 1) } else { (10, 2) };
-    format!(
-        "- history: 3\n  depth: {history_depth}\n  reliability: 1\n  durability: {durability}\n  deadline:\n    sec: 2147483647\n    nsec: 4294967295\n  lifespan:\n    sec: 2147483647\n    nsec: 4294967295\n  liveliness: 1\n  liveliness_lease_duration:\n    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions: false"
-    )
-}
+pub use medirl_data::wire::ros2_schemas::{
+    odometry_schema, offered_qos_profiles, point_cloud2_schema, tf_message_schema,
+};
 
 fn header(w: &mut CdrWriter, stamp_ns: u64, frame_id: &str) {
     w.header(stamp_ns as i64, frame_id);
@@ -201,12 +134,5 @@ mod tests {
         // The last point's time sits just before the is_dense byte.
         let n = two.len();
         assert_eq!(&two[n - 5..n - 1], &0.25f32.to_le_bytes());
-    }
-
-    #[test]
-    fn schemas_name_every_dependency() {
-        assert!(point_cloud2_schema().contains("MSG: sensor_msgs/PointField"));
-        assert!(tf_message_schema().contains("MSG: geometry_msgs/Transform\n"));
-        assert!(odometry_schema().contains("float64[36] covariance"));
     }
 }
