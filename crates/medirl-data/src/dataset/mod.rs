@@ -14,10 +14,9 @@ pub mod stats;
 pub mod training;
 
 use crate::dataset::sample::{build_owned_samples, SampleConfig, SampleCounts};
-use crate::dataset::shard::{ShardError, ShardHeader, ShardReader, ShardSample, ShardWriter};
+use crate::dataset::shard::{ShardError, ShardHeader, ShardSample, ShardWriter};
 use crate::dataset::split::is_test_sample;
 use crate::error::LogError;
-use crate::log::ground_truth::UNKNOWN;
 use crate::log::survey::{survey, Survey, TopicSelection};
 use crate::log::warnings::Warnings;
 use crate::log::Log;
