@@ -1,11 +1,13 @@
 //! `medirl bench train-step`: the time of one full training step (network forward and
 //! backward, soft VI, forward pass, optimiser update) as one JSON line.
 
+use crate::distributed::{self, DistributedArgs};
 use crate::select::{self, BackendKind};
 use crate::{input_bail, with_backend};
 use anyhow::Result;
 use clap::Args;
-use medirl_core::nn::{Architecture, PRESETS};
+use medirl_core::collective::Collective;
+use medirl_core::nn::{Architecture, LayerBackend, PRESETS};
 use medirl_core::train::{Dataset, NetworkConfig, Sample, TrainConfig, Trainer, TrainingBackend};
 use medirl_core::{Backend, Cell, Demonstration, GridShape};
 use medirl_gpu::GpuCounters;
@@ -19,7 +21,8 @@ pub struct TrainStepArgs {
     /// Architecture preset: fcn, pool-fcn or ms-fcn.
     #[arg(long, default_value = "fcn")]
     arch: String,
-    /// Maps per mini-batch.
+    /// Maps per mini-batch (with --distributed, the whole batch: each rank steps on its
+    /// share).
     #[arg(long, default_value_t = 8)]
     batch: usize,
     /// Side of each (square) map in cells.
@@ -43,6 +46,8 @@ pub struct TrainStepArgs {
     /// Seed of the weights and the random features and demonstrations.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    #[command(flatten)]
+    distributed: DistributedArgs,
 }
 
 #[derive(Serialize)]
@@ -54,7 +59,17 @@ struct TrainStepReport {
     size: usize,
     iterations: usize,
     ms_per_step: f64,
+    /// The whole batch's samples per second (all ranks together).
     samples_per_s: f64,
+    /// Learnable values of the network: what the gradient all-reduce sums (f32 each).
+    parameters: usize,
+    /// The ranks the batch is split across (1 without --distributed).
+    ranks: usize,
+    samples_per_s_per_rank: f64,
+    samples_per_s_total: f64,
+    /// Wall time per step in MPI_Allreduce (gradients, batch-norm sums, loss), averaged
+    /// over the ranks; it includes waiting for the slowest rank to arrive.
+    allreduce_ms_per_step: f64,
     peak_mem_mb: Option<f64>,
     repeats: usize,
     /// The fast CPU path's vector instructions (`avx512`, `avx2`, `scalar`); null elsewhere.
@@ -130,6 +145,7 @@ fn random_dataset(args: &TrainStepArgs) -> Dataset {
 
 /// Milliseconds of each of `repeats` training steps after one warm-up, and what the
 /// timed steps asked of the device when `counters` reads a GPU backend's counters.
+/// Also the all-reduce time of the timed steps (ms, this rank's).
 fn time_steps<B: TrainingBackend>(
     backend: &B,
     config: TrainConfig,
@@ -137,23 +153,33 @@ fn time_steps<B: TrainingBackend>(
     channels: usize,
     repeats: usize,
     counters: impl Fn() -> Option<GpuCounters>,
-) -> Result<(Vec<f64>, Option<DeviceCounts>)> {
+    group: &dyn Collective,
+) -> Result<(Vec<f64>, Option<DeviceCounts>, f64, usize)> {
     let mut trainer = Trainer::new(backend, config, channels)?;
+    let parameters = trainer
+        .network
+        .parameters()
+        .iter()
+        .map(|(_, t)| LayerBackend::shape(backend, t).len())
+        .sum();
     let mut times = Vec::new();
     let mut after_warm_up = None;
+    let mut reduced_before = group.reduce_time();
     for i in 0..=repeats.max(1) {
         if i == 1 {
             after_warm_up = counters();
+            reduced_before = group.reduce_time();
         }
         let t = Instant::now();
         // One epoch over exactly one batch is one training step; waiting for the device
         // includes the optimiser's updates, the step's last work there.
-        trainer.epoch(backend, data, |_| {})?;
+        trainer.epoch_among(backend, data, group, |_| {})?;
         backend.wait_idle()?;
         if i > 0 {
             times.push(t.elapsed().as_secs_f64() * 1e3);
         }
     }
+    let reduced_ms = (group.reduce_time() - reduced_before).as_secs_f64() * 1e3;
     let steps = times.len() as f64;
     let device = after_warm_up.zip(counters()).map(|(before, after)| {
         let d = after.since(&before);
@@ -164,10 +190,15 @@ fn time_steps<B: TrainingBackend>(
             bytes_read_back_per_step: d.bytes_read_back as f64 / steps,
         }
     });
-    Ok((times, device))
+    Ok((times, device, reduced_ms, parameters))
 }
 
 pub fn run(args: TrainStepArgs) -> Result<()> {
+    let group = distributed::join(&args.distributed)?;
+    distributed::as_rank(group.as_ref(), || run_as(args, group.as_ref()))
+}
+
+fn run_as(args: TrainStepArgs, group: &dyn Collective) -> Result<()> {
     if Architecture::preset(&args.arch, 1).is_err() {
         input_bail!(
             "--arch {:?} is not an architecture; the presets are {}",
@@ -197,17 +228,45 @@ pub fn run(args: TrainStepArgs) -> Result<()> {
         },
         ..TrainConfig::default()
     };
-    let backend = select::open(args.backend, args.adapter.as_deref())?;
+    let ranks = group.size();
+    if args.batch % ranks != 0 {
+        input_bail!(
+            "--batch {}: does not split evenly over {ranks} ranks (--distributed mpi); pick a \
+             multiple of {ranks}",
+            args.batch
+        );
+    }
+    let backend = select::open_nth(
+        args.backend,
+        args.adapter.as_deref(),
+        distributed::adapter_index(&args.distributed)?,
+    )?;
     let counters = || match &backend {
         select::AnyBackend::Gpu(gpu) => Some(gpu.counters()),
         select::AnyBackend::Cpu(_) | select::AnyBackend::CpuReference(_) => None,
     };
-    let (info, (mut times, device)) = with_backend!(&backend, |b| (
+    let (info, (mut times, device, reduced_ms, parameters)) = with_backend!(&backend, |b| (
         b.info(),
-        time_steps(b, config, &data, args.channels, args.repeats, counters)?
+        time_steps(
+            b,
+            config,
+            &data,
+            args.channels,
+            args.repeats,
+            counters,
+            group
+        )?
     ));
     times.sort_by(f64::total_cmp);
     let median = times[times.len() / 2];
+    // The ranks' mean all-reduce time per step: summed over them once more (outside the
+    // timed steps).
+    let mut reduced = [reduced_ms / times.len() as f64];
+    group.all_reduce_sum_f64(&mut reduced)?;
+    if !group.is_root() {
+        return Ok(());
+    }
+    let total = args.batch as f64 / (median / 1e3);
     let report = TrainStepReport {
         arch: args.arch,
         backend: info.backend,
@@ -216,7 +275,12 @@ pub fn run(args: TrainStepArgs) -> Result<()> {
         size: args.size,
         iterations: args.iterations,
         ms_per_step: median,
-        samples_per_s: args.batch as f64 / (median / 1e3),
+        samples_per_s: total,
+        parameters,
+        ranks,
+        samples_per_s_per_rank: total / ranks as f64,
+        samples_per_s_total: total,
+        allreduce_ms_per_step: reduced[0] / ranks as f64,
         peak_mem_mb: peak_mem_mb(),
         repeats: times.len(),
         cpu_path: backend.cpu_path().map(|p| p.name()),

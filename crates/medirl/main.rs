@@ -5,6 +5,7 @@ mod bench;
 mod bench_train;
 mod data_args;
 mod dataset_cmd;
+mod distributed;
 mod evaluate;
 mod heap;
 mod infer;
@@ -168,19 +169,22 @@ fn main() -> ExitCode {
     };
     match dispatch(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) if e.is::<interrupt::Interrupted>() => {
-            eprintln!("{e}");
-            ExitCode::from(interrupt::EXIT_CODE)
-        }
-        Err(e) => {
-            if input_error::is_input(&e) {
-                eprintln!("error: {e}");
-                ExitCode::from(2)
-            } else {
-                eprintln!("error: {e:#}");
-                ExitCode::FAILURE
-            }
-        }
+        Err(e) => ExitCode::from(report_error(&e)),
+    }
+}
+
+/// Prints a command's error and gives its exit status: 2 for bad input, the interrupt's
+/// status for Ctrl-C, 1 otherwise.
+fn report_error(e: &anyhow::Error) -> u8 {
+    if e.is::<interrupt::Interrupted>() {
+        eprintln!("{e}");
+        interrupt::EXIT_CODE
+    } else if input_error::is_input(e) {
+        eprintln!("error: {e}");
+        2
+    } else {
+        eprintln!("error: {e:#}");
+        1
     }
 }
 

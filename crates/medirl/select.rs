@@ -66,6 +66,38 @@ fn fast_cpu() -> AnyBackend {
 /// and a training step several times faster than lavapipe, Mesa's software Vulkan
 /// (docs/benchmarks.md). It says on stderr what it chose.
 pub fn open(kind: BackendKind, adapter: Option<&str>) -> Result<AnyBackend> {
+    open_nth(kind, adapter, None)
+}
+
+/// [`open`], with `index` (`--adapter-per-rank`: the rank on its machine) picking the
+/// index-th GPU adapter; there is then no fallback to the CPU, so a rank without its own
+/// GPU says so.
+pub fn open_nth(
+    kind: BackendKind,
+    adapter: Option<&str>,
+    index: Option<usize>,
+) -> Result<AnyBackend> {
+    if let (BackendKind::Cpu | BackendKind::CpuReference, Some(i)) = (kind, index) {
+        crate::input_bail!(
+            "--adapter-per-rank (adapter {i} on this rank): --backend {} runs on the CPU and \
+             opens no adapter (use --backend gpu)",
+            if kind == BackendKind::Cpu {
+                "cpu"
+            } else {
+                "cpu-reference"
+            }
+        );
+    }
+    if let Some(i) = index {
+        let choice = AdapterChoice::from_flag_or_env(adapter).nth(i);
+        return match GpuBackend::new(&choice) {
+            Ok(gpu) => Ok(AnyBackend::Gpu(Box::new(gpu))),
+            Err(e) => Err(anyhow::Error::new(InputError(format!(
+                "--adapter-per-rank: this rank (local rank {i}) has no GPU adapter of its own: \
+                 {e}; start at most as many ranks per machine as it has GPUs"
+            )))),
+        };
+    }
     if let (BackendKind::Cpu | BackendKind::CpuReference, Some(name)) = (kind, adapter) {
         crate::input_bail!(
             "--adapter {name}: --backend {} runs on the CPU and opens no adapter \
@@ -127,5 +159,10 @@ pub struct NetworkBackendArgs {
 impl NetworkBackendArgs {
     pub fn open(&self) -> Result<AnyBackend> {
         open(self.backend, self.adapter.as_deref())
+    }
+
+    /// [`NetworkBackendArgs::open`] for a rank with its own adapter (`index`).
+    pub fn open_nth(&self, index: Option<usize>) -> Result<AnyBackend> {
+        open_nth(self.backend, self.adapter.as_deref(), index)
     }
 }

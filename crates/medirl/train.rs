@@ -4,6 +4,7 @@
 //! holds a checkpoint while it trains; `--resume RUN` continues it to the same weights
 //! (`crate::resume` checks it), and Ctrl-C stops it between two steps with a checkpoint.
 
+use crate::distributed::{self, DistributedArgs};
 use crate::evaluate::{blame_evaluation_with, read_references, stage_bar};
 use crate::input_error::{input, InputError};
 use crate::interrupt::{Interrupt, Interrupted};
@@ -18,6 +19,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use medirl_core::baseline::Handcrafted;
+use medirl_core::collective::Collective;
 use medirl_core::evaluation::reference::{best_constant_of_split, SearchOptions};
 use medirl_core::evaluation::{
     evaluate, EvaluationData, EvaluationOptions, EvaluationReport, FittedReferences, Learned,
@@ -103,6 +105,8 @@ pub struct TrainArgs {
     start_mask: Option<usize>,
     #[command(flatten)]
     backend: NetworkBackendArgs,
+    #[command(flatten)]
+    distributed: DistributedArgs,
 }
 
 /// The training file.
@@ -151,8 +155,13 @@ pub struct Source {
 
 /// How a run starts.
 enum Start {
-    /// Into a new directory, written whole once the trainer is made.
-    New { out: StagedDir, text: String },
+    /// Into a new directory, written whole once the trainer is made (by rank 0 alone:
+    /// `out` is none on the other ranks of a distributed run).
+    New {
+        out: Option<StagedDir>,
+        path: PathBuf,
+        text: String,
+    },
     /// From the checkpoint of the run in `run`.
     Resume {
         run: RunDir,
@@ -396,6 +405,12 @@ fn shards(dir: &Path, file: &TrainFile, name: &str) -> Result<Prepared> {
 }
 
 pub fn run(args: TrainArgs) -> Result<()> {
+    let group = distributed::join(&args.distributed)?;
+    distributed::as_rank(group.as_ref(), || run_as(&args, group.as_ref()))
+}
+
+/// `medirl train` as one rank of `group` (the only one without --distributed).
+fn run_as(args: &TrainArgs, group: &dyn Collective) -> Result<()> {
     let (source, start) = match &args.resume {
         Some(dir) => {
             let opened = resume::open(dir, args.config.as_deref(), args.dataset.as_deref())?;
@@ -406,7 +421,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
             };
             (opened.source, start)
         }
-        None => new_run(&args)?,
+        None => new_run(args, group.is_root())?,
     };
     let data = match &source.record.dataset {
         Some(dir) => {
@@ -425,6 +440,15 @@ pub fn run(args: TrainArgs) -> Result<()> {
     if let Start::Resume { run, info, .. } = &start {
         resume::check(run, info, &source, &trained_on)?;
     }
+    let ranks = group.size();
+    let batch_size = source.file.training.batch_size;
+    if batch_size % ranks != 0 {
+        crate::input_bail!(
+            "{}: batch_size = {batch_size} does not split evenly over {ranks} ranks \
+             (--distributed mpi); pick a multiple of {ranks}",
+            source.name
+        );
+    }
     let options = LoopOptions {
         checkpoint_every: args
             .checkpoint_every
@@ -437,15 +461,22 @@ pub fn run(args: TrainArgs) -> Result<()> {
             None => None,
         },
     };
-    let backend = args.backend.open()?;
-    let (run, trained) = with_backend!(&backend, |b| train_on(
+    let backend = args
+        .backend
+        .open_nth(distributed::adapter_index(&args.distributed)?)?;
+    let ranked = with_backend!(&backend, |b| train_on(
         b,
         &source,
         &data,
         start,
         &trained_on,
-        &options
+        &options,
+        group
     )?);
+    // The other ranks of a distributed run are done once the loop is: rank 0 writes.
+    let Some((run, trained)) = ranked else {
+        return Ok(());
+    };
     run.write("weights.safetensors", &trained.weights)?;
     run.write_json("history.json", &trained.history)?;
     run.write_json("epochs.json", &trained.epochs)?;
@@ -492,7 +523,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
 
 /// A new run: the training file read and checked, and its output directory prepared (it
 /// appears once the trainer is made).
-fn new_run(args: &TrainArgs) -> Result<(Source, Start)> {
+fn new_run(args: &TrainArgs, root: bool) -> Result<(Source, Start)> {
     let (Some(config), Some(out)) = (&args.config, &args.out) else {
         crate::input_bail!("train needs --config and --out, or --resume RUN");
     };
@@ -539,7 +570,12 @@ fn new_run(args: &TrainArgs) -> Result<(Source, Start)> {
             out.display()
         );
     }
-    let out = StagedDir::new(out, args.force)?;
+    let path = out.clone();
+    let out = if root {
+        Some(StagedDir::new(out, args.force)?)
+    } else {
+        None
+    };
     let dataset = match &args.dataset {
         Some(dir) => {
             Some(std::path::absolute(dir).map_err(input(format!("--dataset {}", dir.display())))?)
@@ -554,7 +590,7 @@ fn new_run(args: &TrainArgs) -> Result<(Source, Start)> {
             dataset,
         },
     };
-    Ok((source, Start::New { out, text }))
+    Ok((source, Start::New { out, path, text }))
 }
 
 /// A training failure as an input error naming the config (exit 2), unless the device
@@ -565,6 +601,10 @@ fn blame(e: TrainError, name: &str) -> anyhow::Error {
             BackendError::Device(_) | BackendError::OutOfMemory(_) | BackendError::Unavailable(_),
         )
         | TrainError::Network(NnError::Device(_)) => anyhow::Error::new(e),
+        // A rank that failed or lost the others, not the config.
+        TrainError::Network(NnError::Distributed(ref m)) if m.starts_with("all-reduce") => {
+            anyhow::Error::new(e)
+        }
         other => input(name)(other),
     }
 }
@@ -588,6 +628,9 @@ struct Trained {
 /// `options.checkpoint_every` steps and at the end; then scores the held-out split and
 /// serialises the weights, all on `backend`. Ctrl-C stops it after the current step with a
 /// checkpoint, as an [`Interrupted`] error.
+///
+/// As one rank of a distributed `group`, every rank trains the same trainer on its slice
+/// of each batch; rank 0 alone writes and scores, the others return none.
 fn train_on<B: TrainingBackend>(
     backend: &B,
     source: &Source,
@@ -595,23 +638,31 @@ fn train_on<B: TrainingBackend>(
     start: Start,
     trained_on: &TrainedOn,
     options: &LoopOptions,
-) -> Result<(RunDir, Trained)> {
+    group: &dyn Collective,
+) -> Result<Option<(RunDir, Trained)>> {
+    let root = group.is_root();
     let (name, config) = (&source.name, &source.file.training);
     // Whether the trainer has moved on since the newest checkpoint on disk.
     let mut unsaved = matches!(start, Start::New { .. });
     let (mut trainer, run) = match start {
-        Start::New { out, text } => {
+        Start::New { out, path, text } => {
             // Bad samples are refused before the run directory appears, not at the first step.
             data.train.check().map_err(|e| blame(e, name))?;
             let trainer =
                 Trainer::new(backend, config.clone(), data.train.channels).map_err(input(name))?;
-            let mut w = out.create(TRAINING_FILE)?;
-            w.write_all(text.as_bytes())
-                .and_then(|()| w.flush())
-                .context("writing train.toml")?;
-            drop(w);
-            out.write_json(RECORD, &source.record)?;
-            (trainer, RunDir::new(out.commit()?))
+            match out {
+                // Another rank than 0: it writes nothing.
+                None => (trainer, RunDir::new(path)),
+                Some(out) => {
+                    let mut w = out.create(TRAINING_FILE)?;
+                    w.write_all(text.as_bytes())
+                        .and_then(|()| w.flush())
+                        .context("writing train.toml")?;
+                    drop(w);
+                    out.write_json(RECORD, &source.record)?;
+                    (trainer, RunDir::new(out.commit()?))
+                }
+            }
         }
         Start::Resume {
             run,
@@ -629,12 +680,14 @@ fn train_on<B: TrainingBackend>(
                     run.file(CHECKPOINT).display()
                 );
             }
-            eprintln!(
-                "resuming {} at step {} (epoch {})",
-                run.path().display(),
-                trainer.steps(),
-                trainer.epochs_done()
-            );
+            if root {
+                eprintln!(
+                    "resuming {} at step {} (epoch {})",
+                    run.path().display(),
+                    trainer.steps(),
+                    trainer.epochs_done()
+                );
+            }
             (trainer, run)
         }
     };
@@ -646,7 +699,11 @@ fn train_on<B: TrainingBackend>(
         ),
         (BACKEND_KEY.to_string(), info.backend.clone()),
     ]);
+    // Every rank holds the same trainer; rank 0 writes it.
     let save = |trainer: &Trainer<B>| -> Result<()> {
+        if !root {
+            return Ok(());
+        }
         let bytes = trainer
             .checkpoint(backend, &metadata)
             .map_err(|e| blame(e, name))?;
@@ -658,7 +715,8 @@ fn train_on<B: TrainingBackend>(
     let validation = (!validation.samples.is_empty()).then_some(validation);
     // The validation NLL means something only beside what a constant cost achieves there.
     let validation_constant = match &validation {
-        Some(v) => {
+        // Only rank 0 logs it.
+        Some(v) if root => {
             let search = SearchOptions {
                 log_tolerance: 0.02,
                 ..SearchOptions::default()
@@ -675,10 +733,14 @@ fn train_on<B: TrainingBackend>(
             );
             Some(c)
         }
-        None => None,
+        _ => None,
     };
     let steps_per_epoch = train.samples.len().div_ceil(config.batch_size);
-    let bar = ProgressBar::new((steps_per_epoch * config.epochs) as u64);
+    let bar = if root {
+        ProgressBar::new((steps_per_epoch * config.epochs) as u64)
+    } else {
+        ProgressBar::hidden()
+    };
     bar.set_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} steps, {msg} [{elapsed} < {eta}]")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
@@ -692,14 +754,20 @@ fn train_on<B: TrainingBackend>(
         }
         Ok(serde_json::to_string(&line)? + "\n")
     };
-    let mut log = run.start_log(trainer.epoch_reports(), log_line)?;
+    let mut log = if root {
+        Some(run.start_log(trainer.epoch_reports(), log_line)?)
+    } else {
+        None
+    };
     let interrupt = Interrupt::arm()?;
     let mut last_validation = trainer
         .epoch_reports()
         .last()
         .and_then(|e| e.validation_nll);
     loop {
-        let stop = interrupt.requested()
+        // The ranks stop together: a Ctrl-C that reached one rank before its check stops
+        // them all after the same step (one rank going on alone would wait for ever).
+        let stop = agreed(group, interrupt.requested())?
             || options
                 .stop_after_steps
                 .is_some_and(|n| trainer.steps() >= n);
@@ -720,7 +788,7 @@ fn train_on<B: TrainingBackend>(
             .into());
         }
         let Some(advanced) = trainer
-            .advance(backend, &train, validation.as_ref())
+            .advance_among(backend, &train, validation.as_ref(), group)
             .map_err(|e| blame(e, name))?
         else {
             break;
@@ -748,8 +816,10 @@ fn train_on<B: TrainingBackend>(
                     .map_or(String::new(), |c| format!(" (constant {:.3})", c.nll)),
                 epoch.samples_per_s
             ));
-            log.write_all(log_line(epoch)?.as_bytes())
-                .context("writing log.jsonl")?;
+            if let Some(log) = log.as_mut() {
+                log.write_all(log_line(epoch)?.as_bytes())
+                    .context("writing log.jsonl")?;
+            }
         }
         // After the epoch's report, so a checkpoint at an epoch's last step holds it.
         let every = options.checkpoint_every;
@@ -763,6 +833,9 @@ fn train_on<B: TrainingBackend>(
     }
     interrupt.disarm();
     bar.finish_and_clear();
+    if !root {
+        return Ok(None);
+    }
     trainer.finish(backend).map_err(|e| blame(e, name))?;
     let report = score_held_out(
         backend,
@@ -784,7 +857,17 @@ fn train_on<B: TrainingBackend>(
         validation_constant_nll: validation_constant.as_ref().map(|c| c.nll),
         report,
     };
-    Ok((run, trained))
+    Ok(Some((run, trained)))
+}
+
+/// Whether any rank of `group` says `yes` (every rank gets the same answer).
+fn agreed(group: &dyn Collective, yes: bool) -> Result<bool> {
+    if group.size() == 1 {
+        return Ok(yes);
+    }
+    let mut votes = [f64::from(u8::from(yes))];
+    group.all_reduce_sum_f64(&mut votes)?;
+    Ok(votes[0] > 0.0)
 }
 
 /// The learned cost on the held-out split beside the references, by the evaluation

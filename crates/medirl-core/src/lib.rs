@@ -6,6 +6,7 @@
 
 pub mod backend;
 pub mod baseline;
+pub mod collective;
 pub mod cpu;
 pub mod evaluation;
 pub mod figure;

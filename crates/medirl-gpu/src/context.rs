@@ -40,6 +40,10 @@ struct Counters {
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct AdapterChoice {
     pub name: Option<String>,
+    /// The index-th of the adapters of the best kind and API (after the name filter), in
+    /// the order the system lists them: one GPU per rank of a distributed run on a machine
+    /// with several (`--adapter-per-rank`).
+    pub index: Option<usize>,
 }
 
 impl AdapterChoice {
@@ -49,11 +53,19 @@ impl AdapterChoice {
             .map(str::to_owned)
             .or_else(|| std::env::var("MEDIRL_ADAPTER").ok())
             .filter(|s| !s.trim().is_empty());
-        Self { name }
+        Self { name, index: None }
+    }
+
+    /// The same choice, narrowed to the `index`-th adapter.
+    pub fn nth(self, index: usize) -> Self {
+        Self {
+            index: Some(index),
+            ..self
+        }
     }
 
     pub fn is_explicit(&self) -> bool {
-        self.name.is_some()
+        self.name.is_some() || self.index.is_some()
     }
 }
 
@@ -101,35 +113,66 @@ impl GpuContext {
         let instance =
             wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
         let adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
-        let adapter = match &choice.name {
-            Some(name) => {
-                let needle = name.to_lowercase();
+        let adapter = match (&choice.name, choice.index) {
+            (name, Some(index)) => {
+                let needle = name.as_deref().unwrap_or("").to_lowercase();
                 let mut matching: Vec<_> = adapters
                     .iter()
                     .filter(|a| a.get_info().name.to_lowercase().contains(&needle))
                     .collect();
+                // Stable: equal adapters keep the system's order, so rank k gets GPU k.
                 matching.sort_by_key(|a| rank(&a.get_info()));
-                match matching.first() {
+                let best = matching.first().map(|a| rank(&a.get_info()));
+                matching.retain(|a| Some(rank(&a.get_info())) == best);
+                match matching.get(index) {
                     Some(a) => (*a).clone(),
                     None => {
                         let names: Vec<_> =
-                            adapters.iter().map(|a| describe(&a.get_info())).collect();
+                            matching.iter().map(|a| describe(&a.get_info())).collect();
                         return Err(BackendError::Unavailable(format!(
-                            "no adapter matches '{name}'; available: {}",
+                            "no adapter {index} (counting from 0){}: {} available{}",
+                            name.as_ref()
+                                .map_or(String::new(), |n| format!(" matching '{n}'")),
+                            names.len(),
                             if names.is_empty() {
-                                "none".to_string()
+                                String::new()
                             } else {
-                                names.join("; ")
+                                format!(" ({})", names.join("; "))
                             }
                         )));
                     }
                 }
             }
-            None => adapters
-                .iter()
-                .min_by_key(|a| rank(&a.get_info()))
-                .cloned()
-                .ok_or_else(|| BackendError::Unavailable(NO_ADAPTER_HELP.into()))?,
+            (name, None) => match name {
+                Some(name) => {
+                    let needle = name.to_lowercase();
+                    let mut matching: Vec<_> = adapters
+                        .iter()
+                        .filter(|a| a.get_info().name.to_lowercase().contains(&needle))
+                        .collect();
+                    matching.sort_by_key(|a| rank(&a.get_info()));
+                    match matching.first() {
+                        Some(a) => (*a).clone(),
+                        None => {
+                            let names: Vec<_> =
+                                adapters.iter().map(|a| describe(&a.get_info())).collect();
+                            return Err(BackendError::Unavailable(format!(
+                                "no adapter matches '{name}'; available: {}",
+                                if names.is_empty() {
+                                    "none".to_string()
+                                } else {
+                                    names.join("; ")
+                                }
+                            )));
+                        }
+                    }
+                }
+                None => adapters
+                    .iter()
+                    .min_by_key(|a| rank(&a.get_info()))
+                    .cloned()
+                    .ok_or_else(|| BackendError::Unavailable(NO_ADAPTER_HELP.into()))?,
+            },
         };
         let info = adapter.get_info();
         if info.device_type == wgpu::DeviceType::Cpu && !choice.is_explicit() {

@@ -7,6 +7,7 @@ use super::kernels::{batch_norm, conv, pointwise, resample};
 use super::layer_backend::{GradientTriple, LayerBackend};
 use super::tensor::{HostTensor, Shape4};
 use super::NnError;
+use crate::collective::Collective;
 use crate::cpu::{CpuBackend, FastCpuBackend};
 use crate::mdp::Real;
 
@@ -185,6 +186,62 @@ macro_rules! host_layer_backend {
                     momentum,
                 );
                 Ok((out, stats))
+            }
+
+            fn batch_norm_train_among(
+                &self,
+                input: &Self::Tensor,
+                gamma: &Self::Tensor,
+                beta: &Self::Tensor,
+                running_mean: &mut Self::Tensor,
+                running_variance: &mut Self::Tensor,
+                momentum: f64,
+                epsilon: f64,
+                group: &dyn Collective,
+            ) -> Result<(Self::Tensor, Self::BatchStats), NnError> {
+                let (out, stats) = batch_norm::batch_norm_train_among(
+                    input,
+                    &gamma.data,
+                    &beta.data,
+                    epsilon,
+                    |sums: &mut [f64]| group.all_reduce_sum_f64(sums),
+                )?;
+                batch_norm::update_running(
+                    &mut running_mean.data,
+                    &mut running_variance.data,
+                    &stats,
+                    momentum,
+                );
+                Ok((out, stats))
+            }
+
+            fn batch_norm_backward_among(
+                &self,
+                input: &Self::Tensor,
+                gamma: &Self::Tensor,
+                stats: &Self::BatchStats,
+                grad_out: &Self::Tensor,
+                group: &dyn Collective,
+            ) -> Result<GradientTriple<Self::Tensor>, NnError> {
+                let g = batch_norm::batch_norm_backward_among(
+                    input,
+                    &gamma.data,
+                    stats,
+                    grad_out,
+                    |sums: &mut [f64]| group.all_reduce_sum_f64(sums),
+                )?;
+                let vector = Shape4::vector(g.gamma.len());
+                Ok((
+                    g.input,
+                    HostTensor {
+                        shape: vector,
+                        data: g.gamma,
+                    },
+                    HostTensor {
+                        shape: vector,
+                        data: g.beta,
+                    },
+                ))
             }
 
             fn batch_norm_inference(

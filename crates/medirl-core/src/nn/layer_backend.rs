@@ -5,6 +5,7 @@
 use super::kernels::pointwise::AdamStep;
 use super::tensor::Shape4;
 use super::NnError;
+use crate::collective::Collective;
 use crate::mdp::Real;
 use num_traits::Zero;
 
@@ -91,6 +92,34 @@ pub trait LayerBackend {
         momentum: f64,
         epsilon: f64,
     ) -> Result<(Self::Tensor, Self::BatchStats), NnError>;
+    /// [`LayerBackend::batch_norm_train`] on this rank's slice of a batch split across the
+    /// ranks of `group` (synchronised BN): the statistics, and so the running update, are
+    /// the whole batch's. The default runs a group of one only.
+    #[allow(clippy::too_many_arguments)]
+    fn batch_norm_train_among(
+        &self,
+        input: &Self::Tensor,
+        gamma: &Self::Tensor,
+        beta: &Self::Tensor,
+        running_mean: &mut Self::Tensor,
+        running_variance: &mut Self::Tensor,
+        momentum: f64,
+        epsilon: f64,
+        group: &dyn Collective,
+    ) -> Result<(Self::Tensor, Self::BatchStats), NnError> {
+        if group.size() > 1 {
+            return Err(unsynchronised(group));
+        }
+        self.batch_norm_train(
+            input,
+            gamma,
+            beta,
+            running_mean,
+            running_variance,
+            momentum,
+            epsilon,
+        )
+    }
     /// Inference-mode BN with the running statistics.
     fn batch_norm_inference(
         &self,
@@ -109,6 +138,23 @@ pub trait LayerBackend {
         stats: &Self::BatchStats,
         grad_out: &Self::Tensor,
     ) -> Result<GradientTriple<Self::Tensor>, NnError>;
+
+    /// [`LayerBackend::batch_norm_backward`] of [`LayerBackend::batch_norm_train_among`]:
+    /// the input's gradient takes the whole batch's sums; the γ and β gradients are this
+    /// slice's part. The default runs a group of one only.
+    fn batch_norm_backward_among(
+        &self,
+        input: &Self::Tensor,
+        gamma: &Self::Tensor,
+        stats: &Self::BatchStats,
+        grad_out: &Self::Tensor,
+        group: &dyn Collective,
+    ) -> Result<GradientTriple<Self::Tensor>, NnError> {
+        if group.size() > 1 {
+            return Err(unsynchronised(group));
+        }
+        self.batch_norm_backward(input, gamma, stats, grad_out)
+    }
 
     /// 2×2 max pooling; odd sizes give `ceil(n/2)` with a partial last window.
     fn max_pool2(&self, input: &Self::Tensor) -> Result<Self::Tensor, NnError>;
@@ -175,4 +221,14 @@ pub trait LayerBackend {
         second_moment: &mut Self::Tensor,
         step: AdamStep,
     ) -> Result<(), NnError>;
+}
+
+/// A backend without synchronised batch norm, asked to train across ranks.
+fn unsynchronised(group: &dyn Collective) -> NnError {
+    NnError::Distributed(format!(
+        "this backend normalises a batch split across {} ranks only with batch norm \
+         synchronised across them, which it does not implement; train across ranks on \
+         --backend cpu, or with a network without batch norm",
+        group.size()
+    ))
 }

@@ -45,4 +45,13 @@ pub enum NnError {
     Device(String),
     #[error("shape mismatch: {0}")]
     Shape(String),
+    /// Training across ranks failed, or the backend cannot do it.
+    #[error("distributed training: {0}")]
+    Distributed(String),
+}
+
+impl From<crate::collective::CollectiveError> for NnError {
+    fn from(e: crate::collective::CollectiveError) -> Self {
+        NnError::Distributed(e.to_string())
+    }
 }

@@ -5,6 +5,7 @@ use super::architecture::{Architecture, Graph, Op};
 use super::layer_backend::LayerBackend;
 use super::tensor::Shape4;
 use super::NnError;
+use crate::collective::{Collective, Single};
 use crate::mdp::Real;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -243,6 +244,18 @@ impl<B: LayerBackend> Network<B> {
         input: B::Tensor,
         mode: Mode,
     ) -> Result<Tape<B>, NnError> {
+        self.forward_among(backend, input, mode, &Single)
+    }
+
+    /// [`Network::forward`] on this rank's slice of a batch split across `group`: in
+    /// [`Mode::Train`] BN normalises with the whole batch's statistics (synchronised BN).
+    pub fn forward_among(
+        &mut self,
+        backend: &B,
+        input: B::Tensor,
+        mode: Mode,
+        group: &dyn Collective,
+    ) -> Result<Tape<B>, NnError> {
         self.check_input(backend.shape(&input))?;
         let settings = self.batch_norm;
         let mut values = vec![input];
@@ -260,7 +273,7 @@ impl<B: LayerBackend> Network<B> {
                             match mode {
                                 Mode::Train => {
                                     bn.batches_tracked += 1;
-                                    let (out, stats) = backend.batch_norm_train(
+                                    let (out, stats) = backend.batch_norm_train_among(
                                         &r,
                                         &bn.gamma,
                                         &bn.beta,
@@ -268,6 +281,7 @@ impl<B: LayerBackend> Network<B> {
                                         &mut bn.running_variance,
                                         settings.momentum,
                                         settings.epsilon,
+                                        group,
                                     )?;
                                     keep = Some((r, stats));
                                     out
@@ -307,6 +321,18 @@ impl<B: LayerBackend> Network<B> {
         tape: &Tape<B>,
         grad_output: &B::Tensor,
     ) -> Result<Gradients<B::Tensor>, NnError> {
+        self.backward_among(backend, tape, grad_output, &Single)
+    }
+
+    /// [`Network::backward`] of a tape of [`Network::forward_among`]: the parameters'
+    /// gradients are this rank's part, to be summed over `group`.
+    pub fn backward_among(
+        &self,
+        backend: &B,
+        tape: &Tape<B>,
+        grad_output: &B::Tensor,
+        group: &dyn Collective,
+    ) -> Result<Gradients<B::Tensor>, NnError> {
         let mut grads: Vec<Option<B::Tensor>> = vec![None; tape.values.len()];
         *grads.last_mut().expect("non-empty") = Some(grad_output.clone());
         let mut per_layer: Vec<Vec<B::Tensor>> = vec![Vec::new(); self.graph.nodes.len()];
@@ -323,8 +349,8 @@ impl<B: LayerBackend> Network<B> {
                     let (dx, dw, db) = match (&p.batch_norm, &tape.saved[i]) {
                         (None, _) => backend.conv2d_backward(x, &p.weight, &g)?,
                         (Some(bn), Some((relu_out, stats))) => {
-                            let (dr, dgamma, dbeta) =
-                                backend.batch_norm_backward(relu_out, &bn.gamma, stats, &g)?;
+                            let (dr, dgamma, dbeta) = backend
+                                .batch_norm_backward_among(relu_out, &bn.gamma, stats, &g, group)?;
                             per_layer[i].extend([dgamma, dbeta]);
                             backend.conv2d_relu_backward(x, &p.weight, relu_out, &dr)?
                         }

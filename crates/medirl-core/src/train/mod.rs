@@ -19,7 +19,9 @@ mod tests;
 pub use checkpoint::CheckpointInfo;
 pub use config::{ConfigError, NetworkConfig, OptimizerConfig, OptimizerKind, TrainConfig};
 pub use dataset::{Dataset, Sample};
-pub use step::{mask_start, maxent_step, StepOutcome, StepTerms, TrainingBackend};
+pub use step::{
+    mask_start, maxent_step, maxent_step_among, StepOutcome, StepTerms, TrainingBackend,
+};
 pub use trainer::{
     evaluate, evaluate_batch, mean_nll_under_reward, Advanced, EpochReport, StepReport, Trainer,
 };
@@ -48,6 +50,12 @@ pub enum TrainError {
 
 impl From<crate::nn::ArchitectureError> for TrainError {
     fn from(e: crate::nn::ArchitectureError) -> Self {
+        TrainError::Network(e.into())
+    }
+}
+
+impl From<crate::collective::CollectiveError> for TrainError {
+    fn from(e: crate::collective::CollectiveError) -> Self {
         TrainError::Network(e.into())
     }
 }

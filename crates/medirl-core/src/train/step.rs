@@ -9,6 +9,7 @@
 use super::negatives::Ranking;
 use super::TrainError;
 use crate::backend::{Backend, BackendError};
+use crate::collective::{Collective, Single};
 use crate::cpu::CpuBackend;
 use crate::mdp::DemonstrationScore;
 use crate::nn::{HostTensor, LayerBackend, Mode, Network, Shape4};
@@ -138,7 +139,35 @@ pub fn maxent_step<B: TrainingBackend>(
     spec: &ProblemSpec,
     terms: StepTerms<'_>,
 ) -> Result<StepOutcome<<B as LayerBackend>::Tensor>, TrainError> {
-    let tape = network.forward(backend, features, Mode::Train)?;
+    maxent_step_among(backend, network, features, spec, terms, &Single)
+}
+
+/// [`maxent_step`] on this rank's slice (`features`, `spec`) of a batch split across
+/// `group`, which every rank of it steps at once: BN uses the whole batch's statistics,
+/// the gradients are this slice's part of the whole batch's mean (summed over the ranks
+/// they are that mean), and the loss and NLL are the whole batch's. The ranking term pairs
+/// maps of the whole batch, so it runs with a group of one only.
+pub fn maxent_step_among<B: TrainingBackend>(
+    backend: &B,
+    network: &mut Network<B>,
+    features: <B as LayerBackend>::Tensor,
+    spec: &ProblemSpec,
+    terms: StepTerms<'_>,
+    group: &dyn Collective,
+) -> Result<StepOutcome<<B as LayerBackend>::Tensor>, TrainError> {
+    if group.size() > 1 && terms.ranking.is_some() {
+        return Err(TrainError::Data(
+            "the ranking term pairs every demonstration of a batch with every collision \
+             trajectory of it, which training across ranks does not do"
+                .into(),
+        ));
+    }
+    // The batch's maps on every rank, so that each slice's gradient is its part of the
+    // whole batch's mean (a sum over the ranks then needs no rescaling).
+    let mut counts = [spec.maps() as f64];
+    group.all_reduce_sum_f64(&mut counts)?;
+    let batch_maps = counts[0];
+    let tape = network.forward_among(backend, features, Mode::Train, group)?;
     let z = tape.output();
     let cost = backend.softplus(z)?;
     let reward = backend.reward_of_cost(&cost)?;
@@ -155,7 +184,7 @@ pub fn maxent_step<B: TrainingBackend>(
     let scores = backend.step_scores(&problem, &reward, &values)?;
     let shape = spec.shape();
     let layer = Shape4::new(spec.maps(), 1, shape.height, shape.width);
-    let mut grad_cost = backend.layer_of_grid(&gradient, layer, 1.0 / spec.maps() as f32)?;
+    let mut grad_cost = backend.layer_of_grid(&gradient, layer, 1.0 / batch_maps as f32)?;
     if let Some(radius) = terms.start_mask {
         // A 0/1 mask from the starts alone (nothing read back): ReLU's backward with the
         // mask as its output passes the gradient where the mask is 1, exactly.
@@ -175,11 +204,15 @@ pub fn maxent_step<B: TrainingBackend>(
         None => None,
     };
     let grad_z = backend.softplus_backward(z, &grad_cost)?;
-    let gradients = network.backward(backend, &tape, &grad_z)?;
-    let maps = scores.len() as f64;
+    let gradients = network.backward_among(backend, &tape, &grad_z, group)?;
+    let mut sums = [
+        scores.iter().map(|s| s.log_likelihood).sum::<f64>(),
+        scores.iter().map(|s| s.nll).sum::<f64>(),
+    ];
+    group.all_reduce_sum_f64(&mut sums)?;
     Ok(StepOutcome {
-        loss: -scores.iter().map(|s| s.log_likelihood).sum::<f64>() / maps + ranking.unwrap_or(0.0),
-        nll: scores.iter().map(|s| s.nll).sum::<f64>() / maps,
+        loss: -sums[0] / batch_maps + ranking.unwrap_or(0.0),
+        nll: sums[1] / batch_maps,
         ranking,
         gradients: gradients.parameters,
     })

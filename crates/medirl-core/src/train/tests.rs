@@ -522,3 +522,191 @@ fn the_start_mask_removes_maxents_gradient_around_the_starts() {
         .zip(&plain.gradients)
         .any(|(a, b)| a.data != b.data));
 }
+
+/// Ranks as threads of one process, for tests of training across ranks without MPI: each
+/// all-reduce puts every rank's values in its slot and sums the slots in rank order.
+struct Threads {
+    rank: usize,
+    size: usize,
+    slots: std::sync::Arc<(std::sync::Mutex<Vec<Vec<f64>>>, std::sync::Barrier)>,
+}
+
+impl Threads {
+    fn group(size: usize) -> Vec<Threads> {
+        let slots = std::sync::Arc::new((
+            std::sync::Mutex::new(vec![Vec::new(); size]),
+            std::sync::Barrier::new(size),
+        ));
+        (0..size)
+            .map(|rank| Threads {
+                rank,
+                size,
+                slots: slots.clone(),
+            })
+            .collect()
+    }
+}
+
+impl crate::collective::Collective for Threads {
+    fn rank(&self) -> usize {
+        self.rank
+    }
+
+    fn size(&self) -> usize {
+        self.size
+    }
+
+    fn all_reduce_sum_f64(
+        &self,
+        values: &mut [f64],
+    ) -> Result<(), crate::collective::CollectiveError> {
+        let (slots, barrier) = &*self.slots;
+        slots.lock().unwrap()[self.rank] = values.to_vec();
+        barrier.wait();
+        {
+            let slots = slots.lock().unwrap();
+            for (i, v) in values.iter_mut().enumerate() {
+                *v = slots.iter().map(|s| s[i]).sum();
+            }
+        }
+        barrier.wait();
+        Ok(())
+    }
+
+    fn all_reduce_sum_f32(
+        &self,
+        values: &mut [f32],
+    ) -> Result<(), crate::collective::CollectiveError> {
+        // Summed in f32 as MPI_SUM over MPI_FLOAT does.
+        let mut wide: Vec<f64> = values.iter().map(|&v| f64::from(v)).collect();
+        let (slots, barrier) = &*self.slots;
+        slots.lock().unwrap()[self.rank] = std::mem::take(&mut wide);
+        barrier.wait();
+        {
+            let slots = slots.lock().unwrap();
+            for (i, v) in values.iter_mut().enumerate() {
+                *v = slots.iter().fold(0f32, |acc, s| acc + s[i] as f32);
+            }
+        }
+        barrier.wait();
+        Ok(())
+    }
+}
+
+/// Every parameter and running statistic of a network, one after another.
+fn state(network: &Network<CpuBackend>) -> Vec<f32> {
+    let mut out = Vec::new();
+    for (_, p) in network.conv_layers() {
+        out.extend(&p.weight.data);
+        out.extend(&p.bias.data);
+        if let Some(bn) = &p.batch_norm {
+            for t in [&bn.gamma, &bn.beta, &bn.running_mean, &bn.running_variance] {
+                out.extend(&t.data);
+            }
+        }
+    }
+    out
+}
+
+/// Trains `config` on `data` to the end as each of `ranks` ranks (threads); returns each
+/// rank's final state and step losses.
+fn trained_among(config: &TrainConfig, data: &Dataset, ranks: usize) -> Vec<(Vec<f32>, Vec<f64>)> {
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = Threads::group(ranks)
+            .into_iter()
+            .map(|group| {
+                scope.spawn(move || {
+                    let cpu = CpuBackend::new();
+                    let mut trainer = Trainer::new(&cpu, config.clone(), 2).unwrap();
+                    while trainer
+                        .advance_among(&cpu, data, None, &group)
+                        .unwrap()
+                        .is_some()
+                    {}
+                    let losses = trainer.step_reports().iter().map(|r| r.loss).collect();
+                    (state(&trainer.network), losses)
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    })
+}
+
+/// Two ranks with half batches of 4 against one process with the whole batches of 8, BN
+/// and augmentation on: the same weights up to the order of the sums (a few f32 ulps a
+/// step; measured below 1e-5 relative after 5 steps), and every rank holds the same ones.
+/// A group of one is the plain loop to the bit.
+#[test]
+fn two_ranks_on_half_batches_train_the_weights_of_one_process_on_whole_ones() {
+    let mut data = larger_dataset();
+    // 8 samples: one batch of 8 an epoch.
+    data.samples.truncate(8);
+    let mut config = tiny_config(9, OptimizerKind::Sgd);
+    config.batch_size = 8;
+    config.epochs = 5;
+    config.augment = true;
+    config.optimizer.momentum = 0.9;
+    let alone = trained_among(&config, &data, 1);
+    let cpu = CpuBackend::new();
+    let mut plain = Trainer::new(&cpu, config.clone(), 2).unwrap();
+    while plain.advance(&cpu, &data, None).unwrap().is_some() {}
+    assert_eq!(
+        alone[0].0,
+        state(&plain.network),
+        "a group of one is the plain loop"
+    );
+    let two = trained_among(&config, &data, 2);
+    assert_eq!(two[0], two[1], "the ranks hold the same weights");
+    let worst = two[0]
+        .0
+        .iter()
+        .zip(&alone[0].0)
+        .map(|(a, b)| (a - b).abs() / b.abs().max(1.0))
+        .fold(0f32, f32::max);
+    assert!(worst < 1e-4, "largest relative difference {worst:e}");
+    for (a, b) in two[0].1.iter().zip(&alone[0].1) {
+        assert!((a - b).abs() <= 1e-9 * b.abs().max(1.0), "loss {a} vs {b}");
+    }
+    let moved = alone[0]
+        .0
+        .iter()
+        .zip(
+            &trained_among(
+                &TrainConfig {
+                    epochs: 1,
+                    ..config.clone()
+                },
+                &data,
+                1,
+            )[0]
+            .0,
+        )
+        .map(|(a, b)| (a - b).abs())
+        .fold(0f32, f32::max);
+    assert!(moved > 1e-2, "training moved the weights by {moved:e} only");
+}
+
+#[test]
+fn a_batch_the_ranks_cannot_split_is_refused_before_a_step() {
+    let mut data = larger_dataset();
+    data.samples.truncate(8);
+    let mut config = tiny_config(9, OptimizerKind::Sgd);
+    config.batch_size = 3;
+    let errors: Vec<String> = std::thread::scope(|scope| {
+        let handles: Vec<_> = Threads::group(2)
+            .into_iter()
+            .map(|group| {
+                let (config, data) = (&config, &data);
+                scope.spawn(move || {
+                    let cpu = CpuBackend::new();
+                    let mut trainer = Trainer::new(&cpu, config.clone(), 2).unwrap();
+                    let e = trainer.advance_among(&cpu, data, None, &group).unwrap_err();
+                    assert_eq!(trainer.steps(), 0);
+                    e.to_string()
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    assert!(errors[0].contains("batch_size = 3"), "{}", errors[0]);
+}

@@ -9,9 +9,10 @@ use super::config::TrainConfig;
 use super::dataset::Dataset;
 use super::negatives::Ranking;
 use super::optimizer::Optimizer;
-use super::step::{maxent_step, StepTerms, TrainingBackend};
+use super::step::{maxent_step_among, StepTerms, TrainingBackend};
 use super::TrainError;
 use crate::backend::Backend;
+use crate::collective::{Collective, Single};
 use crate::nn::{LayerBackend, Mode, Network};
 use crate::problem::ProblemSpec;
 use rand::seq::SliceRandom;
@@ -288,6 +289,21 @@ impl<B: TrainingBackend> Trainer<B> {
         train: &Dataset,
         validation: Option<&Dataset>,
     ) -> Result<Option<Advanced>, TrainError> {
+        self.advance_among(backend, train, validation, &Single)
+    }
+
+    /// [`Trainer::advance`] as one of the ranks of `group`, which all call it with the same
+    /// trainer state and data: every rank draws the same batch and augmentation, steps on
+    /// its slice of the batch ([`Collective::slice`]), and applies the update of the whole
+    /// batch's gradient, summed over the ranks; the reports are the whole batch's. With a
+    /// group of one this is [`Trainer::advance`], to the bit.
+    pub fn advance_among(
+        &mut self,
+        backend: &B,
+        train: &Dataset,
+        validation: Option<&Dataset>,
+        group: &dyn Collective,
+    ) -> Result<Option<Advanced>, TrainError> {
         if self.is_done() {
             return Ok(None);
         }
@@ -295,6 +311,7 @@ impl<B: TrainingBackend> Trainer<B> {
             // Once an epoch (and once after a resume), not every step: it reads every map.
             self.check_data(train)?;
             self.check_order(train)?;
+            self.check_group(train, group)?;
             self.clock = Some((Instant::now(), 0));
         }
         let batch_size = self.config.batch_size;
@@ -315,7 +332,7 @@ impl<B: TrainingBackend> Trainer<B> {
             .nth(current.batches_done)
             .map(<[usize]>::to_vec);
         let step = match batch {
-            Some(batch) => Some(self.recorded_step(backend, train, &batch)?),
+            Some(batch) => Some(self.recorded_step(backend, train, &batch, group)?),
             None => None,
         };
         let ended = self
@@ -350,12 +367,24 @@ impl<B: TrainingBackend> Trainer<B> {
         &mut self,
         backend: &B,
         dataset: &Dataset,
+        on_step: impl FnMut(StepReport),
+    ) -> Result<(), TrainError> {
+        self.epoch_among(backend, dataset, &Single, on_step)
+    }
+
+    /// [`Trainer::epoch`] as one of the ranks of `group` (as [`Trainer::advance_among`]).
+    pub fn epoch_among(
+        &mut self,
+        backend: &B,
+        dataset: &Dataset,
+        group: &dyn Collective,
         mut on_step: impl FnMut(StepReport),
     ) -> Result<(), TrainError> {
         self.check_data(dataset)?;
+        self.check_group(dataset, group)?;
         let order = shuffled(&mut self.progress.order_rng, dataset.samples.len());
         for batch in order.chunks(self.config.batch_size) {
-            on_step(self.step_batch(backend, dataset, batch)?);
+            on_step(self.step_batch(backend, dataset, batch, group)?);
         }
         self.progress.epochs_done += 1;
         Ok(())
@@ -402,6 +431,40 @@ impl<B: TrainingBackend> Trainer<B> {
         }
     }
 
+    /// Every batch of an epoch must give each rank of `group` a sample at least, and the
+    /// ranks must take equal slices of a full batch: said before the first step, not as a
+    /// hang or an empty tensor at some later one.
+    fn check_group(&self, train: &Dataset, group: &dyn Collective) -> Result<(), TrainError> {
+        let ranks = group.size();
+        if ranks <= 1 {
+            return Ok(());
+        }
+        let batch = self.config.batch_size;
+        if batch % ranks != 0 {
+            return Err(TrainError::Data(format!(
+                "batch_size = {batch} does not split evenly over {ranks} ranks; pick a \
+                 multiple of {ranks}"
+            )));
+        }
+        let last = train.samples.len() % batch;
+        if last != 0 && last < ranks {
+            return Err(TrainError::Data(format!(
+                "the last batch of each epoch holds {last} of the {} training samples, fewer \
+                 than the {ranks} ranks; pick a batch_size that leaves none or at least \
+                 {ranks}",
+                train.samples.len()
+            )));
+        }
+        if self.config.ranking().is_some() {
+            return Err(TrainError::Data(
+                "the ranking term (negatives) pairs every demonstration of a batch with \
+                 every collision trajectory of it, which training across ranks does not do"
+                    .into(),
+            ));
+        }
+        Ok(())
+    }
+
     /// [`Trainer::step_batch`] within the epoch under way, recorded in its sums, its clock
     /// and the run's step reports.
     fn recorded_step(
@@ -409,8 +472,9 @@ impl<B: TrainingBackend> Trainer<B> {
         backend: &B,
         train: &Dataset,
         batch: &[usize],
+        group: &dyn Collective,
     ) -> Result<StepReport, TrainError> {
-        let report = self.step_batch(backend, train, batch)?;
+        let report = self.step_batch(backend, train, batch, group)?;
         if let Some(c) = self.progress.current.as_mut() {
             c.batches_done += 1;
             c.loss_sum += report.loss;
@@ -426,14 +490,17 @@ impl<B: TrainingBackend> Trainer<B> {
         Ok(report)
     }
 
-    /// One MaxEnt step and optimiser update on the samples `batch` of `dataset`.
+    /// One MaxEnt step and optimiser update on the samples `batch` of `dataset`, this rank
+    /// of `group` stepping on its slice of them.
     fn step_batch(
         &mut self,
         backend: &B,
         dataset: &Dataset,
         batch: &[usize],
+        group: &dyn Collective,
     ) -> Result<StepReport, TrainError> {
         let augment_rng = &mut self.progress.augment_rng;
+        // Drawn for the whole batch on every rank, so the streams stay those of one process.
         let transforms: Option<Vec<Dihedral>> = self.config.augment.then(|| {
             let symmetries = Dihedral::preserving(dataset.shape);
             batch
@@ -441,6 +508,9 @@ impl<B: TrainingBackend> Trainer<B> {
                 .map(|_| symmetries[augment_rng.random_range(0..symmetries.len())])
                 .collect()
         });
+        let mine = group.slice(batch.len());
+        let transforms = transforms.map(|t| t[mine.clone()].to_vec());
+        let batch = &batch[mine];
         let (features, spec) = dataset.batch_transformed(
             backend,
             batch,
@@ -465,7 +535,11 @@ impl<B: TrainingBackend> Trainer<B> {
             ranking: ranking.as_ref(),
             start_mask: self.config.start_mask,
         };
-        let outcome = maxent_step(backend, &mut self.network, features, &spec, terms)?;
+        let mut outcome =
+            maxent_step_among(backend, &mut self.network, features, &spec, terms, group)?;
+        if group.size() > 1 {
+            sum_gradients(backend, &mut outcome.gradients, group)?;
+        }
         self.optimizer.apply(
             backend,
             &mut self.network,
@@ -542,6 +616,28 @@ impl<B: TrainingBackend> Trainer<B> {
         }
         Ok(report)
     }
+}
+
+/// Replaces each rank's gradients by their sum over `group`, in one all-reduce of every
+/// parameter's values one after another.
+fn sum_gradients<B: TrainingBackend>(
+    backend: &B,
+    gradients: &mut [<B as LayerBackend>::Tensor],
+    group: &dyn Collective,
+) -> Result<(), TrainError> {
+    let mut flat = Vec::new();
+    for g in gradients.iter() {
+        flat.extend(LayerBackend::to_host(backend, g)?);
+    }
+    group.all_reduce_sum_f32(&mut flat)?;
+    let mut rest = &flat[..];
+    for g in gradients.iter_mut() {
+        let shape = LayerBackend::shape(backend, g);
+        let (head, tail) = rest.split_at(shape.len());
+        *g = LayerBackend::tensor(backend, shape, head)?;
+        rest = tail;
+    }
+    Ok(())
 }
 
 /// `0..n` in the next epoch's order.

@@ -81,12 +81,34 @@ pub fn batch_norm_train<T: Real>(
     beta: &[T],
     epsilon: f64,
 ) -> (HostTensor<T>, BatchStatistics<T>) {
+    let alone = |_: &mut [f64]| Ok::<(), std::convert::Infallible>(());
+    match batch_norm_train_among(input, gamma, beta, epsilon, alone) {
+        Ok(out) => out,
+        Err(never) => match never {},
+    }
+}
+
+/// [`batch_norm_train`] for one slice of a batch split across processes (synchronised
+/// BN): `sum` replaces per-channel sums (and the value count) by their totals over every
+/// slice, so each process normalises with the whole batch's statistics, as one process
+/// holding the batch would. The two passes each sum once.
+pub fn batch_norm_train_among<T: Real, E>(
+    input: &HostTensor<T>,
+    gamma: &[T],
+    beta: &[T],
+    epsilon: f64,
+    mut sum: impl FnMut(&mut [f64]) -> Result<(), E>,
+) -> Result<(HostTensor<T>, BatchStatistics<T>), E> {
     let s = input.shape;
-    let count = s.batch * s.plane();
     let sums = channel_sums(input, input, |x, _| (to_f64(x), 0.0));
-    let means: Vec<f64> = sums.iter().map(|(sum, _)| sum / count as f64).collect();
+    // The channels' sums, then the count (exact in f64), summed together.
+    let mut totals: Vec<f64> = sums.iter().map(|(sum, _)| *sum).collect();
+    totals.push((s.batch * s.plane()) as f64);
+    sum(&mut totals)?;
+    let count = totals.pop().unwrap_or(0.0) as usize;
+    let means: Vec<f64> = totals.iter().map(|sum| sum / count as f64).collect();
     // Two passes (mean, then squared deviations) keep the variance exact for large means.
-    let squares: Vec<f64> = (0..s.channels)
+    let mut squares: Vec<f64> = (0..s.channels)
         .into_par_iter()
         .map(|c| {
             (0..s.batch)
@@ -95,6 +117,7 @@ pub fn batch_norm_train<T: Real>(
                 .sum::<f64>()
         })
         .collect();
+    sum(&mut squares)?;
     let variance: Vec<f64> = squares.iter().map(|q| q / count as f64).collect();
     let stats = BatchStatistics {
         mean: means.iter().map(|&m| T::of(m)).collect(),
@@ -106,7 +129,7 @@ pub fn batch_norm_train<T: Real>(
         count,
     };
     let out = normalise(input, gamma, beta, &stats.mean, &stats.inv_std);
-    (out, stats)
+    Ok((out, stats))
 }
 
 /// Inference mode: normalise with the running statistics.
@@ -161,14 +184,43 @@ pub fn batch_norm_backward<T: Real>(
     stats: &BatchStatistics<T>,
     grad_out: &HostTensor<T>,
 ) -> BatchNormGradients<T> {
+    let alone = |_: &mut [f64]| Ok::<(), std::convert::Infallible>(());
+    match batch_norm_backward_among(input, gamma, stats, grad_out, alone) {
+        Ok(out) => out,
+        Err(never) => match never {},
+    }
+}
+
+/// [`batch_norm_backward`] for one slice of a batch normalised by
+/// [`batch_norm_train_among`] (`stats` are the whole batch's): `sum` totals `Σdy` and
+/// `Σdy·x` over the slices, which the input's gradient needs whole. The γ and β gradients
+/// returned are this slice's part (summed with the other parameters' gradients later).
+pub fn batch_norm_backward_among<T: Real, E>(
+    input: &HostTensor<T>,
+    gamma: &[T],
+    stats: &BatchStatistics<T>,
+    grad_out: &HostTensor<T>,
+    mut sum: impl FnMut(&mut [f64]) -> Result<(), E>,
+) -> Result<BatchNormGradients<T>, E> {
     let s = input.shape;
     let sums = channel_sums(grad_out, input, |g, x| (to_f64(g), to_f64(g) * to_f64(x)));
     // Σ dy·x̂ = inv_std · (Σ dy·x − mean · Σ dy).
-    let sum_dy: Vec<f64> = sums.iter().map(|s| s.0).collect();
-    let sum_dy_xhat: Vec<f64> = sums
+    let dy_xhat = |c: usize, (dy, dy_x): (f64, f64)| {
+        to_f64(stats.inv_std[c]) * (dy_x - to_f64(stats.mean[c]) * dy)
+    };
+    let own_dy: Vec<f64> = sums.iter().map(|s| s.0).collect();
+    let own_dy_xhat: Vec<f64> = sums
         .iter()
         .enumerate()
-        .map(|(c, s)| to_f64(stats.inv_std[c]) * (s.1 - to_f64(stats.mean[c]) * s.0))
+        .map(|(c, &s)| dy_xhat(c, s))
+        .collect();
+    let mut totals: Vec<f64> = sums.iter().flat_map(|&(dy, dy_x)| [dy, dy_x]).collect();
+    sum(&mut totals)?;
+    let sum_dy: Vec<f64> = totals.chunks(2).map(|t| t[0]).collect();
+    let sum_dy_xhat: Vec<f64> = totals
+        .chunks(2)
+        .enumerate()
+        .map(|(c, t)| dy_xhat(c, (t[0], t[1])))
         .collect();
     let m = stats.count as f64;
     let mut grad_input = HostTensor::zeros(s);
@@ -190,9 +242,9 @@ pub fn batch_norm_backward<T: Real>(
                 *o = T::of(scale * (m * to_f64(g) - sum_dy[c] - xhat * sum_dy_xhat[c]));
             }
         });
-    BatchNormGradients {
+    Ok(BatchNormGradients {
         input: grad_input,
-        gamma: sum_dy_xhat.iter().map(|&v| T::of(v)).collect(),
-        beta: sum_dy.iter().map(|&v| T::of(v)).collect(),
-    }
+        gamma: own_dy_xhat.iter().map(|&v| T::of(v)).collect(),
+        beta: own_dy.iter().map(|&v| T::of(v)).collect(),
+    })
 }
