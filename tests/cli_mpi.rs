@@ -138,20 +138,26 @@ fn tensors(run: &Path) -> Vec<(String, Vec<f32>)> {
     out
 }
 
-/// The largest difference between two runs' tensors relative to `max(|w|, 1)`, and the
-/// largest difference between any weight and its start (the scale of a real change).
+/// The largest difference between two runs' tensors relative to `max(|w|, 1)`.
 fn largest_difference(a: &Path, b: &Path) -> f32 {
+    differences(a, b).0
+}
+
+/// [`largest_difference`], and how many of how many values are equal to the bit.
+fn differences(a: &Path, b: &Path) -> (f32, usize, usize) {
     let (a, b) = (tensors(a), tensors(b));
     assert_eq!(a.len(), b.len());
-    let mut worst = 0f32;
+    let (mut worst, mut equal, mut total) = (0f32, 0, 0);
     for ((name, x), (other, y)) in a.iter().zip(&b) {
         assert_eq!((name, x.len()), (other, y.len()));
         for (p, q) in x.iter().zip(y) {
             assert!(p.is_finite() && q.is_finite(), "{name}: {p} vs {q}");
             worst = worst.max((p - q).abs() / p.abs().max(1.0));
+            equal += usize::from(p.to_bits() == q.to_bits());
+            total += 1;
         }
     }
-    worst
+    (worst, equal, total)
 }
 
 #[test]
@@ -176,8 +182,11 @@ fn two_ranks_with_half_batches_end_with_the_weights_of_one_process_with_whole_ba
     let history: serde_json::Value =
         serde_json::from_slice(&std::fs::read(split.join("history.json")).unwrap()).unwrap();
     assert_eq!(history.as_array().map(Vec::len), Some(5), "{history}");
-    let worst = largest_difference(&single, &split);
-    eprintln!("2 ranks × 4 against 1 × 8 after 5 steps: largest relative difference {worst:e}");
+    let (worst, equal, total) = differences(&single, &split);
+    eprintln!(
+        "2 ranks × 4 against 1 × 8 after 5 steps: largest relative difference {worst:e}, \
+         {equal} of {total} values equal to the bit"
+    );
     assert!(worst <= TOLERANCE, "{worst:e} > {TOLERANCE:e}");
     // The difference is rounding: training moved the weights by far more.
     let moved = {
@@ -271,4 +280,36 @@ fn a_batch_the_ranks_cannot_split_is_refused_with_exit_2_and_no_run() {
         "{stderr}"
     );
     assert!(!out.exists(), "a refused run left {}", out.display());
+}
+
+#[test]
+fn a_rank_without_its_own_gpu_adapter_stops_the_job_with_exit_2() {
+    // Lavapipe (or no adapter at all) gives a machine one adapter at most, so rank 1 has
+    // none of its own.
+    let Some(mut two) = mpirun(2) else {
+        return skip();
+    };
+    two.args([
+        "bench",
+        "train-step",
+        "--backend",
+        "gpu",
+        "--adapter-per-rank",
+    ])
+    .args([
+        "--distributed",
+        "mpi",
+        "--size",
+        "8",
+        "--iterations",
+        "10",
+        "--batch",
+        "2",
+    ]);
+    let output = exits(&mut two, 2);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains("--adapter-per-rank: this rank (local rank"),
+        "{stderr}"
+    );
 }

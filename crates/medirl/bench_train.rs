@@ -67,9 +67,15 @@ struct TrainStepReport {
     ranks: usize,
     samples_per_s_per_rank: f64,
     samples_per_s_total: f64,
-    /// Wall time per step in MPI_Allreduce (gradients, batch-norm sums, loss), averaged
-    /// over the ranks; it includes waiting for the slowest rank to arrive.
+    /// Wall time per step in MPI_Allreduce (gradients, batch-norm sums, loss) of the rank
+    /// that spent least there: the one that arrives last at each all-reduce waits least,
+    /// so this is closest to the transfers alone.
     allreduce_ms_per_step: f64,
+    /// The same for every rank: beyond the transfers, a rank waits there for the others.
+    allreduce_ms_per_step_by_rank: Vec<f64>,
+    /// One all-reduce of a gradient-sized f32 buffer with the ranks lined up first (a
+    /// one-value all-reduce before it): the transfer alone, median of 21; 0 for one rank.
+    gradient_allreduce_ms: f64,
     peak_mem_mb: Option<f64>,
     repeats: usize,
     /// The fast CPU path's vector instructions (`avx512`, `avx2`, `scalar`); null elsewhere.
@@ -193,6 +199,24 @@ fn time_steps<B: TrainingBackend>(
     Ok((times, device, reduced_ms, parameters))
 }
 
+/// The median time of an all-reduce of `values` f32 values, each after a one-value
+/// all-reduce that makes every rank arrive together.
+fn gradient_allreduce_ms(group: &dyn Collective, values: usize) -> Result<f64> {
+    if group.size() == 1 {
+        return Ok(0.0);
+    }
+    let mut buffer = vec![1f32; values];
+    let mut times = Vec::new();
+    for _ in 0..21 {
+        group.all_reduce_sum_f64(&mut [0.0])?;
+        let t = Instant::now();
+        group.all_reduce_sum_f32(&mut buffer)?;
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    times.sort_by(f64::total_cmp);
+    Ok(times[times.len() / 2])
+}
+
 pub fn run(args: TrainStepArgs) -> Result<()> {
     let group = distributed::join(&args.distributed)?;
     distributed::as_rank(group.as_ref(), || run_as(args, group.as_ref()))
@@ -259,10 +283,12 @@ fn run_as(args: TrainStepArgs, group: &dyn Collective) -> Result<()> {
     ));
     times.sort_by(f64::total_cmp);
     let median = times[times.len() / 2];
-    // The ranks' mean all-reduce time per step: summed over them once more (outside the
-    // timed steps).
-    let mut reduced = [reduced_ms / times.len() as f64];
-    group.all_reduce_sum_f64(&mut reduced)?;
+    // Every rank's all-reduce time per step, gathered by one more sum (outside the timed
+    // steps): each rank fills its own slot.
+    let mut by_rank = vec![0.0; ranks];
+    by_rank[group.rank()] = reduced_ms / times.len() as f64;
+    group.all_reduce_sum_f64(&mut by_rank)?;
+    let gradient_allreduce_ms = gradient_allreduce_ms(group, parameters)?;
     if !group.is_root() {
         return Ok(());
     }
@@ -280,7 +306,9 @@ fn run_as(args: TrainStepArgs, group: &dyn Collective) -> Result<()> {
         ranks,
         samples_per_s_per_rank: total / ranks as f64,
         samples_per_s_total: total,
-        allreduce_ms_per_step: reduced[0] / ranks as f64,
+        allreduce_ms_per_step: by_rank.iter().copied().fold(f64::INFINITY, f64::min),
+        allreduce_ms_per_step_by_rank: by_rank,
+        gradient_allreduce_ms,
         peak_mem_mb: peak_mem_mb(),
         repeats: times.len(),
         cpu_path: backend.cpu_path().map(|p| p.name()),
