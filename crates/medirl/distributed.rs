@@ -86,3 +86,28 @@ pub fn as_rank<T>(group: &dyn Collective, work: impl FnOnce() -> Result<T>) -> R
     }
     result
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn without_distributed_a_process_trains_alone() {
+        let group = join(&DistributedArgs::default()).unwrap();
+        assert_eq!((group.rank(), group.size()), (0, 1));
+        assert_eq!(adapter_index(&DistributedArgs::default()).unwrap(), None);
+    }
+
+    /// A build without the feature keeps the flag and says how to get it, as bad input.
+    #[cfg(not(feature = "mpi"))]
+    #[test]
+    fn a_build_without_mpi_refuses_distributed_mpi_as_bad_input() {
+        let args = DistributedArgs {
+            distributed: Some(Distributed::Mpi),
+            adapter_per_rank: false,
+        };
+        let e = join(&args).err().expect("refused");
+        assert!(crate::input_error::is_input(&e), "{e}");
+        assert!(e.to_string().contains("--features mpi"), "{e}");
+    }
+}

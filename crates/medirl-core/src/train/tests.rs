@@ -634,7 +634,7 @@ fn trained_among(config: &TrainConfig, data: &Dataset, ranks: usize) -> Vec<(Vec
 
 /// Two ranks with half batches of 4 against one process with the whole batches of 8, BN
 /// and augmentation on: the same weights up to the order of the sums (a few f32 ulps a
-/// step; measured below 1e-5 relative after 5 steps), and every rank holds the same ones.
+/// step; 2.2e-5 relative at most after 5 steps, measured), and every rank holds the same ones.
 /// A group of one is the plain loop to the bit.
 #[test]
 fn two_ranks_on_half_batches_train_the_weights_of_one_process_on_whole_ones() {
@@ -663,9 +663,12 @@ fn two_ranks_on_half_batches_train_the_weights_of_one_process_on_whole_ones() {
         .zip(&alone[0].0)
         .map(|(a, b)| (a - b).abs() / b.abs().max(1.0))
         .fold(0f32, f32::max);
+    eprintln!("2 ranks × 4 against 1 × 8 after 5 steps: largest relative difference {worst:e}");
     assert!(worst < 1e-4, "largest relative difference {worst:e}");
     for (a, b) in two[0].1.iter().zip(&alone[0].1) {
-        assert!((a - b).abs() <= 1e-9 * b.abs().max(1.0), "loss {a} vs {b}");
+        // The first step's loss is the same up to the f64 sum's order; later ones follow
+        // weights a few ulps apart.
+        assert!((a - b).abs() <= 1e-5 * b.abs().max(1.0), "loss {a} vs {b}");
     }
     let moved = alone[0]
         .0
