@@ -253,7 +253,7 @@ fn run_as(args: TrainStepArgs, group: &dyn Collective) -> Result<()> {
         ..TrainConfig::default()
     };
     let ranks = group.size();
-    if args.batch % ranks != 0 {
+    if !args.batch.is_multiple_of(ranks) {
         input_bail!(
             "--batch {}: does not split evenly over {ranks} ranks (--distributed mpi); pick a \
              multiple of {ranks}",

@@ -442,7 +442,7 @@ fn run_as(args: &TrainArgs, group: &dyn Collective) -> Result<()> {
     }
     let ranks = group.size();
     let batch_size = source.file.training.batch_size;
-    if batch_size % ranks != 0 {
+    if !batch_size.is_multiple_of(ranks) {
         crate::input_bail!(
             "{}: batch_size = {batch_size} does not split evenly over {ranks} ranks \
              (--distributed mpi); pick a multiple of {ranks}",

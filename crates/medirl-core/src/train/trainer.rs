@@ -440,7 +440,7 @@ impl<B: TrainingBackend> Trainer<B> {
             return Ok(());
         }
         let batch = self.config.batch_size;
-        if batch % ranks != 0 {
+        if !batch.is_multiple_of(ranks) {
             return Err(TrainError::Data(format!(
                 "batch_size = {batch} does not split evenly over {ranks} ranks; pick a \
                  multiple of {ranks}"
