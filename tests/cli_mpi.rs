@@ -2,7 +2,8 @@
 //! batch of 8 end with the weights of one process stepping on the whole batches; one rank
 //! under MPI ends with exactly the weights of a run without it; a stopped two-rank run
 //! resumes to the same weights; a batch the ranks cannot split is refused with exit 2.
-//! Built with `--features mpi` only; skipped (with a note) where `mpirun` is not found.
+//! Built with `--features mpi` only; skipped (with a note) where `mpirun` is not found,
+//! unless MEDIRL_REQUIRE_MPI is set.
 
 #![cfg(feature = "mpi")]
 
@@ -52,14 +53,14 @@ iterations = 40
 /// Largest difference allowed between a weight of the two-rank run and the one-rank run,
 /// relative to `max(|w|, 1)`. The two differ in the order of their sums alone: a
 /// gradient is the f32 sum of two ranks' partial sums instead of one sum over the batch,
-/// and the batch-norm statistics sum two f64 partial sums. Each such sum is a few f32
-/// ulps (1.2e-7 relative) apart; five SGD steps carry such a difference forward with
-/// momentum, and the MDP's soft value iteration (40 sweeps) and batch norm's division by
-/// the standard deviation can amplify a relative error by some orders of magnitude. 1e-4
-/// leaves a margin of about 30× over the largest difference measured here (3.6e-6 after
-/// 5 steps, most weights identical to the bit or one ulp apart); a real error, say one
-/// rank's sample counted twice or batch norm with one rank's statistics, moves weights
-/// by 1e-2 and more.
+/// and the batch-norm statistics sum two f64 partial sums. The scalings are powers of two
+/// (1/8 of each partial sum), so they are exact. Each such sum is a few f32 ulps (1.2e-7
+/// relative) apart; five SGD steps carry the difference forward with momentum, and the
+/// MDP's soft value iteration (40 sweeps) and batch norm's division by the standard
+/// deviation can amplify a relative error by orders of magnitude. Measured here: 3.7e-6
+/// at most after 5 steps (29 of the 433 values equal to the bit), so 1e-4 leaves a margin
+/// of about 27×, while the same run's training moves the weights by more than 100× the
+/// tolerance (checked below), so a batch counted wrongly cannot pass as rounding.
 const TOLERANCE: f32 = 1e-4;
 
 /// `mpirun` with what running as root and on fewer cores than ranks need, or none.
@@ -79,9 +80,12 @@ fn mpirun(ranks: usize) -> Option<Command> {
     Some(c)
 }
 
-/// Prints why the test does nothing.
+/// Prints why the test does nothing; fails instead where MEDIRL_REQUIRE_MPI is set (CI,
+/// which installs Open MPI, so that a lost `mpirun` cannot pass as a skip).
 fn skip() {
-    eprintln!("mpirun not found on PATH: skipped (install libopenmpi-dev openmpi-bin)");
+    let why = "mpirun not found on PATH (install libopenmpi-dev openmpi-bin)";
+    assert!(std::env::var_os("MEDIRL_REQUIRE_MPI").is_none(), "{why}");
+    eprintln!("{why}: skipped");
 }
 
 fn train_args(config: &Path, out: &Path) -> Vec<String> {
