@@ -7,7 +7,7 @@ use super::kernels::{batch_norm, conv, pointwise, resample};
 use super::layer_backend::{GradientTriple, LayerBackend};
 use super::tensor::{HostTensor, Shape4};
 use super::NnError;
-use crate::collective::Collective;
+use crate::collective::{Collective, Single};
 use crate::cpu::{CpuBackend, FastCpuBackend};
 use crate::mdp::Real;
 
@@ -177,15 +177,17 @@ macro_rules! host_layer_backend {
                 momentum: f64,
                 epsilon: f64,
             ) -> Result<(Self::Tensor, Self::BatchStats), NnError> {
-                let (out, stats) =
-                    batch_norm::batch_norm_train(input, &gamma.data, &beta.data, epsilon);
-                batch_norm::update_running(
-                    &mut running_mean.data,
-                    &mut running_variance.data,
-                    &stats,
+                // A group of one: the sums over the ranks are this batch's own.
+                self.batch_norm_train_among(
+                    input,
+                    gamma,
+                    beta,
+                    running_mean,
+                    running_variance,
                     momentum,
-                );
-                Ok((out, stats))
+                    epsilon,
+                    &Single,
+                )
             }
 
             fn batch_norm_train_among(
@@ -270,19 +272,7 @@ macro_rules! host_layer_backend {
                 stats: &Self::BatchStats,
                 grad_out: &Self::Tensor,
             ) -> Result<GradientTriple<Self::Tensor>, NnError> {
-                let g = batch_norm::batch_norm_backward(input, &gamma.data, stats, grad_out);
-                let vector = Shape4::vector(g.gamma.len());
-                Ok((
-                    g.input,
-                    HostTensor {
-                        shape: vector,
-                        data: g.gamma,
-                    },
-                    HostTensor {
-                        shape: vector,
-                        data: g.beta,
-                    },
-                ))
+                self.batch_norm_backward_among(input, gamma, stats, grad_out, &Single)
             }
 
             fn max_pool2(&self, input: &Self::Tensor) -> Result<Self::Tensor, NnError> {
