@@ -13,7 +13,6 @@ const KNOWN: &[(&str, &[&str])] = &[
     ("crates/medirl-gpu/src", &["backend", "mdp"]),
     ("crates/medirl-gpu/src", &["backend", "nn"]),
     ("crates/medirl-gpu/src", &["backend", "mdp", "nn"]),
-    ("crates/medirl", &["resume", "train"]),
 ];
 
 const CRATES: &[&str] = &[

@@ -29,6 +29,7 @@ mod select;
 mod sim;
 mod solve;
 mod train;
+mod train_file;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use std::process::ExitCode;

@@ -5,7 +5,7 @@
 
 use crate::input_bail;
 use crate::input_error::{input, InputError};
-use crate::train::TrainFile;
+use crate::train_file::TrainFile;
 use anyhow::Result;
 use medirl_core::evaluation::reproduction::PaperArchitecture;
 use medirl_sim::config::SimConfig;

@@ -6,7 +6,7 @@
 use crate::input_bail;
 use crate::input_error::input;
 use crate::run_dir::{RunDir, RunRecord, CHECKPOINT, RECORD, TRAINING_FILE};
-use crate::train::{read_training_file, Source};
+use crate::train_file::{read_training_file, Source};
 use anyhow::Result;
 use medirl_core::train::checkpoint::read_info;
 use medirl_core::train::{CheckpointInfo, Dataset};

@@ -14,6 +14,7 @@ use crate::run_dir::{
     RunDir, RunRecord, CHECKPOINT, RECORD, SUMMARY, TRAINING_CURVE, TRAINING_FILE,
 };
 use crate::select::NetworkBackendArgs;
+use crate::train_file::{read_training_file, Source, TrainFile};
 use crate::with_backend;
 use anyhow::{Context, Result};
 use clap::Args;
@@ -27,17 +28,16 @@ use medirl_core::evaluation::{
 };
 use medirl_core::nn::weights::{self, Standardisation};
 use medirl_core::nn::NnError;
-use medirl_core::train::config::describe_toml_error;
 use medirl_core::train::curve::{training_curve, HeldOutNll};
 use medirl_core::train::negatives::{attach_lidar_negatives, negatives_confirmed, NegativeSource};
-use medirl_core::train::synthetic::{generate, SyntheticConfig};
+use medirl_core::train::synthetic::generate;
 use medirl_core::train::TrainError;
 use medirl_core::train::{
     CheckpointInfo, Dataset, EpochReport, StepReport, TrainConfig, Trainer, TrainingBackend,
 };
 use medirl_core::{BackendError, BackendInfo};
 use medirl_data::dataset::training::read_training_set;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -107,50 +107,6 @@ pub struct TrainArgs {
     backend: NetworkBackendArgs,
     #[command(flatten)]
     distributed: DistributedArgs,
-}
-
-/// The training file.
-#[derive(Debug, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct TrainFile {
-    pub training: TrainConfig,
-    /// The synthetic world to train on without --dataset (defaults when absent).
-    pub synthetic: Option<SyntheticConfig>,
-    /// How many of the synthetic maps (the last ones) are held out for evaluation; default
-    /// a fifth.
-    pub held_out_maps: Option<usize>,
-    /// Optimiser steps between checkpoints (0: only at the end and on Ctrl-C); default 100.
-    /// Not a setting of the run: a resume may change it.
-    pub checkpoint_every: Option<u64>,
-}
-
-impl TrainFile {
-    /// Everything that decides the run's result, as JSON: what a resume must not change.
-    pub fn settings(&self) -> serde_json::Value {
-        serde_json::json!({
-            "training": self.training,
-            "synthetic": self.synthetic,
-            "held_out_maps": self.held_out_maps,
-        })
-    }
-}
-
-/// Reads and checks a training file: its text and its contents.
-pub fn read_training_file(path: &Path) -> Result<(String, TrainFile)> {
-    let name = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(input(format!("{name}: cannot read")))?;
-    let file: TrainFile = toml::from_str(&text)
-        .map_err(|e| InputError(format!("{name}: {}", describe_toml_error(&text, &e))))?;
-    file.training.check().map_err(input(&name))?;
-    Ok((text, file))
-}
-
-/// The training file and the data it names.
-pub struct Source {
-    /// The training file's name in messages (RUN/train.toml for a resumed run).
-    pub name: String,
-    pub file: TrainFile,
-    pub record: RunRecord,
 }
 
 /// How a run starts.
