@@ -4,7 +4,7 @@
 
 mod cli_common;
 
-use cli_common::medirl;
+use cli_common::{medirl, simulate_tiny};
 use medirl_data::testlog::{CloudEncoding, CloudLayout, SyntheticDrive};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -32,17 +32,7 @@ fn logs() -> &'static [PathBuf] {
         .get_or_init(|| {
             let dir = tempfile::tempdir().unwrap();
             let sim = dir.path().join("sim");
-            let config = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/reproduce-tiny/sim.toml");
-            let run = medirl()
-                .args(["simulate", "--config", config, "--out"])
-                .arg(&sim)
-                .output()
-                .unwrap();
-            assert!(
-                run.status.success(),
-                "{}",
-                String::from_utf8_lossy(&run.stderr)
-            );
+            simulate_tiny(&sim, &[]);
             let drive = dir.path().join("drive.mcap");
             SyntheticDrive {
                 duration_s: 12.0,
@@ -265,13 +255,8 @@ fn a_malformed_part_is_refused_by_the_build() {
 #[test]
 fn a_simulated_part_writes_the_whole_simulations_logs() {
     let dir = tempfile::tempdir().unwrap();
-    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/reproduce-tiny/sim.toml");
     let part = dir.path().join("part");
-    ok(medirl()
-        .args(["simulate", "--config", config, "--part", "1/2", "--out"])
-        .arg(&part)
-        .output()
-        .unwrap());
+    simulate_tiny(&part, &["--part", "1/2"]);
     let written: Vec<String> = std::fs::read_dir(&part)
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())

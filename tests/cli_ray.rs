@@ -4,7 +4,7 @@
 
 mod cli_common;
 
-use cli_common::medirl;
+use cli_common::simulate_tiny;
 use std::path::Path;
 use std::process::Command;
 
@@ -12,17 +12,7 @@ use std::process::Command;
 fn ray_tasks_build_the_direct_builds_dataset() {
     let dir = tempfile::tempdir().unwrap();
     let sim = dir.path().join("sim");
-    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/reproduce-tiny/sim.toml");
-    let run = medirl()
-        .args(["simulate", "--config", config, "--out"])
-        .arg(&sim)
-        .output()
-        .unwrap();
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    simulate_tiny(&sim, &[]);
     let work = dir.path().join("work");
     std::fs::create_dir(&work).unwrap();
     // The test fails, never skips, without Ray: scripts/test.sh installs it.

@@ -14,6 +14,24 @@ pub fn medirl() -> Command {
     c
 }
 
+/// Simulates the tiny reproduction's world (`tests/reproduce-tiny/sim.toml`: two logs,
+/// seconds to simulate) into `out`, with `extra` flags; the test fails if it does not.
+pub fn simulate_tiny(out: &Path, extra: &[&str]) {
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/reproduce-tiny/sim.toml");
+    let run = medirl()
+        .args(["simulate", "--config", config])
+        .args(extra)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+}
+
 /// Writes `data` as a C-order `.npy` of `shape`.
 pub fn write_npy<T: npyz::Serialize + npyz::AutoSerialize + Copy>(
     path: &Path,
