@@ -284,6 +284,22 @@ fn a_batch_the_ranks_cannot_split_is_refused_with_exit_2_and_no_run() {
         "{stderr}"
     );
     assert!(!out.exists(), "a refused run left {}", out.display());
+
+    // 8 training samples in batches of 3 leave a last batch of 2 for 3 ranks.
+    let Some(mut three) = mpirun(3) else {
+        return skip();
+    };
+    let config = config_with(dir.path(), "t3.toml", "batch_size = 8", "batch_size = 3");
+    three
+        .args(train_args(&config, &out))
+        .args(["--distributed", "mpi"]);
+    let output = exits(&mut three, 2);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains("the last batch of each epoch holds 2 of the 8 training samples"),
+        "{stderr}"
+    );
+    assert!(!out.exists(), "a refused run left {}", out.display());
 }
 
 #[test]

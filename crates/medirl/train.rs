@@ -398,15 +398,6 @@ fn run_as(args: &TrainArgs, group: &dyn Collective) -> Result<()> {
     if let Start::Resume { run, info, .. } = &start {
         resume::check(run, info, &source, &trained_on)?;
     }
-    let ranks = group.size();
-    let batch_size = source.file.training.batch_size;
-    if !batch_size.is_multiple_of(ranks) {
-        crate::input_bail!(
-            "{}: batch_size = {batch_size} does not split evenly over {ranks} ranks \
-             (--distributed mpi); pick a multiple of {ranks}",
-            source.name
-        );
-    }
     let options = LoopOptions {
         checkpoint_every: args
             .checkpoint_every
@@ -602,12 +593,19 @@ fn train_on<B: TrainingBackend>(
     let (name, config) = (&source.name, &source.file.training);
     // Whether the trainer has moved on since the newest checkpoint on disk.
     let mut unsaved = matches!(start, Start::New { .. });
+    let (train, validation) = data
+        .train
+        .split_validation(config.validation_percent, config.seed);
     let (mut trainer, run) = match start {
         Start::New { out, path, text } => {
-            // Bad samples are refused before the run directory appears, not at the first step.
+            // Bad samples, and batches the ranks cannot share, are refused before the run
+            // directory appears, not at the first step.
             data.train.check().map_err(|e| blame(e, name))?;
             let trainer =
                 Trainer::new(backend, config.clone(), data.train.channels).map_err(input(name))?;
+            trainer
+                .check_group(&train, group)
+                .map_err(|e| blame(e, name))?;
             match out {
                 // Another rank than 0: it writes nothing.
                 None => (trainer, RunDir::new(path)),
@@ -667,9 +665,6 @@ fn train_on<B: TrainingBackend>(
             .map_err(|e| blame(e, name))?;
         run.write(CHECKPOINT, &bytes)
     };
-    let (train, validation) = data
-        .train
-        .split_validation(config.validation_percent, config.seed);
     let validation = (!validation.samples.is_empty()).then_some(validation);
     // The validation NLL means something only beside what a constant cost achieves there.
     let validation_constant = match &validation {

@@ -433,8 +433,9 @@ impl<B: TrainingBackend> Trainer<B> {
 
     /// Every batch of an epoch must give each rank of `group` a sample at least, and the
     /// ranks must take equal slices of a full batch: said before the first step, not as a
-    /// hang or an empty tensor at some later one.
-    fn check_group(&self, train: &Dataset, group: &dyn Collective) -> Result<(), TrainError> {
+    /// hang or an empty tensor at some later one. [`Trainer::advance_among`] and
+    /// [`Trainer::epoch_among`] check it; a caller may check it earlier, before it writes.
+    pub fn check_group(&self, train: &Dataset, group: &dyn Collective) -> Result<(), TrainError> {
         let ranks = group.size();
         if ranks <= 1 {
             return Ok(());
